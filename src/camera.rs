@@ -1,0 +1,198 @@
+//! The orbit camera and the pinhole projection shared by the rasterizer and the ray marcher.
+//!
+//! The eye sits at `pivot + distance · (cos p · sin y, sin p, cos p · cos y)` for yaw `y` and
+//! pitch `p`, looking at the pivot: yaw 0 is on the +Z side looking toward −Z, positive pitch
+//! raises the eye and looks down. Up is world +Y; image right = forward × up; pixel (i, j) is
+//! sampled at its centre (i + 0.5, j + 0.5) and row 0 is the top of the image.
+
+use glam::{DVec3, Vec3};
+
+use crate::math::Ray;
+use crate::scene::CameraSettings;
+
+/// Pitch is clamped short of the poles so that forward × up never vanishes.
+pub const PITCH_LIMIT_DEG: f64 = 89.9;
+
+/// A camera resolved for one image size: eye, orthonormal basis and the pixel mapping.
+#[derive(Clone, Copy, Debug)]
+pub struct View {
+    pub eye: Vec3,
+    pub forward: Vec3,
+    pub right: Vec3,
+    pub up: Vec3,
+    /// tan(fov_y / 2).
+    pub tan_half_fov_y: f32,
+    pub aspect: f32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl View {
+    /// Resolves the orbit camera; computed in f64 so that a 1e6 m orbit keeps its precision.
+    pub fn new(cam: &CameraSettings, width: u32, height: u32) -> View {
+        let yaw = cam.yaw_deg.to_radians();
+        let pitch = cam
+            .pitch_deg
+            .clamp(-PITCH_LIMIT_DEG, PITCH_LIMIT_DEG)
+            .to_radians();
+        let offset = DVec3::new(
+            pitch.cos() * yaw.sin(),
+            pitch.sin(),
+            pitch.cos() * yaw.cos(),
+        );
+        let pivot = DVec3::from_array(cam.pivot);
+        let eye = pivot + offset * cam.distance;
+        let forward = -offset;
+        let right = forward.cross(DVec3::Y).normalize();
+        let up = right.cross(forward);
+        View {
+            eye: eye.as_vec3(),
+            forward: forward.as_vec3(),
+            right: right.as_vec3(),
+            up: up.as_vec3(),
+            tan_half_fov_y: (cam.fov_y_deg.to_radians() * 0.5).tan() as f32,
+            aspect: width.max(1) as f32 / height.max(1) as f32,
+            width: width.max(1),
+            height: height.max(1),
+        }
+    }
+
+    /// The primary ray through the centre of pixel (i, j).
+    pub fn ray(&self, i: u32, j: u32) -> Ray {
+        self.ray_at(i as f32 + 0.5, j as f32 + 0.5)
+    }
+
+    /// The ray through a continuous image position (pixels, row 0 on top).
+    pub fn ray_at(&self, px: f32, py: f32) -> Ray {
+        let sx = (2.0 * px / self.width as f32 - 1.0) * self.tan_half_fov_y * self.aspect;
+        let sy = (1.0 - 2.0 * py / self.height as f32) * self.tan_half_fov_y;
+        let dir = (self.forward + self.right * sx + self.up * sy).normalize();
+        Ray {
+            origin: self.eye,
+            dir,
+        }
+    }
+
+    /// View space of a world point: (right, up, forward depth).
+    pub fn to_view(&self, p_world: Vec3) -> Vec3 {
+        let d = p_world - self.eye;
+        Vec3::new(d.dot(self.right), d.dot(self.up), d.dot(self.forward))
+    }
+
+    /// Clip coordinates (x, y, w) of a view-space point: the visible frustum is
+    /// |x| ≤ w, |y| ≤ w with w = forward depth.
+    pub fn clip_from_view(&self, p_view: Vec3) -> Vec3 {
+        Vec3::new(
+            p_view.x / (self.tan_half_fov_y * self.aspect),
+            p_view.y / self.tan_half_fov_y,
+            p_view.z,
+        )
+    }
+
+    /// Pixel coordinates of a clip-space point (w > 0).
+    pub fn screen_from_clip(&self, clip: Vec3) -> (f32, f32) {
+        let inv_w = 1.0 / clip.z;
+        (
+            (clip.x * inv_w + 1.0) * 0.5 * self.width as f32,
+            (1.0 - clip.y * inv_w) * 0.5 * self.height as f32,
+        )
+    }
+}
+
+/// Stepping the orbit: what mouse drags and keys do (used by the viewer's commands).
+pub mod orbit {
+    use super::*;
+
+    /// Clamp range of `camera.distance`.
+    pub const DISTANCE_RANGE: (f64, f64) = (1.0, 1.0e6);
+
+    pub fn rotate(cam: &mut CameraSettings, d_yaw_deg: f64, d_pitch_deg: f64) {
+        if d_yaw_deg.is_finite() {
+            cam.yaw_deg = (cam.yaw_deg + d_yaw_deg).rem_euclid(360.0);
+        }
+        if d_pitch_deg.is_finite() {
+            cam.pitch_deg = (cam.pitch_deg + d_pitch_deg).clamp(-PITCH_LIMIT_DEG, PITCH_LIMIT_DEG);
+        }
+    }
+
+    /// Multiplies the distance by `factor`, clamped.
+    pub fn zoom(cam: &mut CameraSettings, factor: f64) {
+        if factor.is_finite() && factor > 0.0 {
+            cam.distance = (cam.distance * factor).clamp(DISTANCE_RANGE.0, DISTANCE_RANGE.1);
+        }
+    }
+
+    /// Moves the pivot in the view plane by (right, up) metres.
+    pub fn pan(cam: &mut CameraSettings, right_m: f64, up_m: f64) {
+        if !(right_m.is_finite() && up_m.is_finite()) {
+            return;
+        }
+        let v = View::new(cam, 1, 1);
+        let delta = v.right.as_dvec3() * right_m + v.up.as_dvec3() * up_m;
+        for (p, d) in cam.pivot.iter_mut().zip(delta.to_array()) {
+            *p = (*p + d).clamp(-1.0e7, 1.0e7);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cam(yaw: f64, pitch: f64) -> CameraSettings {
+        CameraSettings {
+            pivot: [0.0, 0.0, 0.0],
+            distance: 10.0,
+            yaw_deg: yaw,
+            pitch_deg: pitch,
+            fov_y_deg: 90.0,
+        }
+    }
+
+    #[test]
+    fn yaw_zero_sits_on_plus_z_looking_minus_z() {
+        let v = View::new(&cam(0.0, 0.0), 100, 100);
+        assert!((v.eye - Vec3::new(0.0, 0.0, 10.0)).length() < 1e-5);
+        assert!((v.forward - Vec3::NEG_Z).length() < 1e-6);
+        // right = forward × up = (−Z) × Y = +X
+        assert!((v.right - Vec3::X).length() < 1e-6);
+        assert!((v.up - Vec3::Y).length() < 1e-6);
+    }
+
+    #[test]
+    fn positive_pitch_raises_the_eye_and_looks_down() {
+        let v = View::new(&cam(0.0, 30.0), 100, 100);
+        assert!(v.eye.y > 0.0);
+        assert!(v.forward.y < 0.0);
+    }
+
+    #[test]
+    fn centre_ray_is_forward_and_row_zero_is_top() {
+        let v = View::new(&cam(40.0, 10.0), 101, 51);
+        let r = v.ray(50, 25);
+        assert!((r.dir - v.forward).length() < 1e-5);
+        assert!(v.ray(50, 0).dir.dot(v.up) > 0.0);
+        assert!(v.ray(100, 25).dir.dot(v.right) > 0.0);
+    }
+
+    #[test]
+    fn projection_inverts_ray_generation() {
+        let v = View::new(&cam(25.0, 15.0), 320, 200);
+        let r = v.ray(37, 151);
+        let p = r.at(7.0);
+        let (sx, sy) = v.screen_from_clip(v.clip_from_view(v.to_view(p)));
+        assert!(
+            (sx - 37.5).abs() < 1e-3 && (sy - 151.5).abs() < 1e-3,
+            "{sx} {sy}"
+        );
+    }
+
+    #[test]
+    fn pitch_clamped_at_pole_gives_finite_basis() {
+        let v = View::new(&cam(0.0, 90.0), 10, 10);
+        assert!(v.right.is_finite() && v.up.is_finite() && v.forward.is_finite());
+        let mut c = cam(0.0, 0.0);
+        orbit::rotate(&mut c, 0.0, 500.0);
+        assert_eq!(c.pitch_deg, PITCH_LIMIT_DEG);
+    }
+}

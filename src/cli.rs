@@ -1,0 +1,186 @@
+//! Command-line interface (clap). Subcommands build a scene, turn it into commands for the
+//! facade, and write files atomically.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
+
+use cloudscape::Scene;
+use cloudscape::command::{Command, Facade};
+use cloudscape::output::{OutputKind, save_image, save_text};
+use cloudscape::scene::params::{self, ParamValue};
+use cloudscape::scene::parse::{apply_override, load_scene_file};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "cloudscape",
+    version,
+    about = "CPU renderer of landscapes under volumetric clouds",
+    long_about = "CPU renderer of landscapes under volumetric clouds: our own software rasterizer for the \
+                  terrain and ray-marched volumetric clouds. With no subcommand, prints this help."
+)]
+pub struct Cli {
+    /// Worker threads (default: RAYON_NUM_THREADS, else one per core).
+    #[arg(long, global = true, value_name = "N")]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Option<Cmd>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Render a scene to a PNG (tone-mapped) or EXR (linear radiance) file.
+    Render(RenderArgs),
+    /// Print the scene-file reference: every key with its type, range, unit and default.
+    Keys,
+    /// Print a scene (the bundled default, or FILE with --set applied) as a complete TOML file.
+    Scene(SceneArgs),
+}
+
+/// Scene selection shared by the subcommands.
+#[derive(Args, Debug, Clone)]
+pub struct SceneSource {
+    /// Scene file (TOML); the bundled default scene when absent.
+    #[arg(long, value_name = "FILE")]
+    scene: Option<PathBuf>,
+    /// Override any scene key: --set clouds.density=0.02 (VALUE is TOML; a bare word is a string).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Image width (wins over the scene file and --set render.width).
+    #[arg(long, value_name = "W")]
+    width: Option<u64>,
+    /// Image height (wins over the scene file and --set render.height).
+    #[arg(long, value_name = "H")]
+    height: Option<u64>,
+}
+
+impl SceneSource {
+    /// Loads the scene, applies `--set` in order, then `--width/--height`.
+    pub fn load(&self) -> anyhow::Result<Scene> {
+        let mut scene = match &self.scene {
+            Some(p) => load_scene_file(p)?,
+            None => Scene::bundled_default(),
+        };
+        for s in &self.set {
+            apply_override(&mut scene, s)?;
+        }
+        if let Some(w) = self.width {
+            params::set(&mut scene, "render.width", ParamValue::Int(w))
+                .map_err(|m| anyhow::anyhow!("--width: {m}"))?;
+        }
+        if let Some(h) = self.height {
+            params::set(&mut scene, "render.height", ParamValue::Int(h))
+                .map_err(|m| anyhow::anyhow!("--height: {m}"))?;
+        }
+        Ok(scene)
+    }
+}
+
+#[derive(Args, Debug)]
+struct RenderArgs {
+    #[command(flatten)]
+    source: SceneSource,
+    /// Output image: .png (tone-mapped sRGB) or .exr (linear float32 radiance).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Write frame statistics as JSON.
+    #[arg(long, value_name = "FILE.json")]
+    stats: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct SceneArgs {
+    #[command(flatten)]
+    source: SceneSource,
+}
+
+/// Refuses an output path before any work is done: wrong extension or missing directory.
+fn check_output_path(path: &Path, what: &str) -> anyhow::Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !dir.is_dir() {
+        bail!(
+            "{what} {}: directory {} does not exist",
+            path.display(),
+            dir.display()
+        );
+    }
+    if path.is_dir() {
+        bail!("{what} {} is a directory", path.display());
+    }
+    Ok(())
+}
+
+fn configure_threads(threads: Option<usize>) -> anyhow::Result<()> {
+    if let Some(n) = threads {
+        if n == 0 || n > 1024 {
+            bail!("--threads = {n} is out of range: expected an integer in [1, 1024]");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("cannot start the worker threads")?;
+    }
+    Ok(())
+}
+
+pub fn run() -> anyhow::Result<ExitCode> {
+    let cli = Cli::parse();
+    configure_threads(cli.threads)?;
+    match cli.command {
+        None => {
+            use clap::CommandFactory;
+            Cli::command().print_help()?;
+            println!();
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Keys) => {
+            print!("{}", params::markdown_table());
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Scene(a)) => {
+            print!("{}", cloudscape::scene::scene_to_toml(&a.source.load()?));
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Render(a)) => render(a),
+    }
+}
+
+fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
+    let scene = a.source.load()?;
+    if OutputKind::from_path(&a.out).is_none() {
+        bail!(
+            "--out {}: unknown image type: use .png or .exr",
+            a.out.display()
+        );
+    }
+    check_output_path(&a.out, "--out")?;
+    if let Some(s) = &a.stats {
+        check_output_path(s, "--stats")?;
+    }
+    let exposure = scene.render.exposure as f32;
+    let mut facade = Facade::new(scene.clone());
+    facade.execute(Command::LoadScene(Box::new(scene)))?;
+    let frame = facade.render();
+    save_image(&a.out, frame.width, frame.height, &frame.radiance, exposure)?;
+    if let Some(s) = &a.stats {
+        let json = serde_json::to_string_pretty(&frame.stats)?;
+        save_text(s, &(json + "\n"))?;
+    }
+    let st = &frame.stats;
+    eprintln!(
+        "rendered {}×{} with `{}` in {:.0} ms (+{:.0} ms setup) on {} threads → {}",
+        frame.width,
+        frame.height,
+        st.integrator,
+        st.total_ms,
+        st.setup_ms,
+        st.threads,
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,221 @@
+//! The command facade (the design's §2.3): every change — a parameter, a camera move, loading
+//! a scene, rendering — is a [`Command`] executed by the [`Facade`], which works through three
+//! managers. The CLI, the viewer and the tests only build commands.
+//!
+//! - [`SceneManager`]: sun, clouds, terrain, sky, render settings (a validated [`Scene`]).
+//! - [`CameraManager`]: the orbit camera, and the scene's camera to reset to.
+//! - [`RenderManager`]: framebuffer caches (mesh, noise textures, sky) and the passes.
+
+use crate::camera::{PITCH_LIMIT_DEG, orbit};
+use crate::render::{Frame, RenderManager};
+use crate::scene::params::{self, ParamValue};
+use crate::scene::parse::apply_override;
+use crate::scene::{CameraSettings, Scene, SceneError};
+
+/// One operation on the engine.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Command {
+    /// Replace the whole scene (from a file, a preset or a test); the camera resets to it.
+    LoadScene(Box<Scene>),
+    /// Set one scene key (validated against the registry).
+    SetParam { key: String, value: ParamValue },
+    /// Set one key from `KEY=VALUE` text, exactly like `--set`.
+    Override(String),
+    /// Rotate the orbit camera (degrees); pitch is clamped.
+    Orbit { d_yaw_deg: f64, d_pitch_deg: f64 },
+    /// Multiply the camera distance (clamped to its range).
+    Zoom { factor: f64 },
+    /// Move the pivot in the view plane (metres).
+    Pan { right_m: f64, up_m: f64 },
+    /// Restore the scene's camera.
+    ResetCamera,
+    /// Set the image size.
+    Resize { width: u32, height: u32 },
+    /// Set the animation time (s).
+    SetTime(f64),
+    /// Advance the animation time (s).
+    AdvanceTime(f64),
+}
+
+/// Errors of commands: a scene value that failed validation.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CommandError {
+    #[error("{0}")]
+    Invalid(String),
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+}
+
+/// Owns the scene (all but the camera).
+#[derive(Clone, Debug, Default)]
+pub struct SceneManager {
+    scene: Scene,
+}
+
+/// Owns the orbit camera and the scene's camera it resets to.
+#[derive(Clone, Debug)]
+pub struct CameraManager {
+    camera: CameraSettings,
+    home: CameraSettings,
+}
+
+/// The facade.
+pub struct Facade {
+    scenes: SceneManager,
+    camera: CameraManager,
+    renderer: RenderManager,
+}
+
+impl Facade {
+    pub fn new(scene: Scene) -> Facade {
+        Facade {
+            camera: CameraManager {
+                camera: scene.camera.clone(),
+                home: scene.camera.clone(),
+            },
+            scenes: SceneManager { scene },
+            renderer: RenderManager::new(),
+        }
+    }
+
+    fn load(&mut self, scene: Scene) {
+        self.camera = CameraManager {
+            camera: scene.camera.clone(),
+            home: scene.camera.clone(),
+        };
+        self.scenes.scene = scene;
+    }
+
+    /// The current scene, with the current camera.
+    pub fn scene(&self) -> Scene {
+        let mut s = self.scenes.scene.clone();
+        s.camera = self.camera.camera.clone();
+        s
+    }
+
+    pub fn camera(&self) -> &CameraSettings {
+        &self.camera.camera
+    }
+
+    /// Executes one command. On error nothing changes.
+    pub fn execute(&mut self, cmd: Command) -> Result<(), CommandError> {
+        match cmd {
+            Command::LoadScene(scene) => self.load(*scene),
+            Command::SetParam { key, value } => {
+                let mut s = self.scene();
+                params::set(&mut s, &key, value).map_err(CommandError::Invalid)?;
+                self.commit(s, key.starts_with("camera."));
+            }
+            Command::Override(text) => {
+                let mut s = self.scene();
+                apply_override(&mut s, &text)?;
+                self.commit(s, text.trim_start().starts_with("camera."));
+            }
+            Command::Orbit {
+                d_yaw_deg,
+                d_pitch_deg,
+            } => orbit::rotate(&mut self.camera.camera, d_yaw_deg, d_pitch_deg),
+            Command::Zoom { factor } => orbit::zoom(&mut self.camera.camera, factor),
+            Command::Pan { right_m, up_m } => orbit::pan(&mut self.camera.camera, right_m, up_m),
+            Command::ResetCamera => self.camera.camera = self.camera.home.clone(),
+            Command::Resize { width, height } => {
+                let mut s = self.scene();
+                params::set(&mut s, "render.width", ParamValue::Int(width as u64))
+                    .and_then(|_| {
+                        params::set(&mut s, "render.height", ParamValue::Int(height as u64))
+                    })
+                    .map_err(CommandError::Invalid)?;
+                self.commit(s, false);
+            }
+            Command::SetTime(t) => {
+                let mut s = self.scene();
+                params::set(&mut s, "render.time", ParamValue::Float(t))
+                    .map_err(CommandError::Invalid)?;
+                self.commit(s, false);
+            }
+            Command::AdvanceTime(dt) => {
+                let t = self.scenes.scene.render.time + dt;
+                // Wrap long animations instead of refusing them.
+                let t = if t > params::MAX_TIME {
+                    t.rem_euclid(params::MAX_TIME)
+                } else {
+                    t
+                };
+                self.execute(Command::SetTime(t))?;
+            }
+        }
+        debug_assert!(self.camera.camera.pitch_deg.abs() <= 90.0 || PITCH_LIMIT_DEG < 90.0);
+        Ok(())
+    }
+
+    /// Stores an edited scene; a camera key also moves the home camera.
+    fn commit(&mut self, s: Scene, camera_key: bool) {
+        self.camera.camera = s.camera.clone();
+        if camera_key {
+            self.camera.home = s.camera.clone();
+        }
+        self.scenes.scene = s;
+    }
+
+    /// Renders the current scene.
+    pub fn render(&mut self) -> Frame {
+        let scene = self.scene();
+        self.renderer.render(&scene)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn commands_change_the_scene_and_errors_change_nothing() {
+        let mut f = Facade::new(Scene::default());
+        f.execute(Command::Override("clouds.density=0.02".into()))
+            .unwrap();
+        assert_eq!(f.scene().clouds.density, 0.02);
+        let before = f.scene();
+        assert!(
+            f.execute(Command::Override("clouds.density=-1".into()))
+                .is_err()
+        );
+        assert!(
+            f.execute(Command::SetParam {
+                key: "sun.zenith_deg".into(),
+                value: ParamValue::Float(f64::NAN)
+            })
+            .is_err()
+        );
+        assert!(
+            f.execute(Command::Resize {
+                width: 0,
+                height: 0
+            })
+            .is_err()
+        );
+        assert_eq!(f.scene(), before);
+    }
+
+    #[test]
+    fn orbit_zoom_pan_reset() {
+        let mut f = Facade::new(Scene::default());
+        let home = f.camera().clone();
+        f.execute(Command::Orbit {
+            d_yaw_deg: 10.0,
+            d_pitch_deg: 500.0,
+        })
+        .unwrap();
+        assert_eq!(f.camera().pitch_deg, PITCH_LIMIT_DEG);
+        assert!((f.camera().yaw_deg - (home.yaw_deg + 10.0)).abs() < 1e-9);
+        f.execute(Command::Zoom { factor: 1e-9 }).unwrap();
+        assert_eq!(f.camera().distance, 1.0);
+        f.execute(Command::Pan {
+            right_m: 5.0,
+            up_m: 0.0,
+        })
+        .unwrap();
+        assert_ne!(f.camera().pivot, home.pivot);
+        f.execute(Command::ResetCamera).unwrap();
+        assert_eq!(*f.camera(), home);
+    }
+}

@@ -1,0 +1,189 @@
+//! Small geometric types: rays, axis-aligned boxes and a robust slab test, and the
+//! deterministic per-pixel hash used for jitter.
+
+use glam::Vec3;
+
+/// A ray `origin + t · dir` in world space; `dir` is unit length.
+#[derive(Clone, Copy, Debug)]
+pub struct Ray {
+    pub origin: Vec3,
+    pub dir: Vec3,
+}
+
+impl Ray {
+    pub fn at(&self, t: f32) -> Vec3 {
+        self.origin + self.dir * t
+    }
+}
+
+/// An axis-aligned box in world space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    pub min: Vec3,
+    pub max: Vec3,
+}
+
+impl Aabb {
+    pub fn new(min: Vec3, max: Vec3) -> Self {
+        Aabb { min, max }
+    }
+
+    pub fn size(&self) -> Vec3 {
+        self.max - self.min
+    }
+
+    pub fn contains(&self, p: Vec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+
+    /// The parametric interval `[t_enter, t_exit]` of the ray inside the box, clipped to
+    /// `[0, t_max]`, or `None` if it misses.
+    ///
+    /// Robust slab test: an axis with `dir == 0` is handled explicitly (the ray is inside that
+    /// slab or not) instead of through `0 · ∞ = NaN`, which `f32::min/max` would silently drop;
+    /// an origin inside the box gives `t_enter = 0`; a box behind the origin misses.
+    pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<(f32, f32)> {
+        let mut t0 = 0.0f32;
+        let mut t1 = t_max;
+        for axis in 0..3 {
+            let o = ray.origin[axis];
+            let d = ray.dir[axis];
+            let (lo, hi) = (self.min[axis], self.max[axis]);
+            if d == 0.0 {
+                if o < lo || o > hi {
+                    return None;
+                }
+                continue;
+            }
+            let inv = 1.0 / d;
+            let (mut ta, mut tb) = ((lo - o) * inv, (hi - o) * inv);
+            if ta > tb {
+                std::mem::swap(&mut ta, &mut tb);
+            }
+            if ta > t0 {
+                t0 = ta;
+            }
+            if tb < t1 {
+                t1 = tb;
+            }
+            if t0 > t1 {
+                return None;
+            }
+        }
+        Some((t0, t1))
+    }
+}
+
+/// A 32-bit integer hash (lowbias32): decorrelates pixel and frame indices for jitter.
+pub fn hash_u32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^= x >> 16;
+    x
+}
+
+/// A deterministic value in [0, 1) for a pixel and a sequence index (no thread or entropy
+/// dependence, so images are identical on any thread count).
+pub fn pixel_jitter(x: u32, y: u32, index: u32) -> f32 {
+    let h = hash_u32(
+        x.wrapping_mul(0x9E37_79B9) ^ hash_u32(y ^ hash_u32(index.wrapping_add(0x5bd1_e995))),
+    );
+    (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+/// Hermite smoothstep of `x` between `e0` and `e1`.
+pub fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
+    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit_box() -> Aabb {
+        Aabb::new(Vec3::ZERO, Vec3::ONE)
+    }
+
+    #[test]
+    fn ray_hits_box_through_faces() {
+        let r = Ray {
+            origin: Vec3::new(-1.0, 0.5, 0.5),
+            dir: Vec3::X,
+        };
+        assert_eq!(unit_box().intersect(&r, f32::INFINITY), Some((1.0, 2.0)));
+    }
+
+    #[test]
+    fn ray_parallel_to_faces_inside_and_outside_slab() {
+        // Parallel to the y and z faces, inside their slabs.
+        let inside = Ray {
+            origin: Vec3::new(-1.0, 0.25, 0.75),
+            dir: Vec3::X,
+        };
+        assert_eq!(
+            unit_box().intersect(&inside, f32::INFINITY),
+            Some((1.0, 2.0))
+        );
+        // Exactly on a face plane (y = 0): inside the closed slab.
+        let on_face = Ray {
+            origin: Vec3::new(-1.0, 0.0, 0.5),
+            dir: Vec3::X,
+        };
+        assert_eq!(
+            unit_box().intersect(&on_face, f32::INFINITY),
+            Some((1.0, 2.0))
+        );
+        // Outside the y slab: the 0·∞ trap would give NaN and a false hit.
+        let outside = Ray {
+            origin: Vec3::new(-1.0, 2.0, 0.5),
+            dir: Vec3::X,
+        };
+        assert_eq!(unit_box().intersect(&outside, f32::INFINITY), None);
+    }
+
+    #[test]
+    fn origin_inside_and_box_behind() {
+        let r = Ray {
+            origin: Vec3::splat(0.5),
+            dir: Vec3::Y,
+        };
+        assert_eq!(unit_box().intersect(&r, f32::INFINITY), Some((0.0, 0.5)));
+        let behind = Ray {
+            origin: Vec3::new(2.0, 0.5, 0.5),
+            dir: Vec3::X,
+        };
+        assert_eq!(unit_box().intersect(&behind, f32::INFINITY), None);
+        // t_max bounds the interval (terrain depth).
+        let r = Ray {
+            origin: Vec3::new(-1.0, 0.5, 0.5),
+            dir: Vec3::X,
+        };
+        assert_eq!(unit_box().intersect(&r, 1.5), Some((1.0, 1.5)));
+        assert_eq!(unit_box().intersect(&r, 0.5), None);
+    }
+
+    #[test]
+    fn diagonal_ray() {
+        let d = Vec3::ONE.normalize();
+        let r = Ray {
+            origin: Vec3::splat(-1.0),
+            dir: d,
+        };
+        let (t0, t1) = unit_box().intersect(&r, f32::INFINITY).unwrap();
+        assert!((t0 - 3f32.sqrt()).abs() < 1e-5 && (t1 - 2.0 * 3f32.sqrt()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn jitter_is_in_unit_interval_and_varies() {
+        let mut sum = 0.0;
+        for i in 0..1000 {
+            let j = pixel_jitter(i % 37, i / 37, 3);
+            assert!((0.0..1.0).contains(&j));
+            sum += j;
+        }
+        assert!((sum / 1000.0 - 0.5).abs() < 0.05);
+    }
+}

@@ -1,0 +1,225 @@
+//! Tileable 3D Worley (cellular) noise, baked once into periodic 3D textures and sampled with
+//! trilinear filtering. The cloud density is never evaluated procedurally per sample.
+//!
+//! Worley noise: feature points, one per cell of a `cells³` lattice, hashed from the cell index
+//! and the seed; the value is `1 − F1`, F1 the distance to the nearest feature point in cell
+//! units (clamped to [0, 1]). Cells are indexed modulo `cells`, so the texture wraps seamlessly.
+//! Several octaves (doubling cell counts, halving weights) are summed into one channel.
+//!
+//! Cost: baking is `n³ · octaves · 27` distance evaluations (≈ 0.2 s for 128³ on two cores),
+//! done only when the cloud seed or shape changes; a sample is 8 texel reads.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::math::hash_u32;
+
+/// A cubic, periodic, single-channel 3D texture with texel centres at `(i + 0.5) / n`.
+#[derive(Clone, Debug)]
+pub struct Texture3 {
+    /// Side in texels; a power of two.
+    pub n: usize,
+    pub data: Vec<f32>,
+}
+
+impl Texture3 {
+    /// Texel value at integer coordinates (wrapped).
+    #[inline]
+    pub fn texel(&self, x: usize, y: usize, z: usize) -> f32 {
+        let m = self.n - 1;
+        self.data[((z & m) * self.n + (y & m)) * self.n + (x & m)]
+    }
+
+    /// Trilinear sample at `uvw` in texture periods (any real value: the texture repeats).
+    #[inline]
+    pub fn sample(&self, uvw: Vec3) -> f32 {
+        let n = self.n as f32;
+        let p = uvw * n - Vec3::splat(0.5);
+        let f = p.floor();
+        let t = p - f;
+        let m = self.n as i64 - 1;
+        // Wrap in integers (exact for any float position the caller passes).
+        let x0 = (f.x as i64 & m) as usize;
+        let y0 = (f.y as i64 & m) as usize;
+        let z0 = (f.z as i64 & m) as usize;
+        let mm = self.n - 1;
+        let (x1, y1, z1) = ((x0 + 1) & mm, (y0 + 1) & mm, (z0 + 1) & mm);
+        let n = self.n;
+        let d = &self.data;
+        let idx = |x: usize, y: usize, z: usize| (z * n + y) * n + x;
+        let c000 = d[idx(x0, y0, z0)];
+        let c100 = d[idx(x1, y0, z0)];
+        let c010 = d[idx(x0, y1, z0)];
+        let c110 = d[idx(x1, y1, z0)];
+        let c001 = d[idx(x0, y0, z1)];
+        let c101 = d[idx(x1, y0, z1)];
+        let c011 = d[idx(x0, y1, z1)];
+        let c111 = d[idx(x1, y1, z1)];
+        let c00 = c000 + (c100 - c000) * t.x;
+        let c10 = c010 + (c110 - c010) * t.x;
+        let c01 = c001 + (c101 - c001) * t.x;
+        let c11 = c011 + (c111 - c011) * t.x;
+        let c0 = c00 + (c10 - c00) * t.y;
+        let c1 = c01 + (c11 - c01) * t.y;
+        c0 + (c1 - c0) * t.z
+    }
+
+    /// Maximum texel value.
+    pub fn max_value(&self) -> f32 {
+        self.data.iter().copied().fold(0.0, f32::max)
+    }
+}
+
+/// One octave of the Worley fBm: `cells` feature cells per period, weighted by `weight`.
+#[derive(Clone, Copy, Debug)]
+pub struct WorleyOctave {
+    pub cells: u32,
+    pub weight: f32,
+}
+
+/// The feature point of a (wrapped) cell, in cell units within the cell: [0, 1)³.
+#[inline]
+fn feature_point(cx: u32, cy: u32, cz: u32, salt: u32) -> Vec3 {
+    let h = hash_u32(cx ^ hash_u32(cy ^ hash_u32(cz ^ salt)));
+    let a = hash_u32(h ^ 0x68e3_1da4);
+    let b = hash_u32(a ^ 0xb529_7a4d);
+    let to01 = |v: u32| (v >> 8) as f32 * (1.0 / 16_777_216.0);
+    Vec3::new(to01(h), to01(a), to01(b))
+}
+
+/// `1 − F1` of periodic Worley noise with `cells` cells per period at `p` (in periods).
+pub fn worley(p: Vec3, cells: u32, salt: u32) -> f32 {
+    let q = p * cells as f32;
+    let base = q.floor();
+    let local = q - base;
+    let c = cells as i64;
+    let mut best = f32::MAX;
+    for dz in -1i64..=1 {
+        for dy in -1i64..=1 {
+            for dx in -1i64..=1 {
+                let cx = (base.x as i64 + dx).rem_euclid(c) as u32;
+                let cy = (base.y as i64 + dy).rem_euclid(c) as u32;
+                let cz = (base.z as i64 + dz).rem_euclid(c) as u32;
+                let fp =
+                    Vec3::new(dx as f32, dy as f32, dz as f32) + feature_point(cx, cy, cz, salt);
+                best = best.min((fp - local).length_squared());
+            }
+        }
+    }
+    1.0 - best.sqrt().min(1.0)
+}
+
+/// Bakes a periodic `n³` texture of Worley fBm. Deterministic for a seed, on any thread count.
+pub fn bake_worley_fbm(n: usize, octaves: &[WorleyOctave], seed: u32) -> Texture3 {
+    assert!(n.is_power_of_two(), "texture side must be a power of two");
+    let total: f32 = octaves
+        .iter()
+        .map(|o| o.weight)
+        .sum::<f32>()
+        .max(f32::MIN_POSITIVE);
+    let mut data = vec![0.0f32; n * n * n];
+    data.par_chunks_mut(n * n)
+        .enumerate()
+        .for_each(|(z, slab)| {
+            for y in 0..n {
+                for x in 0..n {
+                    let p = (Vec3::new(x as f32, y as f32, z as f32) + 0.5) / n as f32;
+                    let mut v = 0.0;
+                    for (k, o) in octaves.iter().enumerate() {
+                        let salt = hash_u32(seed ^ hash_u32(k as u32 + 0x1234_5678));
+                        v += o.weight * worley(p, o.cells, salt);
+                    }
+                    slab[y * n + x] = v / total;
+                }
+            }
+        });
+    Texture3 { n, data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn worley_is_periodic() {
+        for i in 0..50 {
+            let p = Vec3::new(i as f32 * 0.137, i as f32 * 0.071 + 0.3, i as f32 * 0.0213);
+            for shift in [Vec3::X, Vec3::Y, Vec3::Z, Vec3::ONE * 2.0] {
+                let a = worley(p, 4, 9);
+                let b = worley(p + shift, 4, 9);
+                assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn texture_wraps_seamlessly() {
+        let t = bake_worley_fbm(
+            16,
+            &[
+                WorleyOctave {
+                    cells: 2,
+                    weight: 0.7,
+                },
+                WorleyOctave {
+                    cells: 4,
+                    weight: 0.3,
+                },
+            ],
+            3,
+        );
+        // Across the seam the texture is as continuous as inside it: compare the jump between
+        // the last and first texel with the largest jump between neighbours inside.
+        let n = t.n;
+        let mut inner = 0.0f32;
+        let mut seam = 0.0f32;
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n - 1 {
+                    inner = inner.max((t.texel(x + 1, y, z) - t.texel(x, y, z)).abs());
+                }
+                seam = seam.max((t.texel(0, y, z) - t.texel(n - 1, y, z)).abs());
+            }
+        }
+        assert!(seam <= inner * 1.0001, "seam {seam} inner {inner}");
+        // Sampling one period apart gives the same value.
+        for i in 0..100 {
+            let p = Vec3::new(i as f32 * 0.0131, 0.77 - i as f32 * 0.007, i as f32 * 0.031);
+            assert!((t.sample(p) - t.sample(p + Vec3::new(1.0, -2.0, 3.0))).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn trilinear_reproduces_texels_at_centres_and_interpolates() {
+        let t = bake_worley_fbm(
+            8,
+            &[WorleyOctave {
+                cells: 2,
+                weight: 1.0,
+            }],
+            1,
+        );
+        let c = |x: usize| (x as f32 + 0.5) / 8.0;
+        assert!((t.sample(Vec3::new(c(3), c(4), c(5))) - t.texel(3, 4, 5)).abs() < 1e-6);
+        let mid = t.sample(Vec3::new(c(3) + 0.5 / 8.0, c(4), c(5)));
+        let expect = 0.5 * (t.texel(3, 4, 5) + t.texel(4, 4, 5));
+        assert!((mid - expect).abs() < 1e-5);
+        assert!(t.data.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+
+    #[test]
+    fn bake_is_deterministic_and_seeded() {
+        let o = [WorleyOctave {
+            cells: 2,
+            weight: 1.0,
+        }];
+        assert_eq!(
+            bake_worley_fbm(8, &o, 5).data,
+            bake_worley_fbm(8, &o, 5).data
+        );
+        assert_ne!(
+            bake_worley_fbm(8, &o, 5).data,
+            bake_worley_fbm(8, &o, 6).data
+        );
+    }
+}

@@ -1,0 +1,185 @@
+//! From linear radiance to files: exposure, the tone map, sRGB encoding, PNG and EXR, written
+//! atomically (a temporary file in the target directory, renamed over the target).
+//!
+//! Tone map: `x = exposure · L` per channel, then the ACES filmic fit of Narkowicz (2015),
+//! `f(x) = x(2.51x + 0.03) / (x(2.43x + 0.59) + 0.14)` clamped to [0, 1], then the sRGB
+//! transfer function, quantised to 8 bits. EXR files hold the linear radiance as float32 RGB,
+//! row 0 on top, no exposure applied.
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use glam::Vec3;
+use image::{ImageFormat, Rgb, Rgb32FImage, RgbImage};
+
+/// An 8-bit sRGB-encoded, tone-mapped image (not linear).
+pub struct SrgbImage(pub RgbImage);
+
+/// The output file kinds, chosen by extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OutputKind {
+    Png,
+    Exr,
+}
+
+impl OutputKind {
+    pub fn from_path(path: &Path) -> Option<OutputKind> {
+        match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+            "png" => Some(OutputKind::Png),
+            "exr" => Some(OutputKind::Exr),
+            _ => None,
+        }
+    }
+}
+
+/// ACES filmic curve (Narkowicz 2015).
+#[inline]
+pub fn aces_filmic(x: f32) -> f32 {
+    let x = x.max(0.0);
+    ((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14)).clamp(0.0, 1.0)
+}
+
+/// Linear [0, 1] → sRGB-encoded [0, 1].
+#[inline]
+pub fn srgb_encode(c: f32) -> f32 {
+    if c <= 0.003_130_8 {
+        12.92 * c
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+/// Tone-maps one linear radiance value to 8-bit sRGB.
+#[inline]
+pub fn tonemap_pixel(l: Vec3, exposure: f32) -> [u8; 3] {
+    let f = |c: f32| {
+        let c = if c.is_finite() { c } else { 0.0 };
+        (srgb_encode(aces_filmic(c * exposure)) * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+    };
+    [f(l.x), f(l.y), f(l.z)]
+}
+
+/// Tone-maps a frame.
+pub fn tonemap(width: u32, height: u32, radiance: &[Vec3], exposure: f32) -> SrgbImage {
+    let mut img = RgbImage::new(width, height);
+    for (px, l) in img.pixels_mut().zip(radiance) {
+        *px = Rgb(tonemap_pixel(*l, exposure));
+    }
+    SrgbImage(img)
+}
+
+/// Writes bytes produced by `write` to `path` atomically: a temporary file in the same
+/// directory, flushed and synced, then renamed over `path`. On any failure the old file is
+/// untouched and the temporary file is removed.
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".cloudscape-")
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .with_context(|| format!("cannot create a temporary file in {}", dir.display()))?;
+    {
+        let mut w = BufWriter::new(tmp.as_file_mut());
+        write(&mut w).with_context(|| format!("cannot write {}", path.display()))?;
+        w.flush()
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    tmp.as_file()
+        .sync_all()
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    // Keep the permissions of the file being replaced; a new file gets rw-r--r--, not the
+    // temporary file's private mode.
+    let perms = std::fs::metadata(path)
+        .map(|m| m.permissions())
+        .ok()
+        .or_else(default_permissions);
+    if let Some(perms) = perms {
+        let _ = std::fs::set_permissions(tmp.path(), perms);
+    }
+    tmp.persist(path)
+        .map_err(|e| anyhow::anyhow!("cannot replace {}: {}", path.display(), e.error))?;
+    Ok(())
+}
+
+fn default_permissions() -> Option<std::fs::Permissions> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        Some(std::fs::Permissions::from_mode(0o644))
+    }
+    #[cfg(not(unix))]
+    {
+        None
+    }
+}
+
+/// Saves a frame as PNG (tone-mapped) or EXR (linear), atomically.
+pub fn save_image(
+    path: &Path,
+    width: u32,
+    height: u32,
+    radiance: &[Vec3],
+    exposure: f32,
+) -> anyhow::Result<()> {
+    let kind = OutputKind::from_path(path).ok_or_else(|| {
+        anyhow::anyhow!("{}: unknown image type: use .png or .exr", path.display())
+    })?;
+    match kind {
+        OutputKind::Png => {
+            let img = tonemap(width, height, radiance, exposure);
+            write_atomic(path, |w| Ok(img.0.write_to(w, ImageFormat::Png)?))
+        }
+        OutputKind::Exr => {
+            let mut img = Rgb32FImage::new(width, height);
+            for (px, l) in img.pixels_mut().zip(radiance) {
+                *px = Rgb(l.to_array());
+            }
+            write_atomic(path, |w| Ok(img.write_to(w, ImageFormat::OpenExr)?))
+        }
+    }
+}
+
+/// Writes text atomically (scene files, JSON).
+pub fn save_text(path: &Path, text: &str) -> anyhow::Result<()> {
+    write_atomic(path, |w| Ok(w.write_all(text.as_bytes())?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tonemap_is_monotone_and_bounded() {
+        let mut prev = 0u8;
+        for k in 0..200 {
+            let v = tonemap_pixel(Vec3::splat(k as f32 * 0.05), 1.0)[0];
+            assert!(v >= prev);
+            prev = v;
+        }
+        assert_eq!(tonemap_pixel(Vec3::ZERO, 1.0), [0, 0, 0]);
+        assert_eq!(tonemap_pixel(Vec3::splat(1e9), 1.0), [255, 255, 255]);
+        assert_eq!(tonemap_pixel(Vec3::splat(f32::NAN), 1.0), [0, 0, 0]);
+    }
+
+    #[test]
+    fn atomic_write_failure_keeps_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.txt");
+        save_text(&p, "old").unwrap();
+        let r = write_atomic(&p, |_| anyhow::bail!("disk full"));
+        assert!(r.is_err());
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "temp file left behind"
+        );
+    }
+}

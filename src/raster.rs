@@ -1,0 +1,561 @@
+//! Our software rasterizer: perspective projection, clipping, a Z-buffer, a top-left-style fill
+//! rule on fixed-point edge functions, and Gouraud (per-vertex colour) interpolation.
+//!
+//! Pipeline: vertices → clip space (x, y, w) → triangles clipped against the near plane and a
+//! guard band (a triangle partly behind the camera is clipped, never dropped) → snapped to
+//! 1/256-pixel fixed point → binned into row bands → each band rasterized in parallel (rayon,
+//! disjoint `&mut` rows, no `unsafe`).
+//!
+//! Fill rule: a pixel centre exactly on an edge belongs to the triangle only if that edge is
+//! "owned" (`dy < 0`, or `dy == 0 && dx > 0` in the triangle's positive orientation). A shared
+//! edge is traversed in opposite directions by its two triangles, so exactly one owns it: no
+//! cracks and no pixel drawn twice. Edge functions are exact `i64` arithmetic.
+//!
+//! Depth: the buffer holds `1 / w` (w = view depth in metres), which interpolates linearly in
+//! screen space; larger is nearer, 0 is empty. Ties keep the earlier triangle (deterministic).
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use crate::camera::View;
+
+/// Near clipping plane: view depth in metres.
+pub const NEAR_M: f32 = 0.5;
+/// Guard band: triangles are clipped to |x|, |y| ≤ GUARD · w, keeping fixed-point coordinates
+/// small; outside the real frustum (|x|, |y| ≤ w) nothing is visible anyway.
+const GUARD: f32 = 2.0;
+/// Sub-pixel precision: 8 bits.
+const SUBPIXEL: f32 = 256.0;
+const SUB: i64 = 256;
+/// Rows per band of the parallel raster.
+const BAND_ROWS: usize = 16;
+
+/// A vertex in clip space with its Gouraud colour (linear radiance).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct ClipVertex {
+    clip: Vec3,
+    color: Vec3,
+}
+
+impl ClipVertex {
+    fn lerp(self, other: ClipVertex, t: f32) -> ClipVertex {
+        ClipVertex {
+            clip: self.clip + (other.clip - self.clip) * t,
+            color: self.color + (other.color - self.color) * t,
+        }
+    }
+}
+
+/// A triangle ready to rasterize: fixed-point screen positions, 1/w, colour / w.
+#[derive(Clone, Copy, Debug)]
+struct ScreenTriangle {
+    x: [i64; 3],
+    y: [i64; 3],
+    inv_w: [f32; 3],
+    color_over_w: [Vec3; 3],
+    /// Pixel rows covered (inclusive), already clamped to the image.
+    row_min: usize,
+    row_max: usize,
+}
+
+/// The frame's colour and depth buffers, row-major, row 0 on top.
+pub struct RasterTarget<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub color: &'a mut [Vec3],
+    /// 1 / view depth; 0 where nothing was drawn.
+    pub inv_depth: &'a mut [f32],
+}
+
+/// What one raster pass did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RasterStats {
+    /// Triangles (after clipping, counting the pieces) sent to the pixel loop.
+    pub triangles_drawn: u64,
+    /// Pixels written (depth test passed).
+    pub fragments: u64,
+}
+
+/// Plane `a·x + b·y + c·w ≥ 0` in clip space.
+#[derive(Clone, Copy)]
+struct Plane(f32, f32, f32, f32);
+
+impl Plane {
+    fn dist(&self, v: Vec3) -> f32 {
+        self.0 * v.x + self.1 * v.y + self.2 * v.z + self.3
+    }
+}
+
+const CLIP_PLANES: [Plane; 5] = [
+    Plane(0.0, 0.0, 1.0, -NEAR_M), // w ≥ near
+    Plane(-1.0, 0.0, GUARD, 0.0),  // x ≤ G w
+    Plane(1.0, 0.0, GUARD, 0.0),   // x ≥ −G w
+    Plane(0.0, -1.0, GUARD, 0.0),  // y ≤ G w
+    Plane(0.0, 1.0, GUARD, 0.0),   // y ≥ −G w
+];
+
+/// Real frustum planes, for trivial rejection (all three vertices outside one plane).
+const FRUSTUM: [Plane; 5] = [
+    Plane(0.0, 0.0, 1.0, -NEAR_M),
+    Plane(-1.0, 0.0, 1.0, 0.0),
+    Plane(1.0, 0.0, 1.0, 0.0),
+    Plane(0.0, -1.0, 1.0, 0.0),
+    Plane(0.0, 1.0, 1.0, 0.0),
+];
+
+/// Sutherland–Hodgman clipping of a convex polygon against one plane. The intersection of an
+/// edge is computed from its endpoints in a canonical order, so an edge shared by two
+/// triangles is clipped to bit-identical points (no cracks along clipped edges).
+fn clip_polygon(input: &[ClipVertex], plane: Plane, out: &mut Vec<ClipVertex>) {
+    out.clear();
+    for k in 0..input.len() {
+        let a = input[k];
+        let b = input[(k + 1) % input.len()];
+        let (da, db) = (plane.dist(a.clip), plane.dist(b.clip));
+        if da >= 0.0 {
+            out.push(a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            let canonical = (a.clip.x, a.clip.y, a.clip.z) < (b.clip.x, b.clip.y, b.clip.z);
+            let (p, q, dp, dq) = if canonical {
+                (a, b, da, db)
+            } else {
+                (b, a, db, da)
+            };
+            out.push(p.lerp(q, dp / (dp - dq)));
+        }
+    }
+}
+
+fn to_screen(view: &View, v: &ClipVertex) -> (i64, i64, f32, Vec3) {
+    let (sx, sy) = view.screen_from_clip(v.clip);
+    let inv_w = 1.0 / v.clip.z;
+    (
+        (sx * SUBPIXEL).round() as i64,
+        (sy * SUBPIXEL).round() as i64,
+        inv_w,
+        v.color * inv_w,
+    )
+}
+
+/// Clips and projects one triangle into zero or more screen triangles.
+fn setup_triangle(view: &View, tri: [ClipVertex; 3], out: &mut Vec<ScreenTriangle>) {
+    for plane in FRUSTUM {
+        if tri.iter().all(|v| plane.dist(v.clip) < 0.0) {
+            return;
+        }
+    }
+    let needs_clip = tri
+        .iter()
+        .any(|v| CLIP_PLANES.iter().any(|p| p.dist(v.clip) < 0.0));
+    let mut poly: Vec<ClipVertex> = tri.to_vec();
+    if needs_clip {
+        let mut tmp = Vec::with_capacity(8);
+        for plane in CLIP_PLANES {
+            clip_polygon(&poly, plane, &mut tmp);
+            std::mem::swap(&mut poly, &mut tmp);
+            if poly.len() < 3 {
+                return;
+            }
+        }
+    }
+    let height = view.height as i64;
+    let s: Vec<_> = poly.iter().map(|v| to_screen(view, v)).collect();
+    for k in 1..s.len() - 1 {
+        let v = [s[0], s[k], s[k + 1]];
+        let ys = v.map(|p| p.1);
+        let (ymin, ymax) = (
+            *ys.iter().min().unwrap_or(&0),
+            *ys.iter().max().unwrap_or(&0),
+        );
+        // Rows whose centre (j + 0.5) lies in [ymin, ymax].
+        let row_min = ((ymin - SUB / 2 + SUB - 1).div_euclid(SUB)).max(0);
+        let row_max = ((ymax - SUB / 2).div_euclid(SUB)).min(height - 1);
+        if row_min > row_max {
+            continue;
+        }
+        out.push(ScreenTriangle {
+            x: v.map(|p| p.0),
+            y: ys,
+            inv_w: v.map(|p| p.2),
+            color_over_w: v.map(|p| p.3),
+            row_min: row_min as usize,
+            row_max: row_max as usize,
+        });
+    }
+}
+
+#[inline]
+fn owned(dx: i64, dy: i64) -> bool {
+    dy < 0 || (dy == 0 && dx > 0)
+}
+
+/// Rasterizes one triangle into the rows `[band_row0, band_row0 + rows)`.
+fn raster_into_band(
+    t: &ScreenTriangle,
+    width: usize,
+    band_row0: usize,
+    color: &mut [Vec3],
+    depth: &mut [f32],
+) -> u64 {
+    let rows = depth.len() / width;
+    let (mut x, mut y, mut iw, mut cw) = (t.x, t.y, t.inv_w, t.color_over_w);
+    let edge = |x: &[i64; 3], y: &[i64; 3], a: usize, b: usize, px: i64, py: i64| {
+        (x[b] - x[a]) * (py - y[a]) - (y[b] - y[a]) * (px - x[a])
+    };
+    let mut area = edge(&x, &y, 0, 1, x[2], y[2]);
+    if area == 0 {
+        return 0;
+    }
+    if area < 0 {
+        x.swap(1, 2);
+        y.swap(1, 2);
+        iw.swap(1, 2);
+        cw.swap(1, 2);
+        area = -area;
+    }
+    let inv_area = 1.0 / area as f64;
+    let xmin = *x.iter().min().unwrap_or(&0);
+    let xmax = *x.iter().max().unwrap_or(&0);
+    let col_min = ((xmin - SUB / 2 + SUB - 1).div_euclid(SUB)).max(0) as usize;
+    let col_max_i = ((xmax - SUB / 2).div_euclid(SUB)).min(width as i64 - 1);
+    if col_max_i < col_min as i64 {
+        return 0;
+    }
+    let col_max = col_max_i as usize;
+    let r0 = t.row_min.max(band_row0);
+    let r1 = t.row_max.min(band_row0 + rows - 1);
+    if r0 > r1 {
+        return 0;
+    }
+    // Edge k is opposite vertex k: e0 = edge(1→2), e1 = edge(2→0), e2 = edge(0→1).
+    let pairs = [(1usize, 2usize), (2, 0), (0, 1)];
+    let bias = pairs.map(|(a, b)| {
+        if owned(x[b] - x[a], y[b] - y[a]) {
+            0
+        } else {
+            -1
+        }
+    });
+    let step_x = pairs.map(|(a, b)| -(y[b] - y[a]) * SUB);
+    let step_y = pairs.map(|(a, b)| (x[b] - x[a]) * SUB);
+    let px0 = col_min as i64 * SUB + SUB / 2;
+    let py0 = r0 as i64 * SUB + SUB / 2;
+    let mut row_e = pairs.map(|(a, b)| edge(&x, &y, a, b, px0, py0));
+    let mut written = 0;
+    for row in r0..=r1 {
+        let mut e = row_e;
+        let base = (row - band_row0) * width;
+        for col in col_min..=col_max {
+            if e[0] + bias[0] >= 0 && e[1] + bias[1] >= 0 && e[2] + bias[2] >= 0 {
+                let l0 = (e[0] as f64 * inv_area) as f32;
+                let l1 = (e[1] as f64 * inv_area) as f32;
+                let l2 = 1.0 - l0 - l1;
+                let inv_w = l0 * iw[0] + l1 * iw[1] + l2 * iw[2];
+                let idx = base + col;
+                if inv_w > depth[idx] {
+                    depth[idx] = inv_w;
+                    color[idx] = (cw[0] * l0 + cw[1] * l1 + cw[2] * l2) / inv_w;
+                    written += 1;
+                }
+            }
+            for k in 0..3 {
+                e[k] += step_x[k];
+            }
+        }
+        for k in 0..3 {
+            row_e[k] += step_y[k];
+        }
+    }
+    written
+}
+
+/// Draws an indexed triangle mesh with per-vertex colours into the target.
+pub fn rasterize(
+    view: &View,
+    positions: &[Vec3],
+    vertex_colors: &[Vec3],
+    indices: &[[u32; 3]],
+    target: RasterTarget<'_>,
+) -> RasterStats {
+    let clip: Vec<ClipVertex> = positions
+        .par_iter()
+        .zip(vertex_colors.par_iter())
+        .map(|(p, c)| ClipVertex {
+            clip: view.clip_from_view(view.to_view(*p)),
+            color: *c,
+        })
+        .collect();
+    let screen: Vec<ScreenTriangle> = indices
+        .par_chunks(4096)
+        .flat_map_iter(|chunk| {
+            let mut out = Vec::new();
+            for tri in chunk {
+                let v = tri.map(|i| clip[i as usize]);
+                if v.iter().all(|c| c.clip.is_finite()) {
+                    setup_triangle(view, v, &mut out);
+                }
+            }
+            out
+        })
+        .collect();
+    let width = target.width;
+    let bands = target.height.div_ceil(BAND_ROWS);
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
+    for (k, t) in screen.iter().enumerate() {
+        for bin in bins
+            .iter_mut()
+            .take(t.row_max / BAND_ROWS + 1)
+            .skip(t.row_min / BAND_ROWS)
+        {
+            bin.push(k as u32);
+        }
+    }
+    let fragments: u64 = target
+        .color
+        .par_chunks_mut(BAND_ROWS * width)
+        .zip(target.inv_depth.par_chunks_mut(BAND_ROWS * width))
+        .zip(bins.par_iter())
+        .enumerate()
+        .map(|(band, ((color, depth), bin))| {
+            bin.iter()
+                .map(|&k| {
+                    raster_into_band(&screen[k as usize], width, band * BAND_ROWS, color, depth)
+                })
+                .sum::<u64>()
+        })
+        .sum();
+    RasterStats {
+        triangles_drawn: screen.len() as u64,
+        fragments,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::CameraSettings;
+
+    /// A camera looking down −Z at the plane z = 0 from z = 10, 90° fov: the visible square at
+    /// z = 0 spans x, y in [−10, 10].
+    fn view(w: u32, h: u32) -> View {
+        View::new(
+            &CameraSettings {
+                pivot: [0.0, 0.0, 0.0],
+                distance: 10.0,
+                yaw_deg: 0.0,
+                pitch_deg: 0.0,
+                fov_y_deg: 90.0,
+            },
+            w,
+            h,
+        )
+    }
+
+    fn draw(view: &View, pos: &[Vec3], idx: &[[u32; 3]]) -> (Vec<Vec3>, Vec<f32>, Vec<u32>) {
+        let n = (view.width * view.height) as usize;
+        let mut total = vec![0u32; n];
+        let mut color = vec![Vec3::ZERO; n];
+        let mut depth = vec![0.0; n];
+        // Draw each triangle into its own buffer to count coverage per pixel.
+        for tri in idx {
+            let mut c = vec![Vec3::ZERO; n];
+            let mut d = vec![0.0; n];
+            rasterize(
+                view,
+                pos,
+                &vec![Vec3::ONE; pos.len()],
+                &[*tri],
+                RasterTarget {
+                    width: view.width as usize,
+                    height: view.height as usize,
+                    color: &mut c,
+                    inv_depth: &mut d,
+                },
+            );
+            for k in 0..n {
+                total[k] += u32::from(d[k] > 0.0);
+            }
+        }
+        rasterize(
+            view,
+            pos,
+            &vec![Vec3::ONE; pos.len()],
+            idx,
+            RasterTarget {
+                width: view.width as usize,
+                height: view.height as usize,
+                color: &mut color,
+                inv_depth: &mut depth,
+            },
+        );
+        (color, depth, total)
+    }
+
+    #[test]
+    fn shared_edge_covers_each_pixel_exactly_once() {
+        let v = view(64, 64);
+        // A quad split along a diagonal that passes exactly through pixel centres, plus a
+        // fan of slivers around an interior vertex, all inside the view.
+        let pos = vec![
+            Vec3::new(-6.0, -6.0, 0.0),
+            Vec3::new(6.0, -6.0, 0.0),
+            Vec3::new(6.0, 6.0, 0.0),
+            Vec3::new(-6.0, 6.0, 0.0),
+            Vec3::new(0.3, 0.17, 0.0),
+        ];
+        let idx = vec![[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]];
+        let (_, depth, total) = draw(&v, &pos, &idx);
+        let covered: Vec<usize> = (0..total.len()).filter(|&k| depth[k] > 0.0).collect();
+        assert!(covered.len() > 1000);
+        for k in 0..total.len() {
+            assert!(total[k] <= 1, "pixel {k} drawn {} times", total[k]);
+            assert_eq!(total[k] == 1, depth[k] > 0.0, "pixel {k}: crack");
+        }
+        // The quad spans [−6, 6] of [−10, 10] → 0.6 of 64 pixels = 38.4 → 38 or 39 per side.
+        let side = (covered.len() as f64).sqrt();
+        assert!((side - 38.4).abs() < 1.0, "{side}");
+    }
+
+    #[test]
+    fn axis_aligned_edges_through_centres_fill_rule() {
+        let v = view(20, 20);
+        // 1 px = 1 world unit at z = 0; screen x = x + 10, so x = −4.5 and 5.5 fall exactly
+        // on the pixel centres of columns 5 and 15: the fill rule keeps exactly one of them.
+        let pos = vec![
+            Vec3::new(-4.5, 0.0, 0.0),
+            Vec3::new(5.5, 0.0, 0.0),
+            Vec3::new(5.5, 5.0, 0.0),
+            Vec3::new(-4.5, 5.0, 0.0),
+        ];
+        let idx = vec![[0, 1, 2], [0, 2, 3]];
+        let (_, _, total) = draw(&v, &pos, &idx);
+        assert!(total.iter().all(|&c| c <= 1));
+        assert_eq!(total.iter().filter(|&&c| c == 1).count(), 10 * 5);
+    }
+
+    #[test]
+    fn depth_order_nearer_wins_regardless_of_draw_order() {
+        let v = view(32, 32);
+        let near = [
+            Vec3::new(-5.0, -5.0, 2.0),
+            Vec3::new(5.0, -5.0, 2.0),
+            Vec3::new(0.0, 5.0, 2.0),
+        ];
+        let far = [
+            Vec3::new(-5.0, -5.0, -2.0),
+            Vec3::new(5.0, -5.0, -2.0),
+            Vec3::new(0.0, 5.0, -2.0),
+        ];
+        for order in [[near, far], [far, near]] {
+            let pos: Vec<Vec3> = order.iter().flatten().copied().collect();
+            let colors = vec![
+                if order[0][0].z > 0.0 {
+                    Vec3::X
+                } else {
+                    Vec3::Y
+                };
+                3
+            ]
+            .into_iter()
+            .chain(vec![
+                if order[1][0].z > 0.0 {
+                    Vec3::X
+                } else {
+                    Vec3::Y
+                };
+                3
+            ])
+            .collect::<Vec<_>>();
+            let mut c = vec![Vec3::ZERO; 1024];
+            let mut d = vec![0.0; 1024];
+            rasterize(
+                &v,
+                &pos,
+                &colors,
+                &[[0, 1, 2], [3, 4, 5]],
+                RasterTarget {
+                    width: 32,
+                    height: 32,
+                    color: &mut c,
+                    inv_depth: &mut d,
+                },
+            );
+            let centre = 16 * 32 + 16;
+            assert_eq!(c[centre], Vec3::X, "near (red) triangle must win");
+            assert!(
+                (1.0 / d[centre] - 8.0).abs() < 1e-3,
+                "depth {}",
+                1.0 / d[centre]
+            );
+        }
+    }
+
+    #[test]
+    fn triangle_crossing_near_plane_is_clipped_not_dropped() {
+        let v = view(32, 32);
+        // A ground-like triangle extending from in front of the camera to behind it.
+        let pos = vec![
+            Vec3::new(-50.0, -3.0, -40.0),
+            Vec3::new(50.0, -3.0, -40.0),
+            Vec3::new(0.0, -3.0, 30.0), // behind the eye (eye at z = 10)
+        ];
+        let mut c = vec![Vec3::ZERO; 1024];
+        let mut d = vec![0.0; 1024];
+        let st = rasterize(
+            &v,
+            &pos,
+            &[Vec3::ONE; 3],
+            &[[0, 1, 2]],
+            RasterTarget {
+                width: 32,
+                height: 32,
+                color: &mut c,
+                inv_depth: &mut d,
+            },
+        );
+        assert!(st.triangles_drawn >= 1);
+        // The bottom rows (looking down at the ground near the eye) are covered.
+        let bottom = (31 * 32..32 * 32).filter(|&k| d[k] > 0.0).count();
+        assert!(bottom > 20, "bottom row coverage {bottom}");
+        assert!(d.iter().all(|x| x.is_finite() && *x >= 0.0));
+        // Perspective-correct depth: pixel at the bottom centre sees the plane y = −3.
+        let r = v.ray(16, 31);
+        let t = 3.0 / r.dir.y.abs(); // distance along the ray to the plane y = −3
+        let k = 31 * 32 + 16;
+        let depth_along_forward = 1.0 / d[k];
+        assert!(
+            (depth_along_forward - (t * r.dir.dot(v.forward)).abs()).abs()
+                < 0.05 * depth_along_forward
+        );
+    }
+
+    #[test]
+    fn degenerate_and_behind_triangles_are_skipped() {
+        let v = view(16, 16);
+        let pos = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(2.0, 2.0, 0.0), // collinear
+            Vec3::new(0.0, 0.0, 20.0),
+            Vec3::new(1.0, 0.0, 20.0),
+            Vec3::new(0.0, 1.0, 20.0), // behind the eye
+        ];
+        let mut c = vec![Vec3::ZERO; 256];
+        let mut d = vec![0.0; 256];
+        let st = rasterize(
+            &v,
+            &pos,
+            &[Vec3::ONE; 6],
+            &[[0, 1, 2], [3, 4, 5]],
+            RasterTarget {
+                width: 16,
+                height: 16,
+                color: &mut c,
+                inv_depth: &mut d,
+            },
+        );
+        assert_eq!(st.fragments, 0);
+        assert!(d.iter().all(|&x| x == 0.0));
+    }
+}

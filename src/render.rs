@@ -1,0 +1,359 @@
+//! The render manager: caches that outlive frames (terrain mesh, noise textures, sky) and the
+//! passes of one frame, in pipeline order:
+//!
+//! 1. **setup** (cached): terrain mesh, cloud noise textures, sky tables;
+//! 2. **light**: the cloud medium at `render.time` (majorants) and, for `fast`, the τ_sun grid;
+//! 3. **terrain**: per-vertex Gouraud shading `(k_d/π)·color·(max(0, N·L)·E_sun·T_cloud + E_sky)`
+//!    and our rasterizer (depth + colour);
+//! 4. **sky**: background radiance where no terrain was drawn;
+//! 5. **clouds**: per pixel, the view ray through the cloud box bounded by the terrain depth,
+//!    composited as `L_clouds + T_view · background`.
+//!
+//! The output is linear HDR radiance; every per-pixel value depends only on its pixel, so the
+//! image is identical on any thread count.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use glam::Vec3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::camera::View;
+use crate::math::pixel_jitter;
+use crate::raster::{RasterTarget, rasterize};
+use crate::scene::{CloudShape, Clouds, Integrator, Scene, Sun, Terrain};
+use crate::sky::Sky;
+use crate::terrain::Mesh;
+use crate::volume::light::SunDepthGrid;
+use crate::volume::march::MarchContext;
+use crate::volume::medium::{CloudMedium, CloudTextures};
+
+/// A rendered frame: linear radiance, row 0 on top.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    pub radiance: Vec<Vec3>,
+    pub stats: FrameStats,
+}
+
+/// What a frame cost and what it did (`--stats` JSON).
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct FrameStats {
+    /// The frame: every pass, including per-frame light data; not the cache builds.
+    pub total_ms: f64,
+    /// Builds of caches that outlive the frame (noise textures, terrain mesh, sky tables).
+    pub setup_ms: f64,
+    pub light_ms: f64,
+    pub terrain_ms: f64,
+    pub sky_ms: f64,
+    pub clouds_ms: f64,
+    pub width: u32,
+    pub height: u32,
+    pub integrator: String,
+    pub view_rays: u64,
+    pub density_samples: u64,
+    pub light_samples: u64,
+    pub triangles_drawn: u64,
+    pub threads: u64,
+    pub passes_run: Vec<String>,
+    pub passes_skipped: Vec<String>,
+    /// Per cache: "hit" or "rebuilt".
+    pub caches: Vec<(String, String)>,
+}
+
+/// Caches keyed by the parameters they depend on, and the passes.
+#[derive(Default)]
+pub struct RenderManager {
+    mesh: Option<(Terrain, Arc<Mesh>)>,
+    textures: Option<Arc<CloudTextures>>,
+    sky: Option<(SkyKey, Arc<Sky>)>,
+}
+
+#[derive(Clone, PartialEq)]
+struct SkyKey {
+    sun: Sun,
+    sky: crate::scene::Sky,
+}
+
+/// The mesh depends on the terrain's shape, not its material.
+fn mesh_key(t: &Terrain) -> Terrain {
+    let mut k = t.clone();
+    k.color = [0.0; 3];
+    k.diffuse = 0.0;
+    k.enabled = true;
+    k
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Whether the cloud pass has anything to draw.
+pub fn clouds_visible(c: &Clouds) -> Result<(), &'static str> {
+    if !c.enabled {
+        return Err("clouds.enabled = false");
+    }
+    if c.density <= 0.0 {
+        return Err("clouds.density = 0");
+    }
+    if c.shape == CloudShape::Worley && c.coverage <= 0.0 {
+        return Err("clouds.coverage = 0");
+    }
+    Ok(())
+}
+
+impl RenderManager {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn mesh(&mut self, t: &Terrain, stats: &mut FrameStats) -> Arc<Mesh> {
+        let key = mesh_key(t);
+        if let Some((k, m)) = &self.mesh
+            && *k == key
+        {
+            stats.caches.push(("terrain_mesh".into(), "hit".into()));
+            return m.clone();
+        }
+        let m = Arc::new(Mesh::terrain(t));
+        self.mesh = Some((key, m.clone()));
+        stats.caches.push(("terrain_mesh".into(), "rebuilt".into()));
+        m
+    }
+
+    fn textures(&mut self, seed: u32, stats: &mut FrameStats) -> Arc<CloudTextures> {
+        if let Some(t) = &self.textures
+            && t.seed == seed
+        {
+            stats.caches.push(("noise_textures".into(), "hit".into()));
+            return t.clone();
+        }
+        let t = Arc::new(CloudTextures::bake(seed));
+        self.textures = Some(t.clone());
+        stats
+            .caches
+            .push(("noise_textures".into(), "rebuilt".into()));
+        t
+    }
+
+    fn sky(&mut self, scene: &Scene, stats: &mut FrameStats) -> Arc<Sky> {
+        let key = SkyKey {
+            sun: scene.sun.clone(),
+            sky: scene.sky.clone(),
+        };
+        if let Some((k, s)) = &self.sky
+            && *k == key
+        {
+            stats.caches.push(("sky".into(), "hit".into()));
+            return s.clone();
+        }
+        let s = Arc::new(Sky::new(&scene.sun, scene.sky.model, scene.sky.haze));
+        self.sky = Some((key, s.clone()));
+        stats.caches.push(("sky".into(), "rebuilt".into()));
+        s
+    }
+
+    /// Renders one frame of a validated scene.
+    pub fn render(&mut self, scene: &Scene) -> Frame {
+        let (w, h) = (scene.render.width.max(1), scene.render.height.max(1));
+        let n = w as usize * h as usize;
+        let mut stats = FrameStats {
+            width: w,
+            height: h,
+            integrator: scene.render.integrator.as_str().into(),
+            threads: rayon::current_num_threads() as u64,
+            ..Default::default()
+        };
+        let view = View::new(&scene.camera, w, h);
+
+        // 1. Setup: caches.
+        let t_setup = Instant::now();
+        let clouds_on = clouds_visible(&scene.clouds);
+        let mesh = scene
+            .terrain
+            .enabled
+            .then(|| self.mesh(&scene.terrain, &mut stats));
+        let textures = match (&clouds_on, scene.clouds.shape) {
+            (Ok(()), CloudShape::Worley) => Some(self.textures(scene.clouds.seed, &mut stats)),
+            _ => None,
+        };
+        let sky = self.sky(scene, &mut stats);
+        stats.setup_ms = ms_since(t_setup);
+
+        let t_frame = Instant::now();
+        // 2. Light: the medium at this time, the τ_sun grid.
+        let t_light = Instant::now();
+        let medium = clouds_on
+            .is_ok()
+            .then(|| CloudMedium::new(&scene.clouds, scene.render.time, textures));
+        let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.sun_dir.y > 0.0;
+        let sun_grid = match (&medium, scene.render.integrator) {
+            (Some(m), Integrator::Fast) if sun_on => {
+                let g = SunDepthGrid::build(m, sky.sun_dir);
+                stats.light_samples += g.samples;
+                stats.passes_run.push("sun_depth_grid".into());
+                Some(g)
+            }
+            (_, Integrator::Fast) => {
+                let why = if medium.is_none() {
+                    "no clouds"
+                } else {
+                    "sun below horizon"
+                };
+                stats.passes_skipped.push(format!("sun_depth_grid ({why})"));
+                None
+            }
+            _ => None,
+        };
+        let ctx = medium.as_ref().map(|m| MarchContext {
+            integrator: scene.render.integrator,
+            medium: m,
+            sun_grid: sun_grid.as_ref(),
+            to_sun: sky.sun_dir,
+            sun_irradiance: if sun_on {
+                sky.sun_irradiance
+            } else {
+                Vec3::ZERO
+            },
+            albedo: scene.clouds.albedo as f32,
+            g: scene.clouds.phase_g as f32,
+            ambient: sky.ambient_radiance * scene.clouds.ambient as f32,
+            multiscatter: scene.clouds.multiscatter,
+            powder: scene.clouds.powder,
+            view_steps: scene.render.view_steps,
+            light_steps: scene.render.light_steps,
+        });
+        stats.light_ms = ms_since(t_light);
+
+        // 3. Terrain.
+        let t_terrain = Instant::now();
+        let mut color = vec![Vec3::ZERO; n];
+        let mut inv_depth = vec![0.0f32; n];
+        match &mesh {
+            Some(mesh) => {
+                let albedo = Vec3::from_array(scene.terrain.color.map(|c| c as f32))
+                    * (scene.terrain.diffuse as f32 / std::f32::consts::PI);
+                let (vertex_colors, light_samples) =
+                    shade_vertices(mesh, albedo, &sky, sun_on, ctx.as_ref());
+                stats.light_samples += light_samples;
+                let rs = rasterize(
+                    &view,
+                    &mesh.positions,
+                    &vertex_colors,
+                    &mesh.indices,
+                    RasterTarget {
+                        width: w as usize,
+                        height: h as usize,
+                        color: &mut color,
+                        inv_depth: &mut inv_depth,
+                    },
+                );
+                stats.triangles_drawn = rs.triangles_drawn;
+                stats.passes_run.push("terrain".into());
+            }
+            None => stats
+                .passes_skipped
+                .push("terrain (terrain.enabled = false)".into()),
+        }
+        stats.terrain_ms = ms_since(t_terrain);
+
+        // 4. Sky, only where no terrain was drawn.
+        let t_sky = Instant::now();
+        color
+            .par_chunks_mut(w as usize)
+            .zip(inv_depth.par_chunks(w as usize))
+            .enumerate()
+            .for_each(|(j, (row, depth))| {
+                for (i, (c, d)) in row.iter_mut().zip(depth).enumerate() {
+                    if *d <= 0.0 {
+                        *c = sky.background(view.ray(i as u32, j as u32).dir);
+                    }
+                }
+            });
+        stats.passes_run.push("sky".into());
+        stats.sky_ms = ms_since(t_sky);
+
+        // 5. Clouds, composited over the background.
+        let t_clouds = Instant::now();
+        match (&ctx, &clouds_on) {
+            (Some(ctx), _) => {
+                let counts: (u64, u64, u64) = color
+                    .par_chunks_mut(w as usize)
+                    .zip(inv_depth.par_chunks(w as usize))
+                    .enumerate()
+                    .map(|(j, (row, depth))| {
+                        let mut c = (0u64, 0u64, 0u64);
+                        for (i, (px, d)) in row.iter_mut().zip(depth).enumerate() {
+                            let ray = view.ray(i as u32, j as u32);
+                            let t_max = if *d > 0.0 {
+                                (1.0 / *d) / ray.dir.dot(view.forward).max(1e-6)
+                            } else {
+                                f32::INFINITY
+                            };
+                            let Some((t0, t1)) = ctx.medium.bounds.intersect(&ray, t_max) else {
+                                continue;
+                            };
+                            if t1 <= t0 {
+                                continue;
+                            }
+                            let r = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
+                            *px = r.radiance + *px * r.transmittance;
+                            c.0 += 1;
+                            c.1 += r.density_samples as u64;
+                            c.2 += r.light_samples as u64;
+                        }
+                        c
+                    })
+                    .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+                stats.view_rays = counts.0;
+                stats.density_samples = counts.1;
+                stats.light_samples += counts.2;
+                stats.passes_run.push("clouds".into());
+            }
+            (None, Err(why)) => stats.passes_skipped.push(format!("clouds ({why})")),
+            (None, Ok(())) => stats.passes_skipped.push("clouds".into()),
+        }
+        stats.clouds_ms = ms_since(t_clouds);
+        stats.total_ms = ms_since(t_frame);
+        Frame {
+            width: w,
+            height: h,
+            radiance: color,
+            stats,
+        }
+    }
+}
+
+/// Gouraud vertex colours: `albedo/π·(max(0, N·L)·E_sun·T_cloud + E_sky·(1 + N_y)/2)`, where
+/// `albedo` already includes 1/π. Returns the colours and the light samples taken.
+fn shade_vertices(
+    mesh: &Mesh,
+    albedo_over_pi: Vec3,
+    sky: &Sky,
+    sun_on: bool,
+    ctx: Option<&MarchContext<'_>>,
+) -> (Vec<Vec3>, u64) {
+    let shaded: Vec<(Vec3, u32)> = mesh
+        .positions
+        .par_iter()
+        .zip(mesh.normals.par_iter())
+        .map(|(p, nrm)| {
+            let ambient = sky.ambient_irradiance * (0.5 * (1.0 + nrm.y));
+            let cos = nrm.dot(sky.sun_dir).max(0.0);
+            let (t_cloud, samples) = match ctx {
+                Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(*p),
+                _ => (1.0, 0),
+            };
+            let direct = if sun_on {
+                sky.sun_irradiance * (cos * t_cloud)
+            } else {
+                Vec3::ZERO
+            };
+            (albedo_over_pi * (direct + ambient), samples)
+        })
+        .collect();
+    let samples = shaded.iter().map(|s| s.1 as u64).sum();
+    (shaded.into_iter().map(|s| s.0).collect(), samples)
+}

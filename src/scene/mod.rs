@@ -1,0 +1,342 @@
+//! The scene: everything a picture depends on, as validated plain data.
+//!
+//! A [`Scene`] is built once at the edge — from a TOML file ([`parse`]), from `--set KEY=VALUE`
+//! overrides, or from viewer commands — and every value in it has passed the range check of its
+//! key in the [`params`] registry, so the renderer never sees a NaN or an out-of-range number
+//! ("parse, don't validate"). The registry is the one place that names the keys, their units,
+//! ranges and defaults; the README's scene reference is generated from it.
+//!
+//! Conventions (stated once, pinned by tests in `camera` and `sun`):
+//! - World space is right-handed, **Y up, metres**.
+//! - The direction *to* the sun is `(sin z · sin a, cos z, sin z · cos a)` for zenith `z` and
+//!   azimuth `a`: azimuth 0 lies toward +Z, 90 toward +X.
+//! - The wind blows *toward* `wind_dir_deg`, measured like the sun's azimuth.
+
+pub mod params;
+pub mod parse;
+
+use glam::{DVec3, Vec3};
+
+pub use params::{ParamSpec, ParamValue, params};
+pub use parse::{SceneError, parse_scene, scene_to_toml};
+
+/// The bundled default scene, embedded in the binary (also at `assets/scenes/default.toml`).
+pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/scenes/default.toml");
+
+/// Which cloud integrator renders the cloud pass (`render.integrator`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Integrator {
+    /// The original design's marcher: equal steps, Riemann sum, light march at every sample.
+    Seed,
+    /// Converged deterministic ground truth: fine steps bounded by local optical depth.
+    Reference,
+    /// The default: analytic steps, empty-space skipping, precomputed sun optical depth.
+    Fast,
+}
+
+impl Integrator {
+    pub const NAMES: &'static [&'static str] = &["fast", "seed", "reference"];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Integrator::Seed => "seed",
+            Integrator::Reference => "reference",
+            Integrator::Fast => "fast",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "seed" => Some(Integrator::Seed),
+            "reference" => Some(Integrator::Reference),
+            "fast" => Some(Integrator::Fast),
+            _ => None,
+        }
+    }
+}
+
+/// How the cloud layer's extinction is defined (`clouds.shape`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum CloudShape {
+    /// Procedural cumulus from baked tileable Worley textures, shaped by coverage.
+    Worley,
+    /// The whole box is a homogeneous medium of extinction `clouds.density`.
+    Uniform,
+}
+
+impl CloudShape {
+    pub const NAMES: &'static [&'static str] = &["worley", "uniform"];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CloudShape::Worley => "worley",
+            CloudShape::Uniform => "uniform",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "worley" => Some(CloudShape::Worley),
+            "uniform" => Some(CloudShape::Uniform),
+            _ => None,
+        }
+    }
+}
+
+/// The background and ambient light model (`sky.model`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SkyModel {
+    /// Black background, no ambient light, sunlight not attenuated (verification).
+    Black,
+    /// Single-scattering Rayleigh + Mie + ozone atmosphere, precomputed per sun position.
+    Atmosphere,
+}
+
+impl SkyModel {
+    pub const NAMES: &'static [&'static str] = &["atmosphere", "black"];
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SkyModel::Black => "black",
+            SkyModel::Atmosphere => "atmosphere",
+        }
+    }
+    pub fn from_name(s: &str) -> Option<Self> {
+        match s {
+            "black" => Some(SkyModel::Black),
+            "atmosphere" => Some(SkyModel::Atmosphere),
+            _ => None,
+        }
+    }
+}
+
+/// `[render]`: image size, integrator and its quality knobs, animation time, exposure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RenderSettings {
+    pub width: u32,
+    pub height: u32,
+    pub integrator: Integrator,
+    pub view_steps: u32,
+    pub light_steps: u32,
+    /// Seconds of cloud drift.
+    pub time: f64,
+    /// Linear exposure multiplier applied before the tone map.
+    pub exposure: f64,
+}
+
+/// `[camera]`: the orbit camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraSettings {
+    pub pivot: [f64; 3],
+    pub distance: f64,
+    pub yaw_deg: f64,
+    pub pitch_deg: f64,
+    pub fov_y_deg: f64,
+}
+
+/// `[sun]`: a directional light.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sun {
+    pub azimuth_deg: f64,
+    pub zenith_deg: f64,
+    /// Irradiance on a surface facing the sun, outside the atmosphere (linear units).
+    pub intensity: f64,
+    pub color: [f64; 3],
+}
+
+impl Sun {
+    /// Unit vector pointing from the scene toward the sun.
+    pub fn dir_to_sun(&self) -> Vec3 {
+        let (z, a) = (self.zenith_deg.to_radians(), self.azimuth_deg.to_radians());
+        DVec3::new(z.sin() * a.sin(), z.cos(), z.sin() * a.cos())
+            .normalize()
+            .as_vec3()
+    }
+    /// `intensity × color`: the irradiance before any atmospheric attenuation.
+    pub fn irradiance(&self) -> Vec3 {
+        DVec3::from_array(self.color).as_vec3() * self.intensity as f32
+    }
+}
+
+/// `[clouds]`: the cloud layer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Clouds {
+    pub enabled: bool,
+    pub shape: CloudShape,
+    pub altitude: f64,
+    pub thickness: f64,
+    pub extent: f64,
+    pub coverage: f64,
+    /// Extinction coefficient σt (1/m) at full noise density.
+    pub density: f64,
+    pub albedo: f64,
+    pub phase_g: f64,
+    pub wind_speed: f64,
+    pub wind_dir_deg: f64,
+    pub ambient: f64,
+    pub multiscatter: bool,
+    pub powder: bool,
+    pub seed: u32,
+    /// World period (m) of the base-shape noise texture; the detail texture tiles 5.3× faster.
+    pub noise_scale: f64,
+    /// How strongly the detail noise erodes the base shape's edges (0–1).
+    pub detail: f64,
+}
+
+impl Clouds {
+    /// World-space bounds of the cloud layer box.
+    pub fn box_min(&self) -> Vec3 {
+        let h = (self.extent * 0.5) as f32;
+        Vec3::new(-h, self.altitude as f32, -h)
+    }
+    pub fn box_max(&self) -> Vec3 {
+        let h = (self.extent * 0.5) as f32;
+        Vec3::new(h, (self.altitude + self.thickness) as f32, h)
+    }
+    /// Wind velocity (m/s) in world space, horizontal.
+    pub fn wind_velocity(&self) -> DVec3 {
+        let a = self.wind_dir_deg.to_radians();
+        DVec3::new(a.sin(), 0.0, a.cos()) * self.wind_speed
+    }
+}
+
+/// `[terrain]`: the heightmap patch.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Terrain {
+    pub enabled: bool,
+    pub seed: u32,
+    pub extent: f64,
+    /// Quads per side of the triangle grid.
+    pub resolution: u32,
+    /// Peak-to-valley height of the relief (m).
+    pub relief: f64,
+    /// Base frequency of the Perlin fBm (cycles per metre).
+    pub frequency: f64,
+    pub octaves: u32,
+    pub color: [f64; 3],
+    /// Diffuse reflectance k_d; the surface albedo is `diffuse × color`.
+    pub diffuse: f64,
+}
+
+/// `[sky]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sky {
+    pub model: SkyModel,
+    /// Multiplier of the aerosol (Mie) density: 1 = clear day, larger = hazier.
+    pub haze: f64,
+}
+
+/// A complete, validated scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    pub render: RenderSettings,
+    pub camera: CameraSettings,
+    pub sun: Sun,
+    pub clouds: Clouds,
+    pub terrain: Terrain,
+    pub sky: Sky,
+}
+
+impl Default for Scene {
+    /// The defaults of every key (an empty scene file means this scene).
+    fn default() -> Self {
+        Scene {
+            render: RenderSettings {
+                width: 1056,
+                height: 900,
+                integrator: Integrator::Fast,
+                view_steps: 64,
+                light_steps: 8,
+                time: 0.0,
+                exposure: 1.0,
+            },
+            camera: CameraSettings {
+                pivot: [0.0, 800.0, 0.0],
+                distance: 16000.0,
+                yaw_deg: 30.0,
+                pitch_deg: 22.0,
+                fov_y_deg: 50.0,
+            },
+            sun: Sun {
+                azimuth_deg: 120.0,
+                zenith_deg: 45.0,
+                intensity: 6.0,
+                color: [1.0, 1.0, 1.0],
+            },
+            clouds: Clouds {
+                enabled: true,
+                shape: CloudShape::Worley,
+                altitude: 1500.0,
+                thickness: 1200.0,
+                extent: 12000.0,
+                coverage: 0.55,
+                density: 0.04,
+                albedo: 0.98,
+                phase_g: 0.5,
+                wind_speed: 15.0,
+                wind_dir_deg: 60.0,
+                ambient: 1.0,
+                multiscatter: true,
+                powder: false,
+                seed: 1,
+                noise_scale: 10000.0,
+                detail: 0.45,
+            },
+            terrain: Terrain {
+                enabled: true,
+                seed: 7,
+                extent: 12000.0,
+                resolution: 256,
+                relief: 300.0,
+                frequency: 0.0003,
+                octaves: 5,
+                color: [0.42, 0.62, 0.24],
+                diffuse: 0.45,
+            },
+            sky: Sky {
+                model: SkyModel::Atmosphere,
+                haze: 1.0,
+            },
+        }
+    }
+}
+
+impl Scene {
+    /// The bundled default scene (`assets/scenes/default.toml`).
+    pub fn bundled_default() -> Scene {
+        // The embedded file is checked by a unit test; fall back to the key defaults anyway.
+        parse_scene(DEFAULT_SCENE_TOML, "default.toml").unwrap_or_default()
+    }
+
+    /// Total pixel count of the requested image.
+    pub fn pixel_count(&self) -> u64 {
+        self.render.width as u64 * self.render.height as u64
+    }
+
+    /// Whether the scene is in the physical verification mode: single scattering only.
+    pub fn is_physical_mode(&self) -> bool {
+        self.sky.model == SkyModel::Black
+            && self.clouds.ambient == 0.0
+            && !self.clouds.multiscatter
+            && !self.clouds.powder
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bundled_default_scene_parses() {
+        parse_scene(DEFAULT_SCENE_TOML, "default.toml").expect("bundled default.toml is valid");
+    }
+
+    #[test]
+    fn sun_direction_convention() {
+        let mut sun = Scene::default().sun;
+        sun.zenith_deg = 90.0;
+        sun.azimuth_deg = 0.0;
+        assert!((sun.dir_to_sun() - Vec3::Z).length() < 1e-6);
+        sun.azimuth_deg = 90.0;
+        assert!((sun.dir_to_sun() - Vec3::X).length() < 1e-6);
+        sun.zenith_deg = 0.0;
+        assert!((sun.dir_to_sun() - Vec3::Y).length() < 1e-6);
+        sun.zenith_deg = 180.0;
+        assert!((sun.dir_to_sun() + Vec3::Y).length() < 1e-6);
+    }
+}

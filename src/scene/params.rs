@@ -1,0 +1,768 @@
+//! The scene-key registry: one entry per public key, with its type, unit, allowed range,
+//! documentation and accessors. Parsing, `--set`, saving, the README table and the viewer's
+//! sliders all read this table, so a key's name and range live in exactly one place.
+
+use std::sync::LazyLock;
+
+use super::{CloudShape, Integrator, Scene, SkyModel};
+
+/// A typed value of one scene key.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ParamValue {
+    Float(f64),
+    Int(u64),
+    Bool(bool),
+    Choice(&'static str),
+    Vec3([f64; 3]),
+}
+
+impl std::fmt::Display for ParamValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ParamValue::Float(x) if x.is_nan() => write!(f, "nan"),
+            ParamValue::Float(x) if x.is_infinite() => {
+                write!(f, "{}", if *x > 0.0 { "inf" } else { "-inf" })
+            }
+            ParamValue::Float(x) => write!(f, "{x}"),
+            ParamValue::Int(x) => write!(f, "{x}"),
+            ParamValue::Bool(b) => write!(f, "{b}"),
+            ParamValue::Choice(s) => write!(f, "\"{s}\""),
+            ParamValue::Vec3(v) => write!(f, "[{}, {}, {}]", v[0], v[1], v[2]),
+        }
+    }
+}
+
+/// A closed or half-open interval of allowed numbers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Range {
+    pub min: f64,
+    pub max: f64,
+    pub min_open: bool,
+    pub max_open: bool,
+}
+
+impl Range {
+    pub const fn closed(min: f64, max: f64) -> Range {
+        Range {
+            min,
+            max,
+            min_open: false,
+            max_open: false,
+        }
+    }
+    pub const fn open(min: f64, max: f64) -> Range {
+        Range {
+            min,
+            max,
+            min_open: true,
+            max_open: true,
+        }
+    }
+    pub const fn left_open(min: f64, max: f64) -> Range {
+        Range {
+            min,
+            max,
+            min_open: true,
+            max_open: false,
+        }
+    }
+    pub fn contains(&self, x: f64) -> bool {
+        x.is_finite()
+            && (if self.min_open {
+                x > self.min
+            } else {
+                x >= self.min
+            })
+            && (if self.max_open {
+                x < self.max
+            } else {
+                x <= self.max
+            })
+    }
+}
+
+impl std::fmt::Display for Range {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let l = if self.min_open { "(" } else { "[" };
+        let r = if self.max_open { ")" } else { "]" };
+        write!(f, "{l}{}, {}{r}", self.min, self.max)
+    }
+}
+
+/// The type of a key, with its allowed values.
+#[derive(Clone, Debug)]
+pub enum Kind {
+    Float(Range),
+    Int(Range),
+    Bool,
+    Choice(&'static [&'static str]),
+    /// Three floats, each within the range.
+    Vec3(Range),
+}
+
+impl Kind {
+    /// A human description of what is allowed, for error messages and docs.
+    pub fn allowed(&self) -> String {
+        match self {
+            Kind::Float(r) => format!("a number in {r}"),
+            Kind::Int(r) => format!("an integer in {r}"),
+            Kind::Bool => "true or false".to_string(),
+            Kind::Choice(c) => format!("one of {}", c.join(", ")),
+            Kind::Vec3(r) => format!("[x, y, z] with each component in {r}"),
+        }
+    }
+}
+
+/// One public scene key.
+pub struct ParamSpec {
+    /// Dotted name, e.g. `clouds.density`.
+    pub key: &'static str,
+    pub kind: Kind,
+    pub unit: &'static str,
+    pub doc: &'static str,
+    pub get: fn(&Scene) -> ParamValue,
+    /// Stores an already validated value (its variant matches `kind`).
+    pub set: fn(&mut Scene, ParamValue),
+}
+
+impl ParamSpec {
+    /// Checks a typed value against the key's kind and range.
+    pub fn check(&self, value: &ParamValue) -> Result<(), String> {
+        let ok = match (&self.kind, value) {
+            (Kind::Float(r), ParamValue::Float(x)) => r.contains(*x),
+            (Kind::Int(r), ParamValue::Int(x)) => r.contains(*x as f64),
+            (Kind::Bool, ParamValue::Bool(_)) => true,
+            (Kind::Choice(c), ParamValue::Choice(s)) => c.contains(s),
+            (Kind::Vec3(r), ParamValue::Vec3(v)) => v.iter().all(|x| r.contains(*x)),
+            _ => false,
+        };
+        if ok {
+            Ok(())
+        } else {
+            Err(format!(
+                "{} = {} is out of range: expected {}",
+                self.key,
+                value,
+                self.kind.allowed()
+            ))
+        }
+    }
+
+    /// Converts a TOML value into this key's type, checking its range.
+    pub fn from_toml(&self, v: &toml::Value) -> Result<ParamValue, String> {
+        let shown = toml_shown(v);
+        let wrong_type = || {
+            format!(
+                "{} = {} has the wrong type: expected {}",
+                self.key,
+                shown,
+                self.kind.allowed()
+            )
+        };
+        let value = match &self.kind {
+            Kind::Float(_) => ParamValue::Float(number(v).ok_or_else(wrong_type)?),
+            Kind::Int(_) => match v {
+                toml::Value::Integer(i) if *i >= 0 => ParamValue::Int(*i as u64),
+                toml::Value::Integer(_) => {
+                    return Err(format!(
+                        "{} = {} is out of range: expected {}",
+                        self.key,
+                        shown,
+                        self.kind.allowed()
+                    ));
+                }
+                toml::Value::Float(f) if f.fract() == 0.0 && *f >= 0.0 && *f < 1.8e19 => {
+                    ParamValue::Int(*f as u64)
+                }
+                _ => return Err(wrong_type()),
+            },
+            Kind::Bool => ParamValue::Bool(v.as_bool().ok_or_else(wrong_type)?),
+            Kind::Choice(choices) => {
+                let s = v.as_str().ok_or_else(wrong_type)?;
+                match choices.iter().find(|c| **c == s) {
+                    Some(c) => ParamValue::Choice(c),
+                    None => {
+                        return Err(format!(
+                            "{} = \"{}\" is not allowed: expected {}",
+                            self.key,
+                            s,
+                            self.kind.allowed()
+                        ));
+                    }
+                }
+            }
+            Kind::Vec3(_) => {
+                let arr = v.as_array().ok_or_else(wrong_type)?;
+                if arr.len() != 3 {
+                    return Err(format!(
+                        "{} = {} has {} components: expected {}",
+                        self.key,
+                        shown,
+                        arr.len(),
+                        self.kind.allowed()
+                    ));
+                }
+                let mut out = [0.0; 3];
+                for (o, x) in out.iter_mut().zip(arr) {
+                    *o = number(x).ok_or_else(wrong_type)?;
+                }
+                ParamValue::Vec3(out)
+            }
+        };
+        self.check(&value)?;
+        Ok(value)
+    }
+
+    /// The value as a TOML value (for saving).
+    pub fn to_toml(&self, scene: &Scene) -> toml::Value {
+        match (self.get)(scene) {
+            ParamValue::Float(x) => toml::Value::Float(x),
+            ParamValue::Int(x) => toml::Value::Integer(x as i64),
+            ParamValue::Bool(b) => toml::Value::Boolean(b),
+            ParamValue::Choice(s) => toml::Value::String(s.to_string()),
+            ParamValue::Vec3(v) => {
+                toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect())
+            }
+        }
+    }
+
+    /// The table (`clouds`) and the key within it (`density`).
+    pub fn split(&self) -> (&'static str, &'static str) {
+        self.key.split_once('.').unwrap_or(("", self.key))
+    }
+}
+
+fn number(v: &toml::Value) -> Option<f64> {
+    match v {
+        toml::Value::Float(f) => Some(*f),
+        toml::Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    }
+}
+
+fn toml_shown(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => format!("\"{s}\""),
+        toml::Value::Float(f) if f.is_nan() => "nan".into(),
+        toml::Value::Float(f) if f.is_infinite() => {
+            if *f > 0.0 {
+                "inf".into()
+            } else {
+                "-inf".into()
+            }
+        }
+        other => other.to_string(),
+    }
+}
+
+/// Finds a key by its dotted name.
+pub fn find(key: &str) -> Option<&'static ParamSpec> {
+    params().iter().find(|p| p.key == key)
+}
+
+/// The valid key closest to `key` (edit distance), for "did you mean" hints.
+pub fn nearest_key(key: &str) -> Option<&'static str> {
+    params()
+        .iter()
+        .map(|p| (strsim_levenshtein(key, p.key), p.key))
+        .filter(|(d, k)| *d <= (k.len() / 2).max(3))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, k)| k)
+}
+
+fn strsim_levenshtein(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut cur = vec![i + 1; b.len() + 1];
+        for (j, cb) in b.iter().enumerate() {
+            let sub = prev[j] + usize::from(ca != *cb);
+            cur[j + 1] = sub.min(prev[j + 1] + 1).min(cur[j] + 1);
+        }
+        prev = cur;
+    }
+    prev[b.len()]
+}
+
+macro_rules! float {
+    ($key:literal, $($f:ident).+, $range:expr, $unit:literal, $doc:literal) => {
+        ParamSpec {
+            key: $key,
+            kind: Kind::Float($range),
+            unit: $unit,
+            doc: $doc,
+            get: |s| ParamValue::Float(s.$($f).+),
+            set: |s, v| {
+                if let ParamValue::Float(x) = v {
+                    s.$($f).+ = x;
+                }
+            },
+        }
+    };
+}
+
+macro_rules! int {
+    ($key:literal, $($f:ident).+, $ty:ty, $range:expr, $unit:literal, $doc:literal) => {
+        ParamSpec {
+            key: $key,
+            kind: Kind::Int($range),
+            unit: $unit,
+            doc: $doc,
+            get: |s| ParamValue::Int(s.$($f).+ as u64),
+            set: |s, v| {
+                if let ParamValue::Int(x) = v {
+                    s.$($f).+ = x as $ty;
+                }
+            },
+        }
+    };
+}
+
+macro_rules! boolean {
+    ($key:literal, $($f:ident).+, $doc:literal) => {
+        ParamSpec {
+            key: $key,
+            kind: Kind::Bool,
+            unit: "",
+            doc: $doc,
+            get: |s| ParamValue::Bool(s.$($f).+),
+            set: |s, v| {
+                if let ParamValue::Bool(x) = v {
+                    s.$($f).+ = x;
+                }
+            },
+        }
+    };
+}
+
+macro_rules! vec3 {
+    ($key:literal, $($f:ident).+, $range:expr, $unit:literal, $doc:literal) => {
+        ParamSpec {
+            key: $key,
+            kind: Kind::Vec3($range),
+            unit: $unit,
+            doc: $doc,
+            get: |s| ParamValue::Vec3(s.$($f).+),
+            set: |s, v| {
+                if let ParamValue::Vec3(x) = v {
+                    s.$($f).+ = x;
+                }
+            },
+        }
+    };
+}
+
+macro_rules! choice {
+    ($key:literal, $($f:ident).+, $ty:ident, $doc:literal) => {
+        ParamSpec {
+            key: $key,
+            kind: Kind::Choice($ty::NAMES),
+            unit: "",
+            doc: $doc,
+            get: |s| ParamValue::Choice(s.$($f).+.as_str()),
+            set: |s, v| {
+                if let ParamValue::Choice(x) = v {
+                    if let Some(e) = $ty::from_name(x) {
+                        s.$($f).+ = e;
+                    }
+                }
+            },
+        }
+    };
+}
+
+/// Largest image side (pixels). With the per-pixel buffers (~40 bytes) a 16384² frame needs
+/// about 11 GB, within the 24 GiB machine.
+pub const MAX_IMAGE_SIDE: f64 = 16384.0;
+/// Largest terrain grid (quads per side): 2049² vertices, 8.4 M triangles, ~0.5 GB.
+pub const MAX_TERRAIN_RESOLUTION: f64 = 2048.0;
+/// Largest step counts per ray.
+pub const MAX_VIEW_STEPS: f64 = 10_000.0;
+pub const MAX_LIGHT_STEPS: f64 = 1_000.0;
+/// Largest animation time (s).
+pub const MAX_TIME: f64 = 1.0e7;
+
+static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
+    vec![
+        int!(
+            "render.width",
+            render.width,
+            u32,
+            Range::closed(1.0, MAX_IMAGE_SIDE),
+            "px",
+            "Image width."
+        ),
+        int!(
+            "render.height",
+            render.height,
+            u32,
+            Range::closed(1.0, MAX_IMAGE_SIDE),
+            "px",
+            "Image height."
+        ),
+        choice!(
+            "render.integrator",
+            render.integrator,
+            Integrator,
+            "Cloud integrator: `fast` (default, what the viewer uses), `seed` (the original design's marcher), `reference` (converged ground truth)."
+        ),
+        int!(
+            "render.view_steps",
+            render.view_steps,
+            u32,
+            Range::closed(1.0, MAX_VIEW_STEPS),
+            "",
+            "Steps along each view ray's interval in the cloud box (`seed`, `fast`; `reference` ignores it)."
+        ),
+        int!(
+            "render.light_steps",
+            render.light_steps,
+            u32,
+            Range::closed(1.0, MAX_LIGHT_STEPS),
+            "",
+            "Steps of the light march toward the sun (`seed`; `fast` uses it for its sun optical-depth grid)."
+        ),
+        float!(
+            "render.time",
+            render.time,
+            Range::closed(0.0, MAX_TIME),
+            "s",
+            "Seconds of cloud drift."
+        ),
+        float!(
+            "render.exposure",
+            render.exposure,
+            Range::left_open(0.0, 1.0e4),
+            "×",
+            "Linear exposure before the tone map."
+        ),
+        vec3!(
+            "camera.pivot",
+            camera.pivot,
+            Range::closed(-1.0e7, 1.0e7),
+            "m",
+            "Orbit pivot [x, y, z]."
+        ),
+        float!(
+            "camera.distance",
+            camera.distance,
+            Range::closed(1.0, 1.0e6),
+            "m",
+            "Distance from the pivot."
+        ),
+        float!(
+            "camera.yaw_deg",
+            camera.yaw_deg,
+            Range::closed(-36000.0, 36000.0),
+            "°",
+            "Yaw around +Y; 0 puts the camera on the +Z side looking toward −Z."
+        ),
+        float!(
+            "camera.pitch_deg",
+            camera.pitch_deg,
+            Range::closed(-90.0, 90.0),
+            "°",
+            "Pitch; positive raises the camera and looks down. Clamped internally to ±89.9."
+        ),
+        float!(
+            "camera.fov_y_deg",
+            camera.fov_y_deg,
+            Range::closed(1.0, 170.0),
+            "°",
+            "Vertical field of view."
+        ),
+        float!(
+            "sun.azimuth_deg",
+            sun.azimuth_deg,
+            Range::closed(0.0, 360.0),
+            "°",
+            "0 toward +Z, 90 toward +X."
+        ),
+        float!(
+            "sun.zenith_deg",
+            sun.zenith_deg,
+            Range::closed(0.0, 180.0),
+            "°",
+            "0 overhead, 90 on the horizon, >90 below it."
+        ),
+        float!(
+            "sun.intensity",
+            sun.intensity,
+            Range::closed(0.0, 1.0e6),
+            "irradiance",
+            "Sun irradiance (linear) outside the atmosphere."
+        ),
+        vec3!(
+            "sun.color",
+            sun.color,
+            Range::closed(0.0, 1.0e3),
+            "linear RGB",
+            "Sun colour, multiplies the intensity."
+        ),
+        boolean!("clouds.enabled", clouds.enabled, "Draw the cloud layer."),
+        choice!(
+            "clouds.shape",
+            clouds.shape,
+            CloudShape,
+            "`worley`: procedural clouds; `uniform`: the whole box has extinction `clouds.density` (coverage ignored)."
+        ),
+        float!(
+            "clouds.altitude",
+            clouds.altitude,
+            Range::closed(-1.0e5, 1.0e5),
+            "m",
+            "Height of the layer's bottom."
+        ),
+        float!(
+            "clouds.thickness",
+            clouds.thickness,
+            Range::left_open(0.0, 1.0e5),
+            "m",
+            "Height of the layer box."
+        ),
+        float!(
+            "clouds.extent",
+            clouds.extent,
+            Range::left_open(0.0, 1.0e6),
+            "m",
+            "Width of the layer box: x and z in [−extent/2, +extent/2]."
+        ),
+        float!(
+            "clouds.coverage",
+            clouds.coverage,
+            Range::closed(0.0, 1.0),
+            "",
+            "How much of the layer is cloud (the design's кучность)."
+        ),
+        float!(
+            "clouds.density",
+            clouds.density,
+            Range::closed(0.0, 10.0),
+            "1/m",
+            "Extinction σt at full noise density."
+        ),
+        float!(
+            "clouds.albedo",
+            clouds.albedo,
+            Range::closed(0.0, 1.0),
+            "",
+            "Single-scattering albedo: σs = albedo · σt."
+        ),
+        float!(
+            "clouds.phase_g",
+            clouds.phase_g,
+            Range::open(-1.0, 1.0),
+            "",
+            "Henyey–Greenstein asymmetry g."
+        ),
+        float!(
+            "clouds.wind_speed",
+            clouds.wind_speed,
+            Range::closed(0.0, 1000.0),
+            "m/s",
+            "Drift speed of the clouds."
+        ),
+        float!(
+            "clouds.wind_dir_deg",
+            clouds.wind_dir_deg,
+            Range::closed(0.0, 360.0),
+            "°",
+            "Direction the wind blows toward (0 toward +Z, 90 toward +X)."
+        ),
+        float!(
+            "clouds.ambient",
+            clouds.ambient,
+            Range::closed(0.0, 100.0),
+            "×",
+            "Sky ambient in the clouds (art term); 0 = none."
+        ),
+        boolean!(
+            "clouds.multiscatter",
+            clouds.multiscatter,
+            "Multiple-scattering approximation (art term)."
+        ),
+        boolean!(
+            "clouds.powder",
+            clouds.powder,
+            "Powder / dark-edge term (art term)."
+        ),
+        int!(
+            "clouds.seed",
+            clouds.seed,
+            u32,
+            Range::closed(0.0, u32::MAX as f64),
+            "",
+            "Seed of the cloud noise."
+        ),
+        float!(
+            "clouds.noise_scale",
+            clouds.noise_scale,
+            Range::closed(100.0, 1.0e6),
+            "m",
+            "World period of the base cloud noise."
+        ),
+        float!(
+            "clouds.detail",
+            clouds.detail,
+            Range::closed(0.0, 1.0),
+            "",
+            "Erosion of the cloud edges by detail noise."
+        ),
+        boolean!("terrain.enabled", terrain.enabled, "Draw the terrain."),
+        int!(
+            "terrain.seed",
+            terrain.seed,
+            u32,
+            Range::closed(0.0, u32::MAX as f64),
+            "",
+            "Seed of the terrain noise."
+        ),
+        float!(
+            "terrain.extent",
+            terrain.extent,
+            Range::left_open(0.0, 1.0e6),
+            "m",
+            "Side of the square terrain patch."
+        ),
+        int!(
+            "terrain.resolution",
+            terrain.resolution,
+            u32,
+            Range::closed(1.0, MAX_TERRAIN_RESOLUTION),
+            "quads",
+            "Grid resolution: quads per side (2 triangles each)."
+        ),
+        float!(
+            "terrain.relief",
+            terrain.relief,
+            Range::closed(0.0, 1.0e4),
+            "m",
+            "Height range of the hills."
+        ),
+        float!(
+            "terrain.frequency",
+            terrain.frequency,
+            Range::left_open(0.0, 1.0),
+            "1/m",
+            "Base frequency of the Perlin fBm."
+        ),
+        int!(
+            "terrain.octaves",
+            terrain.octaves,
+            u32,
+            Range::closed(1.0, 12.0),
+            "",
+            "fBm octaves."
+        ),
+        vec3!(
+            "terrain.color",
+            terrain.color,
+            Range::closed(0.0, 1.0),
+            "linear RGB",
+            "Material colour."
+        ),
+        float!(
+            "terrain.diffuse",
+            terrain.diffuse,
+            Range::closed(0.0, 1.0),
+            "",
+            "Diffuse reflectance k_d (albedo = diffuse × color)."
+        ),
+        choice!(
+            "sky.model",
+            sky.model,
+            SkyModel,
+            "`atmosphere`: daylight sky, sun attenuation, ambient; `black`: black background, no ambient, unattenuated sun."
+        ),
+        float!(
+            "sky.haze",
+            sky.haze,
+            Range::closed(0.0, 10.0),
+            "×",
+            "Aerosol amount of the atmosphere (1 = clear day)."
+        ),
+    ]
+});
+
+/// All public scene keys, in file order.
+pub fn params() -> &'static [ParamSpec] {
+    &PARAMS
+}
+
+/// Sets one key from a typed value, with validation.
+pub fn set(scene: &mut Scene, key: &str, value: ParamValue) -> Result<(), String> {
+    let spec = find(key).ok_or_else(|| unknown_key_message(key))?;
+    let value = match (&spec.kind, value) {
+        // Integers are accepted where a float is expected.
+        (Kind::Float(_), ParamValue::Int(i)) => ParamValue::Float(i as f64),
+        (_, v) => v,
+    };
+    spec.check(&value)?;
+    (spec.set)(scene, value);
+    Ok(())
+}
+
+/// "unknown key `x`", with the nearest valid key when one is close.
+pub fn unknown_key_message(key: &str) -> String {
+    match nearest_key(key) {
+        Some(k) => format!("unknown key `{key}` (did you mean `{k}`?)"),
+        None => format!("unknown key `{key}`"),
+    }
+}
+
+/// The README's scene reference, generated from this registry.
+pub fn markdown_table() -> String {
+    let defaults = Scene::default();
+    let mut out =
+        String::from("| key | type / range | unit | default | meaning |\n|---|---|---|---|---|\n");
+    for p in params() {
+        out.push_str(&format!(
+            "| `{}` | {} | {} | `{}` | {} |\n",
+            p.key,
+            p.kind.allowed(),
+            p.unit,
+            (p.get)(&defaults),
+            p.doc
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_default_is_within_its_range() {
+        let s = Scene::default();
+        for p in params() {
+            p.check(&(p.get)(&s)).unwrap();
+        }
+    }
+
+    #[test]
+    fn set_get_round_trip_every_key() {
+        let mut s = Scene::default();
+        for p in params() {
+            let v = (p.get)(&s);
+            set(&mut s, p.key, v.clone()).unwrap();
+            assert_eq!((p.get)(&s), v, "{}", p.key);
+        }
+    }
+
+    #[test]
+    fn nearest_key_suggests() {
+        assert_eq!(nearest_key("clouds.densty"), Some("clouds.density"));
+        assert_eq!(nearest_key("zzzzzzzzzzzzzzzzzz"), None);
+    }
+
+    #[test]
+    fn ranges_reject_out_of_range_and_nan() {
+        let mut s = Scene::default();
+        assert!(set(&mut s, "clouds.phase_g", ParamValue::Float(1.0)).is_err());
+        assert!(set(&mut s, "clouds.phase_g", ParamValue::Float(0.9999)).is_ok());
+        assert!(set(&mut s, "clouds.density", ParamValue::Float(f64::NAN)).is_err());
+        assert!(set(&mut s, "camera.fov_y_deg", ParamValue::Int(170)).is_ok());
+        assert!(set(&mut s, "camera.fov_y_deg", ParamValue::Float(170.5)).is_err());
+    }
+}

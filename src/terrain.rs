@@ -1,0 +1,161 @@
+//! Terrain: a Perlin fBm heightmap (the `noise` crate) turned into a triangle grid.
+//!
+//! The patch spans x, z in [−extent/2, +extent/2]; heights are `relief · (fbm + 1) / 2`, so the
+//! plain lies between 0 and `relief` metres. Each grid quad is split into two triangles; vertex
+//! normals are the normalised average of the unit normals of the adjacent faces.
+
+use glam::Vec3;
+use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
+use rayon::prelude::*;
+
+use crate::scene::Terrain;
+
+/// A triangle mesh with per-vertex normals, counter-clockwise seen from above (+Y).
+#[derive(Clone, Debug, Default)]
+pub struct Mesh {
+    pub positions: Vec<Vec3>,
+    pub normals: Vec<Vec3>,
+    pub indices: Vec<[u32; 3]>,
+}
+
+impl Mesh {
+    /// Builds the triangle grid from heights on an `(n + 1)²` vertex lattice.
+    pub fn from_heightmap(n: usize, extent: f32, heights: &[f32]) -> Mesh {
+        let verts = n + 1;
+        let step = extent / n as f32;
+        let half = extent * 0.5;
+        let positions: Vec<Vec3> = (0..verts * verts)
+            .map(|k| {
+                let (i, j) = (k % verts, k / verts);
+                Vec3::new(-half + i as f32 * step, heights[k], -half + j as f32 * step)
+            })
+            .collect();
+        let mut indices = Vec::with_capacity(n * n * 2);
+        for j in 0..n {
+            for i in 0..n {
+                let a = (j * verts + i) as u32;
+                let b = a + 1;
+                let c = a + verts as u32;
+                let d = c + 1;
+                // Counter-clockwise seen from +Y (x right, z toward the viewer below).
+                indices.push([a, c, b]);
+                indices.push([b, c, d]);
+            }
+        }
+        let normals = vertex_normals(&positions, &indices);
+        Mesh {
+            positions,
+            normals,
+            indices,
+        }
+    }
+
+    /// Builds the terrain mesh of a scene's `[terrain]` table.
+    pub fn terrain(t: &Terrain) -> Mesh {
+        let n = t.resolution as usize;
+        let verts = n + 1;
+        let extent = t.extent;
+        let fbm: Fbm<Perlin> = Fbm::new(t.seed)
+            .set_octaves(t.octaves as usize)
+            .set_frequency(t.frequency)
+            .set_persistence(0.5)
+            .set_lacunarity(2.0);
+        let heights: Vec<f32> = (0..verts * verts)
+            .into_par_iter()
+            .map(|k| {
+                let (i, j) = (k % verts, k / verts);
+                let x = -extent * 0.5 + extent * i as f64 / n as f64;
+                let z = -extent * 0.5 + extent * j as f64 / n as f64;
+                let v = fbm.get([x, z]).clamp(-1.0, 1.0);
+                (t.relief * 0.5 * (v + 1.0)) as f32
+            })
+            .collect();
+        Mesh::from_heightmap(n, extent as f32, &heights)
+    }
+
+    /// Axis-aligned bounds of the vertices.
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        self.positions.iter().fold(
+            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+            |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+        )
+    }
+}
+
+/// Vertex normals: the normalised average of the unit normals of the adjacent faces.
+/// Degenerate faces (zero area) contribute nothing; an isolated vertex gets +Y.
+pub fn vertex_normals(positions: &[Vec3], indices: &[[u32; 3]]) -> Vec<Vec3> {
+    let mut acc = vec![Vec3::ZERO; positions.len()];
+    for tri in indices {
+        let [a, b, c] = tri.map(|i| positions[i as usize]);
+        let n = (b - a).cross(c - a);
+        let len = n.length();
+        if len > 0.0 && len.is_finite() {
+            let n = n / len;
+            for &i in tri {
+                acc[i as usize] += n;
+            }
+        }
+    }
+    acc.into_iter()
+        .map(|n| n.try_normalize().unwrap_or(Vec3::Y))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flat_grid_normals_point_up() {
+        let m = Mesh::from_heightmap(4, 10.0, &[2.0; 25]);
+        assert_eq!(m.indices.len(), 32);
+        for n in &m.normals {
+            assert!((*n - Vec3::Y).length() < 1e-6);
+        }
+        // Every face is counter-clockwise seen from above: its normal points up.
+        for t in &m.indices {
+            let [a, b, c] = t.map(|i| m.positions[i as usize]);
+            assert!((b - a).cross(c - a).y > 0.0);
+        }
+    }
+
+    #[test]
+    fn tilted_plane_has_exact_normal() {
+        // y = 0.5 x: normal ∝ (−0.5, 1, 0).
+        let n = 6;
+        let extent = 12.0;
+        let heights: Vec<f32> = (0..(n + 1) * (n + 1))
+            .map(|k| 0.5 * (-6.0 + 2.0 * (k % (n + 1)) as f32))
+            .collect();
+        let m = Mesh::from_heightmap(n, extent, &heights);
+        let expect = Vec3::new(-0.5, 1.0, 0.0).normalize();
+        for nrm in &m.normals {
+            assert!((*nrm - expect).length() < 1e-5, "{nrm}");
+        }
+    }
+
+    #[test]
+    fn ridge_vertex_averages_adjacent_faces() {
+        // A symmetric roof y = 1 − |x| along x = 0: the ridge normal is +Y, flanks are ±45°.
+        let n = 2;
+        let heights: Vec<f32> = (0..9).map(|k| 1.0 - ((k % 3) as f32 - 1.0).abs()).collect();
+        let m = Mesh::from_heightmap(n, 2.0, &heights);
+        let ridge = m.normals[4];
+        assert!((ridge - Vec3::Y).length() < 1e-5, "{ridge}");
+        let flank = m.normals[3]; // x = −1 edge: only the left faces, slope +1 → (−1, 1, 0)/√2
+        assert!((flank - Vec3::new(-1.0, 1.0, 0.0).normalize()).length() < 1e-5);
+    }
+
+    #[test]
+    fn terrain_is_deterministic_and_within_relief() {
+        let t = crate::scene::Scene::default().terrain;
+        let mut small = t.clone();
+        small.resolution = 32;
+        let a = Mesh::terrain(&small);
+        let b = Mesh::terrain(&small);
+        assert_eq!(a.positions, b.positions);
+        let (lo, hi) = a.bounds();
+        assert!(lo.y >= 0.0 && hi.y <= small.relief as f32 && hi.y > lo.y);
+    }
+}

@@ -1,0 +1,238 @@
+//! Sunlight through the clouds: optical depth τ_sun(p) = ∫ σt along the ray from `p` toward
+//! the sun to the cloud box exit, and T_sun = exp(−τ_sun) (Beer–Lambert).
+//!
+//! Three ways, one per integrator:
+//! - [`march_equal_steps`]: the design's light march, `n` equal steps to the box exit (`seed`).
+//! - [`march_fine`]: steps bounded by length and by optical depth per step, empty cells skipped
+//!   exactly (`reference`).
+//! - [`SunDepthGrid`]: τ_sun precomputed on the nodes of a grid over the box and interpolated
+//!   trilinearly (`fast`, and the terrain's cloud shadows at one lookup per vertex). It stores
+//!   optical depth, not transmittance: τ interpolates well (it is exactly linear for a uniform
+//!   box under an overhead sun), exp(−τ) does not in dense media.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::medium::CloudMedium;
+use crate::math::Ray;
+
+/// Where the ray from `p` toward the sun runs inside the box: (t_enter, t_exit), if it does.
+pub fn sun_segment(medium: &CloudMedium, p: Vec3, to_sun: Vec3) -> Option<(f32, f32)> {
+    medium.bounds.intersect(
+        &Ray {
+            origin: p,
+            dir: to_sun,
+        },
+        f32::INFINITY,
+    )
+}
+
+/// The design's light march: `n` equal steps between the box entry and exit, midpoint samples.
+/// Returns (optical depth, density samples taken).
+pub fn march_equal_steps(medium: &CloudMedium, p: Vec3, to_sun: Vec3, n: u32) -> (f32, u32) {
+    let Some((t0, t1)) = sun_segment(medium, p, to_sun) else {
+        return (0.0, 0);
+    };
+    let dt = (t1 - t0) / n as f32;
+    let mut tau = 0.0;
+    for k in 0..n {
+        let q = p + to_sun * (t0 + (k as f32 + 0.5) * dt);
+        tau += medium.sigma_t(q) * dt;
+    }
+    (tau, n)
+}
+
+/// Settings of the reference light march.
+#[derive(Clone, Copy, Debug)]
+pub struct FineMarch {
+    /// Longest step (m).
+    pub max_step_m: f32,
+    /// Largest optical depth of one step, from the cell's majorant.
+    pub max_step_tau: f32,
+    /// Stop once τ exceeds this (T < e^−40: zero in f32 radiance).
+    pub tau_cutoff: f32,
+}
+
+/// Converged light march: midpoint samples, steps ≤ `max_step_m` and ≤ `max_step_tau / σ_maj`,
+/// cells with a zero majorant skipped exactly. Returns (optical depth, samples).
+pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> (f32, u32) {
+    let Some((t0, t1)) = sun_segment(medium, p, to_sun) else {
+        return (0.0, 0);
+    };
+    // March on a local ray from the box entry (precision independent of where p is).
+    let ray = Ray {
+        origin: p + to_sun * t0,
+        dir: to_sun,
+    };
+    let t1 = t1 - t0;
+    let grid = medium.majorants();
+    let mut t = 0.0f32;
+    let mut tau = 0.0f32;
+    let mut samples = 0;
+    let mut iterations = 0u32;
+    while t < t1 && tau < s.tau_cutoff && iterations < 4_000_000 {
+        iterations += 1;
+        let (maj, t_cell) = grid.cell_at(&ray, t);
+        let t_cell = t_cell.min(t1);
+        if maj <= 0.0 {
+            t = t_cell;
+            continue;
+        }
+        let dt = s
+            .max_step_m
+            .min(s.max_step_tau / maj)
+            .min(t_cell - t)
+            .max((1.0 + t) * 1e-5);
+        let dt = dt.min(t1 - t);
+        tau += medium.sigma_t(ray.at(t + 0.5 * dt)) * dt;
+        samples += 1;
+        t += dt;
+    }
+    (tau, samples)
+}
+
+/// τ_sun on the `(nx+1)(ny+1)(nz+1)` nodes of a grid spanning the cloud box.
+#[derive(Clone, Debug)]
+pub struct SunDepthGrid {
+    nodes: [usize; 3],
+    origin: Vec3,
+    cell: Vec3,
+    tau: Vec<f32>,
+    pub samples: u64,
+}
+
+impl SunDepthGrid {
+    /// Cells of the grid along x/z and y.
+    pub const CELLS_XZ: usize = 96;
+    pub const CELLS_Y: usize = 24;
+
+    /// Precomputes the grid by marching from every node with steps of half the smallest cell
+    /// side. No optical-depth cutoff and no τ bound on the step: the grid holds ∫σt, whose
+    /// accuracy depends on resolving σt's variation, not on τ, and large τ values must stay
+    /// exact for the interpolation between a dense node and a clear one.
+    pub fn build(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
+        let cells = [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ];
+        let nodes = cells.map(|c| c + 1);
+        let size = medium.bounds.size();
+        let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);
+        let origin = medium.bounds.min;
+        let settings = FineMarch {
+            max_step_m: 0.5 * cell.min_element().max(1e-3),
+            max_step_tau: f32::INFINITY,
+            tau_cutoff: f32::INFINITY,
+        };
+        let results: Vec<(f32, u32)> = (0..nodes[0] * nodes[1] * nodes[2])
+            .into_par_iter()
+            .map(|idx| {
+                let i = idx % nodes[0];
+                let j = (idx / nodes[0]) % nodes[1];
+                let k = idx / (nodes[0] * nodes[1]);
+                let p = origin + cell * Vec3::new(i as f32, j as f32, k as f32);
+                march_fine(medium, p, to_sun, settings)
+            })
+            .collect();
+        let samples = results.iter().map(|r| r.1 as u64).sum();
+        SunDepthGrid {
+            nodes,
+            origin,
+            cell,
+            tau: results.into_iter().map(|r| r.0).collect(),
+            samples,
+        }
+    }
+
+    /// Trilinear τ_sun at a point inside (or clamped to) the box.
+    #[inline]
+    pub fn tau(&self, p: Vec3) -> f32 {
+        let q = ((p - self.origin) / self.cell).max(Vec3::ZERO);
+        let [nx, ny, nz] = self.nodes;
+        let max = Vec3::new((nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32);
+        let q = q.min(max);
+        let i = (q.x as usize).min(nx - 2);
+        let j = (q.y as usize).min(ny - 2);
+        let k = (q.z as usize).min(nz - 2);
+        let f = q - Vec3::new(i as f32, j as f32, k as f32);
+        let at =
+            |di: usize, dj: usize, dk: usize| self.tau[((k + dk) * ny + (j + dj)) * nx + (i + di)];
+        let c00 = at(0, 0, 0) + (at(1, 0, 0) - at(0, 0, 0)) * f.x;
+        let c10 = at(0, 1, 0) + (at(1, 1, 0) - at(0, 1, 0)) * f.x;
+        let c01 = at(0, 0, 1) + (at(1, 0, 1) - at(0, 0, 1)) * f.x;
+        let c11 = at(0, 1, 1) + (at(1, 1, 1) - at(0, 1, 1)) * f.x;
+        let c0 = c00 + (c10 - c00) * f.y;
+        let c1 = c01 + (c11 - c01) * f.y;
+        c0 + (c1 - c0) * f.z
+    }
+
+    /// τ_sun for a point anywhere (e.g. the ground): the grid value where its sun ray enters
+    /// the box, or 0 if the ray misses the box.
+    pub fn tau_from(&self, medium: &CloudMedium, p: Vec3, to_sun: Vec3) -> f32 {
+        match sun_segment(medium, p, to_sun) {
+            Some((t0, _)) => self.tau(p + to_sun * t0),
+            None => 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{CloudShape, Scene};
+
+    fn uniform(sigma: f64) -> CloudMedium {
+        let mut c = Scene::default().clouds;
+        c.shape = CloudShape::Uniform;
+        c.density = sigma;
+        c.altitude = 1000.0;
+        c.thickness = 500.0;
+        c.extent = 4000.0;
+        CloudMedium::new(&c, 0.0, None)
+    }
+
+    #[test]
+    fn uniform_box_overhead_sun_is_exact() {
+        let m = uniform(0.01);
+        let p = Vec3::new(100.0, 1200.0, -300.0); // 300 m below the top
+        let expect = 0.01 * 300.0;
+        let (a, _) = march_equal_steps(&m, p, Vec3::Y, 8);
+        let (b, _) = march_fine(
+            &m,
+            p,
+            Vec3::Y,
+            FineMarch {
+                max_step_m: 5.0,
+                max_step_tau: 0.05,
+                tau_cutoff: 1e9,
+            },
+        );
+        let grid = SunDepthGrid::build(&m, Vec3::Y);
+        let c = grid.tau(p);
+        for v in [a, b, c] {
+            assert!((v - expect).abs() < 1e-3 * expect, "{v} vs {expect}");
+        }
+        // From the ground below: the whole thickness.
+        let g = grid.tau_from(&m, Vec3::new(0.0, 0.0, 0.0), Vec3::Y);
+        assert!((g - 5.0).abs() < 1e-3, "{g}");
+        // A ray that misses the box sees no cloud.
+        assert_eq!(grid.tau_from(&m, Vec3::new(5000.0, 0.0, 0.0), Vec3::Y), 0.0);
+    }
+
+    #[test]
+    fn slanted_sun_path_length() {
+        let m = uniform(0.002);
+        let to_sun = Vec3::new(0.6, 0.8, 0.0);
+        let p = Vec3::new(0.0, 1100.0, 0.0); // 400 m below the top → path 500 m
+        let (b, _) = march_fine(
+            &m,
+            p,
+            to_sun,
+            FineMarch {
+                max_step_m: 5.0,
+                max_step_tau: 0.05,
+                tau_cutoff: 1e9,
+            },
+        );
+        assert!((b - 1.0).abs() < 1e-3, "{b}");
+        let grid = SunDepthGrid::build(&m, to_sun);
+        assert!((grid.tau(p) - 1.0).abs() < 1e-2, "{}", grid.tau(p));
+    }
+}

@@ -1,0 +1,377 @@
+//! The cloud integrators: how a view ray's interval inside the cloud box is turned into the
+//! radiance it carries to the eye and the transmittance of what lies behind.
+//!
+//! Every integrator evaluates the same source term per unit extinction at a point `p`,
+//!
+//! `J(p) = albedo · E_sun · Σ_i a^i · p_HG(c^i g, cos θ) · exp(−b^i τ_sun(p))  +  ambient term`
+//!
+//! (`i = 0` only without `clouds.multiscatter`; the sum is Wrenninge's octave approximation of
+//! multiple scattering with a = b = c = ½), and differs only in how the ray is integrated:
+//!
+//! - `seed` (the original design): N equal steps, Riemann sum in the design's order
+//!   `L += J·σt·Δ·T; T *= exp(−σt·Δ)`, the light march of M equal steps at every sample with
+//!   σt > 0, stop when T < 0.01. It overshoots where σt·Δ is large (by τ/(1 − e^{−τ})).
+//! - `fast` (the default): N equal steps with a per-pixel jittered sample inside each, cells of
+//!   zero majorant skipped by whole steps (exact: the skipped samples have σt = 0), the
+//!   energy-conserving analytic step `L += T · J · (1 − e^{−σt·Δ})` (= T·J·σt·∫e^{−σt s}ds;
+//!   computed as `−expm1(−τ)`, exact for any τ), τ_sun from the precomputed grid, stop when
+//!   T < 1e-4.
+//! - `reference`: the analytic step with Δ ≤ 4 m and σ_maj·Δ ≤ 0.1, empty cells skipped, the
+//!   fine light march (Δ ≤ 4 m) at every sample, stop when T < 1e-6.
+
+use glam::Vec3;
+
+use super::light::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
+use super::medium::CloudMedium;
+use super::phase::henyey_greenstein;
+use crate::math::{Ray, smoothstep};
+use crate::scene::Integrator;
+
+/// Reference integrator: longest view step (m).
+pub const REFERENCE_VIEW_STEP_M: f32 = 4.0;
+/// Reference integrator: largest majorant optical depth of one view step.
+pub const REFERENCE_VIEW_STEP_TAU: f32 = 0.1;
+/// Reference integrator: the light march. It integrates ∫σt, whose error depends on resolving
+/// σt's variation (texels of ≥ 35 m), so steps are bounded by length only; it stops once
+/// T_sun < e^−40.
+pub const REFERENCE_LIGHT: FineMarch = FineMarch {
+    max_step_m: 4.0,
+    max_step_tau: f32::INFINITY,
+    tau_cutoff: 40.0,
+};
+/// Early termination thresholds on the view transmittance.
+pub const SEED_MIN_TRANSMITTANCE: f32 = 0.01;
+pub const FAST_MIN_TRANSMITTANCE: f32 = 1e-4;
+pub const REFERENCE_MIN_TRANSMITTANCE: f32 = 1e-6;
+/// Safety bound on the iterations of one adaptive march (never reached in valid scenes).
+const MAX_ITERATIONS: u32 = 4_000_000;
+/// Octaves of the multiple-scattering approximation.
+const MULTISCATTER_OCTAVES: usize = 4;
+
+/// Everything a view-ray march needs, for one frame.
+pub struct MarchContext<'a> {
+    pub integrator: Integrator,
+    pub medium: &'a CloudMedium,
+    /// τ_sun grid (`fast` only).
+    pub sun_grid: Option<&'a SunDepthGrid>,
+    /// Unit vector toward the sun.
+    pub to_sun: Vec3,
+    /// Sunlight reaching the clouds; zero when the sun is below the horizon.
+    pub sun_irradiance: Vec3,
+    pub albedo: f32,
+    pub g: f32,
+    /// Ambient radiance (sky mean × clouds.ambient); zero turns the term off.
+    pub ambient: Vec3,
+    pub multiscatter: bool,
+    pub powder: bool,
+    pub view_steps: u32,
+    pub light_steps: u32,
+}
+
+/// The result of one view ray through the clouds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RayResult {
+    /// In-scattered radiance toward the eye (linear RGB).
+    pub radiance: Vec3,
+    /// Transmittance of the interval: what lies behind is seen times this.
+    pub transmittance: f32,
+    pub density_samples: u32,
+    pub light_samples: u32,
+}
+
+impl MarchContext<'_> {
+    /// Whether the sun contributes at all (light marches are skipped otherwise).
+    fn sun_on(&self) -> bool {
+        self.sun_irradiance.max_element() > 0.0 && self.to_sun.y > 0.0
+    }
+
+    /// τ_sun at `p` with the integrator's light method; returns (τ, samples).
+    #[inline]
+    fn sun_tau(&self, p: Vec3) -> (f32, u32) {
+        match self.integrator {
+            Integrator::Seed => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
+            Integrator::Reference => march_fine(self.medium, p, self.to_sun, REFERENCE_LIGHT),
+            Integrator::Fast => match self.sun_grid {
+                Some(g) => (g.tau(p), 0),
+                None => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
+            },
+        }
+    }
+
+    /// Sun transmittance through the clouds seen from any point (the terrain's cloud shadow).
+    pub fn sun_transmittance_from(&self, p: Vec3) -> (f32, u32) {
+        if !self.sun_on() {
+            return (0.0, 0);
+        }
+        match (self.integrator, self.sun_grid) {
+            (Integrator::Fast, Some(g)) => ((-g.tau_from(self.medium, p, self.to_sun)).exp(), 0),
+            _ => {
+                let (tau, n) = self.sun_tau_anywhere(p);
+                ((-tau).exp(), n)
+            }
+        }
+    }
+
+    fn sun_tau_anywhere(&self, p: Vec3) -> (f32, u32) {
+        match self.integrator {
+            Integrator::Reference => march_fine(self.medium, p, self.to_sun, REFERENCE_LIGHT),
+            _ => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
+        }
+    }
+
+    /// Source per unit extinction J(p) (see the module doc), given σt(p) > 0.
+    #[inline]
+    fn source(&self, p: Vec3, sigma_t: f32, cos_theta: f32, samples: &mut u32) -> Vec3 {
+        let mut j = Vec3::ZERO;
+        if self.sun_on() {
+            let (tau, n) = self.sun_tau(p);
+            *samples += n;
+            let mut s = henyey_greenstein(self.g, cos_theta) * (-tau).exp();
+            if self.multiscatter {
+                let (mut a, mut b, mut c) = (0.5f32, 0.5f32, 0.5f32);
+                for _ in 1..MULTISCATTER_OCTAVES {
+                    s += a * henyey_greenstein(self.g * c, cos_theta) * (-tau * b).exp();
+                    a *= 0.5;
+                    b *= 0.5;
+                    c *= 0.5;
+                }
+            }
+            if self.powder {
+                s *= 1.0 - (-2.0 * sigma_t * 60.0).exp() * 0.8;
+            }
+            j += self.sun_irradiance * s;
+        }
+        if self.ambient.max_element() > 0.0 {
+            // Isotropic sky light, brighter toward the layer top (a crude occlusion term).
+            let h =
+                ((p.y - self.medium.bounds.min.y) / self.medium.bounds.size().y).clamp(0.0, 1.0);
+            j += self.ambient
+                * (0.25 + 0.75 * smoothstep(0.0, 1.0, h))
+                * (1.0 / (4.0 * std::f32::consts::PI));
+        }
+        j * self.albedo
+    }
+
+    /// Marches the view ray over `[t0, t1]` (already clipped to the box and the terrain).
+    /// `jitter` ∈ [0, 1) places the `fast` integrator's sample inside each step.
+    ///
+    /// The march runs on a local ray starting at the box entry, so its precision depends on
+    /// the size of the box, not on how far away the camera is.
+    pub fn march(&self, ray: &Ray, t0: f32, t1: f32, jitter: f32) -> RayResult {
+        let local = Ray {
+            origin: ray.at(t0),
+            dir: ray.dir,
+        };
+        let len = t1 - t0;
+        if len.is_nan() || len <= 0.0 {
+            return RayResult {
+                transmittance: 1.0,
+                ..Default::default()
+            };
+        }
+        match self.integrator {
+            Integrator::Seed => self.march_seed(&local, 0.0, len),
+            Integrator::Fast => self.march_fast(&local, 0.0, len, jitter),
+            Integrator::Reference => self.march_reference(&local, 0.0, len),
+        }
+    }
+
+    fn march_seed(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
+        let n = self.view_steps.max(1);
+        let dt = (t1 - t0) / n as f32;
+        let cos_theta = ray.dir.dot(self.to_sun);
+        let mut out = RayResult {
+            transmittance: 1.0,
+            ..Default::default()
+        };
+        for k in 0..n {
+            let p = ray.at(t0 + (k as f32 + 0.5) * dt);
+            let sigma = self.medium.sigma_t(p);
+            out.density_samples += 1;
+            if sigma > 0.0 {
+                let j = self.source(p, sigma, cos_theta, &mut out.light_samples);
+                out.radiance += j * sigma * dt * out.transmittance;
+                out.transmittance *= (-sigma * dt).exp();
+                if out.transmittance < SEED_MIN_TRANSMITTANCE {
+                    break;
+                }
+            }
+        }
+        out
+    }
+
+    fn march_fast(&self, ray: &Ray, t0: f32, t1: f32, jitter: f32) -> RayResult {
+        let n = self.view_steps.max(1);
+        let dt = (t1 - t0) / n as f32;
+        let cos_theta = ray.dir.dot(self.to_sun);
+        let grid = self.medium.majorants();
+        let mut out = RayResult {
+            transmittance: 1.0,
+            ..Default::default()
+        };
+        let mut k = 0u32;
+        while k < n {
+            let t = t0 + (k as f32 + jitter) * dt;
+            let (maj, t_cell) = grid.cell_at(ray, t);
+            if maj <= 0.0 {
+                // Skip every sample that lies in this empty cell.
+                let next = ((t_cell - t0) / dt - jitter).ceil();
+                k = if next.is_finite() && next > k as f32 {
+                    (next as u32).min(n)
+                } else {
+                    k + 1
+                };
+                continue;
+            }
+            let p = ray.at(t);
+            let sigma = self.medium.sigma_t(p);
+            out.density_samples += 1;
+            if sigma > 0.0 {
+                let j = self.source(p, sigma, cos_theta, &mut out.light_samples);
+                let tau = sigma * dt;
+                out.radiance += j * (out.transmittance * -(-tau).exp_m1());
+                out.transmittance *= (-tau).exp();
+                if out.transmittance < FAST_MIN_TRANSMITTANCE {
+                    break;
+                }
+            }
+            k += 1;
+        }
+        out
+    }
+
+    fn march_reference(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
+        let cos_theta = ray.dir.dot(self.to_sun);
+        let grid = self.medium.majorants();
+        let mut out = RayResult {
+            transmittance: 1.0,
+            ..Default::default()
+        };
+        // Accumulate in f64: thousands of small steps.
+        let mut radiance = glam::DVec3::ZERO;
+        let mut transmittance = 1.0f64;
+        let mut t = t0;
+        let mut iterations = 0;
+        while t < t1 && iterations < MAX_ITERATIONS {
+            iterations += 1;
+            let (maj, t_cell) = grid.cell_at(ray, t);
+            let t_cell = t_cell.min(t1);
+            if maj <= 0.0 {
+                t = t_cell;
+                continue;
+            }
+            let dt = REFERENCE_VIEW_STEP_M
+                .min(REFERENCE_VIEW_STEP_TAU / maj)
+                .min(t_cell - t)
+                .max((1.0 + t.abs()) * 1e-5)
+                .min(t1 - t);
+            let p = ray.at(t + 0.5 * dt);
+            let sigma = self.medium.sigma_t(p);
+            out.density_samples += 1;
+            if sigma > 0.0 {
+                let j = self.source(p, sigma, cos_theta, &mut out.light_samples);
+                let tau = sigma as f64 * dt as f64;
+                radiance += j.as_dvec3() * (transmittance * -(-tau).exp_m1());
+                transmittance *= (-tau).exp();
+                if transmittance < REFERENCE_MIN_TRANSMITTANCE as f64 {
+                    break;
+                }
+            }
+            t += dt;
+        }
+        out.radiance = radiance.as_vec3();
+        out.transmittance = transmittance as f32;
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{CloudShape, Scene};
+    use crate::volume::phase::henyey_greenstein;
+
+    /// The closed form of the engine issue: a uniform box under an overhead sun, viewed by a
+    /// horizontal ray at depth h below the top over a path L:
+    /// L = E · albedo · p_HG(0) · e^{−σ h} · (1 − e^{−σ L}).
+    fn closed_form_case(
+        integrator: Integrator,
+        sigma: f32,
+        path_l: f32,
+        h: f32,
+        steps: u32,
+    ) -> (f32, f32) {
+        let mut c = Scene::default().clouds;
+        c.shape = CloudShape::Uniform;
+        c.density = sigma as f64;
+        c.altitude = 0.0;
+        c.thickness = 1000.0;
+        c.extent = path_l as f64;
+        let medium = CloudMedium::new(&c, 0.0, None);
+        let grid = SunDepthGrid::build(&medium, Vec3::Y);
+        let g = 0.6;
+        let ctx = MarchContext {
+            integrator,
+            medium: &medium,
+            sun_grid: Some(&grid),
+            to_sun: Vec3::Y,
+            sun_irradiance: Vec3::splat(2.0),
+            albedo: 0.9,
+            g,
+            ambient: Vec3::ZERO,
+            multiscatter: false,
+            powder: false,
+            view_steps: steps,
+            light_steps: 8,
+        };
+        let y = 1000.0 - h;
+        let ray = Ray {
+            origin: Vec3::new(-path_l, y, 0.0),
+            dir: Vec3::X,
+        };
+        let (t0, t1) = medium.bounds.intersect(&ray, f32::INFINITY).unwrap();
+        let r = ctx.march(&ray, t0, t1, 0.37);
+        let expect = 2.0
+            * 0.9
+            * henyey_greenstein(g, 0.0)
+            * (-sigma * h).exp()
+            * -(-sigma * path_l).exp_m1();
+        (r.radiance.x, expect)
+    }
+
+    #[test]
+    fn closed_form_thin_and_thick_reference_and_fast() {
+        for integrator in [Integrator::Reference, Integrator::Fast] {
+            for (sigma, l, h) in [(1e-4f32, 1000.0f32, 300.0f32), (1.0, 1000.0, 2.0)] {
+                let (got, expect) = closed_form_case(integrator, sigma, l, h, 64);
+                let rel = (got - expect).abs() / expect;
+                assert!(
+                    rel < 5e-3,
+                    "{integrator:?} σ={sigma}: {got} vs {expect} ({rel})"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn fast_is_exact_at_any_step_count() {
+        for steps in [1, 2, 7, 64, 1000] {
+            for sigma in [1e-6f32, 1e-3, 0.1, 10.0] {
+                let (got, expect) = closed_form_case(Integrator::Fast, sigma, 2000.0, 0.05, steps);
+                let rel = (got - expect).abs() / expect.max(1e-30);
+                assert!(rel < 1e-2, "steps={steps} σ={sigma}: {got} vs {expect}");
+            }
+        }
+    }
+
+    #[test]
+    fn seed_overshoots_in_stiff_media() {
+        // One step with τ = 5 brightens by τ/(1 − e^{−τ}) ≈ 5 (the design's Riemann sum).
+        let (got, expect) = closed_form_case(Integrator::Seed, 0.005, 1000.0, 0.0, 1);
+        let ratio = got / expect;
+        assert!(
+            (ratio - 5.0 / (1.0 - (-5.0f32).exp())).abs() < 0.05,
+            "{ratio}"
+        );
+    }
+}

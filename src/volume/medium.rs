@@ -1,0 +1,358 @@
+//! The cloud medium: extinction σt (1/m) at any point of the layer box, and a coarse grid of
+//! majorants (upper bounds of σt per cell) that lets integrators skip empty space exactly.
+//!
+//! Procedural (`worley`) density, from two baked periodic textures (base shape, detail):
+//!
+//! `σt = density · erode(coverage_remap(B(p) · profile(h) · edge(x, z)), D(p))`
+//!
+//! - `B`: 3-octave Worley fBm, 128³, world period `noise_scale`; `D`: the same at 32³ with a
+//!   period `noise_scale / DETAIL_PERIOD_RATIO`.
+//! - `profile(h)` (h = height fraction in the layer): a flat-ish base and rounded tops.
+//! - `edge`: fades the density to zero near the box's side walls (no cut walls).
+//! - `coverage_remap(v) = clamp((v − (1 − c)) / c, 0, 1)`; `erode(v, d) = clamp((v − e)/(1 − e))`
+//!   with `e = detail · (1 − d)`. Both only ever lower the value, so majorants of `B` bound σt.
+//! - Wind scrolls the textures: the offset `wind · time` is reduced modulo each texture's
+//!   period in f64, so drift stays smooth and precise at any time.
+
+use std::sync::Arc;
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use crate::math::{Aabb, Ray, smoothstep};
+use crate::noise3d::{Texture3, WorleyOctave, bake_worley_fbm};
+use crate::scene::{CloudShape, Clouds};
+
+/// The base texture tiles this many times slower than the detail texture.
+pub const DETAIL_PERIOD_RATIO: f64 = 5.3;
+const BASE_SIZE: usize = 128;
+const DETAIL_SIZE: usize = 32;
+/// Fraction of the box width over which density fades out toward the side walls.
+const EDGE_FADE: f32 = 0.08;
+/// Majorant grid resolution (cells) along x/z and y.
+const MAJORANT_XZ: usize = 48;
+const MAJORANT_Y: usize = 12;
+
+/// The baked noise textures of one cloud seed (a cache that outlives frames).
+#[derive(Debug)]
+pub struct CloudTextures {
+    pub seed: u32,
+    pub base: Texture3,
+    pub detail: Texture3,
+}
+
+impl CloudTextures {
+    pub fn bake(seed: u32) -> CloudTextures {
+        let oct = [
+            WorleyOctave {
+                cells: 4,
+                weight: 0.625,
+            },
+            WorleyOctave {
+                cells: 8,
+                weight: 0.25,
+            },
+            WorleyOctave {
+                cells: 16,
+                weight: 0.125,
+            },
+        ];
+        let base = bake_worley_fbm(BASE_SIZE, &oct, seed);
+        let detail = bake_worley_fbm(DETAIL_SIZE, &oct, seed.wrapping_add(0x9e37_79b9));
+        CloudTextures { seed, base, detail }
+    }
+}
+
+#[derive(Clone, Debug)]
+enum Field {
+    Uniform,
+    Worley {
+        tex: Arc<CloudTextures>,
+        inv_base_period: f32,
+        inv_detail_period: f32,
+        base_offset: Vec3,
+        detail_offset: Vec3,
+        coverage: f32,
+        detail: f32,
+    },
+}
+
+/// The cloud layer's extinction field for one frame (one time).
+#[derive(Clone, Debug)]
+pub struct CloudMedium {
+    pub bounds: Aabb,
+    /// σt at full noise density (1/m).
+    pub density: f32,
+    field: Field,
+    majorant: MajorantGrid,
+}
+
+/// Per-cell upper bounds of σt on a regular grid over the box.
+#[derive(Clone, Debug)]
+pub struct MajorantGrid {
+    pub dims: [usize; 3],
+    pub cell: Vec3,
+    pub origin: Vec3,
+    pub values: Vec<f32>,
+}
+
+impl MajorantGrid {
+    #[inline]
+    fn index(&self, p: Vec3) -> [usize; 3] {
+        let q = (p - self.origin) / self.cell;
+        [
+            (q.x.max(0.0) as usize).min(self.dims[0] - 1),
+            (q.y.max(0.0) as usize).min(self.dims[1] - 1),
+            (q.z.max(0.0) as usize).min(self.dims[2] - 1),
+        ]
+    }
+
+    /// The majorant of the cell the ray is in just after parameter `t`, and the parameter
+    /// where the ray leaves that cell (always > t). The lookup point is nudged forward by a
+    /// few ulps of `t`, so a ray sitting exactly on a cell face is assigned the cell ahead.
+    #[inline]
+    pub fn cell_at(&self, ray: &Ray, t: f32) -> (f32, f32) {
+        let nudge = (1.0 + t.abs()) * 4e-6;
+        let p = ray.at(t + nudge);
+        let [i, j, k] = self.index(p);
+        let v = self.values[(k * self.dims[1] + j) * self.dims[0] + i];
+        let lo = self.origin + self.cell * Vec3::new(i as f32, j as f32, k as f32);
+        let hi = lo + self.cell;
+        let mut t_exit = f32::INFINITY;
+        for a in 0..3 {
+            let d = ray.dir[a];
+            if d > 0.0 {
+                t_exit = t_exit.min((hi[a] - ray.origin[a]) / d);
+            } else if d < 0.0 {
+                t_exit = t_exit.min((lo[a] - ray.origin[a]) / d);
+            }
+        }
+        (v, t_exit.max(t + 2.0 * nudge))
+    }
+
+    pub fn max(&self) -> f32 {
+        self.values.iter().copied().fold(0.0, f32::max)
+    }
+}
+
+/// Vertical profile of cumulus: a soft base, a rounded top.
+#[inline]
+fn height_profile(h: f32) -> f32 {
+    smoothstep(0.0, 0.12, h) * (1.0 - smoothstep(0.3, 1.0, h))
+}
+
+/// Upper bound of `height_profile` over [h0, h1] (product of a rising and a falling factor).
+fn height_profile_max(h0: f32, h1: f32) -> f32 {
+    smoothstep(0.0, 0.12, h1) * (1.0 - smoothstep(0.3, 1.0, h0))
+}
+
+fn wrap_offset(offset_m: DVec3, period_m: f64) -> Vec3 {
+    // Texture coordinates are `p / period + offset`; moving the clouds by +wind·t samples the
+    // texture at p − wind·t. Reduced modulo one period in f64.
+    (-(offset_m / period_m)).rem_euclid(DVec3::ONE).as_vec3()
+}
+
+impl CloudMedium {
+    /// Builds the medium of `clouds` at `time_s`. `textures` must be given for `worley`.
+    pub fn new(clouds: &Clouds, time_s: f64, textures: Option<Arc<CloudTextures>>) -> CloudMedium {
+        let bounds = Aabb::new(clouds.box_min(), clouds.box_max());
+        let density = clouds.density as f32;
+        let field = match (clouds.shape, textures) {
+            (CloudShape::Worley, Some(tex)) => {
+                let offset = clouds.wind_velocity() * time_s;
+                let detail_period = clouds.noise_scale / DETAIL_PERIOD_RATIO;
+                Field::Worley {
+                    tex,
+                    inv_base_period: (1.0 / clouds.noise_scale) as f32,
+                    inv_detail_period: (1.0 / detail_period) as f32,
+                    base_offset: wrap_offset(offset, clouds.noise_scale),
+                    detail_offset: wrap_offset(offset, detail_period),
+                    coverage: clouds.coverage as f32,
+                    detail: clouds.detail as f32,
+                }
+            }
+            _ => Field::Uniform,
+        };
+        let mut medium = CloudMedium {
+            bounds,
+            density,
+            field,
+            majorant: MajorantGrid {
+                dims: [1, 1, 1],
+                cell: bounds.size(),
+                origin: bounds.min,
+                values: vec![density],
+            },
+        };
+        medium.majorant = medium.build_majorants();
+        medium
+    }
+
+    pub fn majorants(&self) -> &MajorantGrid {
+        &self.majorant
+    }
+
+    /// Extinction coefficient σt (1/m) at a point inside the box.
+    #[inline]
+    pub fn sigma_t(&self, p: Vec3) -> f32 {
+        match &self.field {
+            Field::Uniform => self.density,
+            Field::Worley {
+                tex,
+                inv_base_period,
+                inv_detail_period,
+                base_offset,
+                detail_offset,
+                coverage,
+                detail,
+            } => {
+                let size = self.bounds.size();
+                let h = ((p.y - self.bounds.min.y) / size.y).clamp(0.0, 1.0);
+                let ex =
+                    ((p.x - self.bounds.min.x) / size.x).min((self.bounds.max.x - p.x) / size.x);
+                let ez =
+                    ((p.z - self.bounds.min.z) / size.z).min((self.bounds.max.z - p.z) / size.z);
+                let edge = smoothstep(0.0, EDGE_FADE, ex.min(ez));
+                let shape = height_profile(h) * edge;
+                if shape <= 0.0 {
+                    return 0.0;
+                }
+                let b = tex.base.sample(p * *inv_base_period + *base_offset);
+                let v = (b * shape - (1.0 - coverage)) / coverage;
+                if v <= 0.0 {
+                    return 0.0;
+                }
+                let v = v.min(1.0);
+                let d = tex.detail.sample(p * *inv_detail_period + *detail_offset);
+                let e = detail * (1.0 - d);
+                let v = ((v - e) / (1.0 - e).max(1e-3)).clamp(0.0, 1.0);
+                self.density * v
+            }
+        }
+    }
+
+    fn build_majorants(&self) -> MajorantGrid {
+        let size = self.bounds.size();
+        let (dims, values) = match &self.field {
+            Field::Uniform => ([1, 1, 1], vec![self.density]),
+            Field::Worley {
+                tex,
+                inv_base_period,
+                base_offset,
+                coverage,
+                ..
+            } => {
+                let dims = [MAJORANT_XZ, MAJORANT_Y, MAJORANT_XZ];
+                let cell = size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
+                let n = tex.base.n as i64;
+                let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+                    .into_par_iter()
+                    .map(|idx| {
+                        let i = idx % dims[0];
+                        let j = (idx / dims[0]) % dims[1];
+                        let k = idx / (dims[0] * dims[1]);
+                        let lo = self.bounds.min + cell * Vec3::new(i as f32, j as f32, k as f32);
+                        let hi = lo + cell;
+                        let h0 = (lo.y - self.bounds.min.y) / size.y;
+                        let h1 = (hi.y - self.bounds.min.y) / size.y;
+                        let shape_max = height_profile_max(h0, h1);
+                        if shape_max <= 0.0 {
+                            return 0.0;
+                        }
+                        // Texels whose trilinear support touches the cell (one texel margin).
+                        let u0 = (lo * *inv_base_period + *base_offset) * n as f32 - 0.5;
+                        let u1 = (hi * *inv_base_period + *base_offset) * n as f32 - 0.5;
+                        let range = |a: f32, b: f32| {
+                            let (a, b) = (a.floor() as i64 - 1, b.floor() as i64 + 2);
+                            if b - a >= n { (0, n - 1) } else { (a, b) }
+                        };
+                        let (xa, xb) = range(u0.x, u1.x);
+                        let (ya, yb) = range(u0.y, u1.y);
+                        let (za, zb) = range(u0.z, u1.z);
+                        let mut b_max = 0.0f32;
+                        for z in za..=zb {
+                            for y in ya..=yb {
+                                for x in xa..=xb {
+                                    b_max = b_max.max(tex.base.texel(
+                                        x.rem_euclid(n) as usize,
+                                        y.rem_euclid(n) as usize,
+                                        z.rem_euclid(n) as usize,
+                                    ));
+                                }
+                            }
+                        }
+                        let v = ((b_max * shape_max - (1.0 - coverage)) / coverage).clamp(0.0, 1.0);
+                        // A small relative margin keeps the bound safe against f32 rounding.
+                        if v > 0.0 {
+                            self.density * (v * 1.0001 + 1e-6).min(1.0)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                (dims, values)
+            }
+        };
+        MajorantGrid {
+            dims,
+            cell: size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32),
+            origin: self.bounds.min,
+            values,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Scene;
+
+    #[test]
+    fn majorants_bound_the_density_everywhere() {
+        let clouds = Scene::default().clouds;
+        let tex = Arc::new(CloudTextures::bake(clouds.seed));
+        let m = CloudMedium::new(&clouds, 123.0, Some(tex));
+        let g = m.majorants();
+        let mut nonzero = 0;
+        for k in 0..20_000u32 {
+            let f = |s: u32| crate::math::pixel_jitter(k, s, 77);
+            let p = m.bounds.min + m.bounds.size() * Vec3::new(f(1), f(2), f(3));
+            let ray = Ray {
+                origin: p,
+                dir: Vec3::X,
+            };
+            let (maj, _) = g.cell_at(&ray, 0.0);
+            let s = m.sigma_t(p);
+            assert!(s <= maj, "σt {s} > majorant {maj} at {p}");
+            nonzero += usize::from(s > 0.0);
+        }
+        assert!(nonzero > 500, "the default clouds are not empty: {nonzero}");
+        let empty = g.values.iter().filter(|v| **v == 0.0).count();
+        assert!(
+            empty > g.values.len() / 5,
+            "majorants skip little: {empty}/{}",
+            g.values.len()
+        );
+    }
+
+    #[test]
+    fn drift_wraps_with_the_texture_period() {
+        let mut clouds = Scene::default().clouds;
+        clouds.wind_speed = 10.0;
+        clouds.wind_dir_deg = 90.0;
+        // One base period and an integer number of detail periods: time where both wrap.
+        clouds.noise_scale = 5300.0;
+        let period_s = clouds.noise_scale * 10.0 / clouds.wind_speed; // 10 base periods = 53 detail
+        let tex = Arc::new(CloudTextures::bake(3));
+        let a = CloudMedium::new(&clouds, 17.0, Some(tex.clone()));
+        let b = CloudMedium::new(&clouds, 17.0 + period_s, Some(tex.clone()));
+        let late = CloudMedium::new(&clouds, 9.0e6 + 17.0, Some(tex.clone()));
+        let late_b = CloudMedium::new(&clouds, 9.0e6 + 17.0 + period_s, Some(tex));
+        for k in 0..2000u32 {
+            let f = |s: u32| crate::math::pixel_jitter(k, s, 5);
+            let p = a.bounds.min + a.bounds.size() * Vec3::new(f(1), f(2), f(3));
+            assert!((a.sigma_t(p) - b.sigma_t(p)).abs() < 1e-4);
+            assert!((late.sigma_t(p) - late_b.sigma_t(p)).abs() < 1e-4);
+        }
+    }
+}

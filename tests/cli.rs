@@ -1,0 +1,276 @@
+//! The command-line contract: outputs, overrides, errors and exit codes.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn cloudscape(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cloudscape"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+        .expect("run cloudscape")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Small, quick renders of the default scene.
+const SMALL: [&str; 4] = ["--width", "64", "--height", "48"];
+
+#[test]
+fn render_png_and_exr_of_requested_size() {
+    let dir = tempfile::tempdir().unwrap();
+    for ext in ["png", "exr"] {
+        let out = dir.path().join(format!("x.{ext}"));
+        let o = cloudscape(&[&["render", "--out", out.to_str().unwrap()][..], &SMALL].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+        let img = image::open(&out).unwrap();
+        assert_eq!((img.width(), img.height()), (64, 48));
+    }
+    // EXR holds linear radiance: finite, non-negative, not all zero.
+    let exr = image::open(dir.path().join("x.exr")).unwrap().into_rgb32f();
+    assert!(
+        exr.pixels()
+            .all(|p| p.0.iter().all(|c| c.is_finite() && *c >= 0.0))
+    );
+    assert!(exr.pixels().any(|p| p.0[1] > 0.01));
+}
+
+#[test]
+fn width_height_flags_win_over_set_and_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(&scene, "[render]\nwidth = 20\nheight = 10\n").unwrap();
+    let out = dir.path().join("x.png");
+    let o = cloudscape(&[
+        "render",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "render.width=30",
+        "--width",
+        "40",
+        "--height",
+        "8",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = image::open(&out).unwrap();
+    assert_eq!((img.width(), img.height()), (40, 8));
+    // Without the flags, --set wins over the file.
+    let o = cloudscape(&[
+        "render",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "render.width=30",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(image::open(&out).unwrap().width(), 30);
+}
+
+#[test]
+fn stats_json_has_the_contract_keys_and_set_takes_effect() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    let stats = dir.path().join("s.json");
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "--out",
+                out.to_str().unwrap(),
+                "--stats",
+                stats.to_str().unwrap(),
+                "--set",
+                "clouds.enabled=false",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    for key in [
+        "total_ms",
+        "setup_ms",
+        "terrain_ms",
+        "clouds_ms",
+        "view_rays",
+        "density_samples",
+        "light_samples",
+        "triangles_drawn",
+        "threads",
+    ] {
+        assert!(v[key].is_number(), "{key} missing: {v}");
+    }
+    assert_eq!(v["threads"], 2);
+    assert_eq!(v["view_rays"], 0, "clouds disabled by --set");
+    assert_eq!(v["density_samples"], 0);
+    assert!(v["triangles_drawn"].as_u64().unwrap() > 0);
+    // --threads wins over RAYON_NUM_THREADS.
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "--threads",
+                "1",
+                "--out",
+                out.to_str().unwrap(),
+                "--stats",
+                stats.to_str().unwrap(),
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(v["threads"], 1);
+}
+
+fn assert_refused(args: &[&str], must_contain: &[&str]) {
+    let o = cloudscape(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(
+        !err.contains("panicked") && !err.contains("backtrace"),
+        "{err}"
+    );
+    for m in must_contain {
+        assert!(err.contains(m), "{args:?}: `{m}` not in: {err}");
+    }
+}
+
+#[test]
+fn bad_scene_files_exit_2_naming_the_key_and_position() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    let o = out.to_str().unwrap();
+    let cases: &[(&str, &[&str])] = &[
+        (
+            "[clouds]\ndensity = -1\n",
+            &["clouds.density", "-1", "[0, 10]", ":2:11"],
+        ),
+        (
+            "[clouds]\ndensty = 0.1\n",
+            &["clouds.densty", "clouds.density", ":2:1"],
+        ),
+        (
+            "[sun]\nzenith_deg = \"high\"\n",
+            &["sun.zenith_deg", "wrong type"],
+        ),
+        ("[clouds]\nphase_g = 1.0\n", &["clouds.phase_g", "(-1, 1)"]),
+        ("[render]\nwidth = 0\n", &["render.width", "[1, 16384]"]),
+        ("[render\n", &["syntax", ":1:"]),
+        (
+            "[sky]\nmodel = \"purple\"\n",
+            &["sky.model", "atmosphere", "black"],
+        ),
+        ("[clouds]\ndensity = nan\n", &["clouds.density", "nan"]),
+    ];
+    for (text, needles) in cases {
+        let scene = dir.path().join("bad.toml");
+        std::fs::write(&scene, text).unwrap();
+        let mut needles = needles.to_vec();
+        let name = scene.to_str().unwrap().to_string();
+        needles.push(&name);
+        assert_refused(
+            &["render", "--scene", scene.to_str().unwrap(), "--out", o],
+            &needles,
+        );
+    }
+    assert_refused(
+        &["render", "--scene", "/nonexistent/x.toml", "--out", o],
+        &["/nonexistent/x.toml"],
+    );
+    std::fs::write(dir.path().join("bin.toml"), [0u8, 159, 146, 150]).unwrap();
+    assert_refused(
+        &[
+            "render",
+            "--scene",
+            dir.path().join("bin.toml").to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        &["binary"],
+    );
+}
+
+#[test]
+fn bad_set_values_exit_2_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    let o = out.to_str().unwrap();
+    assert_refused(
+        &["render", "--out", o, "--set", "clouds.density=abc"],
+        &["clouds.density", "abc"],
+    );
+    assert_refused(
+        &["render", "--out", o, "--set", "clouds.coverage=2"],
+        &["clouds.coverage", "[0, 1]"],
+    );
+    assert_refused(
+        &["render", "--out", o, "--set", "clouds.covrage=0.5"],
+        &["clouds.covrage", "clouds.coverage"],
+    );
+    assert_refused(
+        &["render", "--out", o, "--set", "render.integrator=magic"],
+        &["render.integrator", "seed", "reference", "fast"],
+    );
+    assert_refused(
+        &["render", "--out", o, "--set", "camera.pivot=[1,2]"],
+        &["camera.pivot"],
+    );
+    assert_refused(&["render", "--out", o, "--width", "0"], &["render.width"]);
+    assert_refused(&["render", "--out", "/tmp/x.jpg"], &["png", "exr"]);
+    assert_refused(
+        &["render", "--out", "/nonexistent-dir/x.png"],
+        &["does not exist"],
+    );
+    assert!(!Path::new(o).exists(), "a refused render wrote its output");
+}
+
+#[test]
+fn refused_render_keeps_an_existing_output_untouched() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("keep.png");
+    std::fs::write(&out, b"precious").unwrap();
+    assert_refused(
+        &[
+            "render",
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "sun.zenith_deg=200",
+        ],
+        &["sun.zenith_deg"],
+    );
+    assert_eq!(std::fs::read(&out).unwrap(), b"precious");
+}
+
+#[test]
+fn help_for_every_subcommand_and_scene_dump_round_trips() {
+    for sub in [
+        &["--help"][..],
+        &["render", "--help"],
+        &["keys", "--help"],
+        &["scene", "--help"],
+    ] {
+        let o = cloudscape(sub);
+        assert!(o.status.success());
+        assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
+    }
+    let o = cloudscape(&["scene", "--set", "clouds.density=0.07"]);
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    let s = cloudscape::scene::parse_scene(&text, "dump").unwrap();
+    assert_eq!(s.clouds.density, 0.07);
+}

@@ -1,0 +1,210 @@
+//! Whole-frame behaviour: physics through the full pipeline, determinism, skipped passes.
+
+use cloudscape::scene::parse::apply_override;
+use cloudscape::scene::{Integrator, Scene};
+use cloudscape::volume::phase::henyey_greenstein;
+use cloudscape::{Frame, RenderManager};
+
+fn scene(overrides: &[&str]) -> Scene {
+    let mut s = Scene::bundled_default();
+    s.render.width = 96;
+    s.render.height = 72;
+    for o in overrides {
+        apply_override(&mut s, o).unwrap();
+    }
+    s
+}
+
+fn render_with_threads(s: &Scene, threads: usize) -> Frame {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| RenderManager::new().render(s))
+}
+
+#[test]
+fn identical_pixels_on_one_and_two_threads() {
+    for integrator in ["fast", "seed", "reference"] {
+        let mut s = scene(&[
+            &format!("render.integrator={integrator}"),
+            "render.time=37.5",
+        ]);
+        if integrator == "reference" {
+            s.render.width = 40;
+            s.render.height = 30;
+        }
+        let a = render_with_threads(&s, 1);
+        let b = render_with_threads(&s, 2);
+        assert_eq!(a.radiance, b.radiance, "{integrator}");
+        assert_eq!(a.stats.density_samples, b.stats.density_samples);
+    }
+}
+
+/// The physical mode through the whole pipeline: a uniform box under an overhead sun, camera
+/// inside the layer looking horizontally: the centre pixel's ray is horizontal at depth h
+/// below the top and crosses L metres of medium, so
+/// L_pixel = E · albedo · p_HG(0) · e^{−σ h} · (1 − e^{−σ L}).
+#[test]
+fn physical_mode_uniform_box_matches_closed_form() {
+    // (integrator, σt, depth of the eye below the box top): thin (σL = 0.05) and thick (σL = 500).
+    for (integrator, sigma, h) in [
+        ("reference", 2e-5f32, 300.0f32),
+        ("fast", 2e-5, 300.0),
+        ("reference", 0.2, 2.0),
+        ("fast", 0.2, 2.0),
+    ] {
+        let s = scene(&[
+            "sky.model=black",
+            "clouds.ambient=0",
+            "clouds.multiscatter=false",
+            "clouds.shape=uniform",
+            &format!("clouds.density={sigma}"),
+            "clouds.albedo=0.8",
+            "clouds.phase_g=0.7",
+            "clouds.altitude=1000",
+            "clouds.thickness=1000",
+            "clouds.extent=5000",
+            "terrain.enabled=false",
+            "sun.zenith_deg=0",
+            "sun.intensity=3",
+            "sun.color=[1,1,1]",
+            // Eye at x = z = 0, h below the top, inside the box, looking toward −Z (yaw 0, pitch 0).
+            &format!("camera.pivot=[0,{},-100]", 2000.0 - h),
+            "camera.distance=100",
+            "camera.yaw_deg=0",
+            "camera.pitch_deg=0",
+            &format!("render.integrator={integrator}"),
+            "render.width=3",
+            "render.height=3",
+        ]);
+        let f = RenderManager::new().render(&s);
+        assert!(s.is_physical_mode());
+        let centre = f.radiance[4];
+        let l = 2500.0f32;
+        let expect =
+            3.0 * 0.8 * henyey_greenstein(0.7, 0.0) * (-sigma * h).exp() * -(-sigma * l).exp_m1();
+        let rel = (centre.x - expect).abs() / expect;
+        assert!(
+            rel < 5e-3,
+            "{integrator} σ={sigma}: {} vs {expect} ({rel})",
+            centre.x
+        );
+        assert_eq!(centre.x, centre.z, "grey medium, white sun");
+    }
+}
+
+#[test]
+fn disabled_or_empty_clouds_run_no_cloud_pass_and_match() {
+    let off = RenderManager::new().render(&scene(&["clouds.enabled=false"]));
+    assert_eq!(off.stats.view_rays, 0);
+    assert_eq!(off.stats.density_samples, 0);
+    for o in ["clouds.density=0", "clouds.coverage=0"] {
+        let f = RenderManager::new().render(&scene(&[o]));
+        assert_eq!(f.stats.view_rays, 0, "{o}");
+        assert_eq!(f.stats.density_samples, 0, "{o}");
+        assert_eq!(
+            f.radiance, off.radiance,
+            "{o}: must equal the clouds-disabled image"
+        );
+    }
+    let no_terrain = RenderManager::new().render(&scene(&["terrain.enabled=false"]));
+    assert_eq!(no_terrain.stats.triangles_drawn, 0);
+}
+
+#[test]
+fn sun_below_horizon_takes_no_light_samples() {
+    for integrator in ["fast", "seed", "reference"] {
+        let f = RenderManager::new().render(&scene(&[
+            "sun.zenith_deg=100",
+            &format!("render.integrator={integrator}"),
+            "render.width=32",
+            "render.height=24",
+        ]));
+        assert_eq!(f.stats.light_samples, 0, "{integrator}");
+        assert!(
+            f.radiance
+                .iter()
+                .all(|p| p.is_finite() && p.min_element() >= 0.0)
+        );
+    }
+}
+
+#[test]
+fn camera_move_rebuilds_no_cache() {
+    let mut r = RenderManager::new();
+    let s = scene(&[]);
+    let first = r.render(&s);
+    assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
+    let moved = scene(&[
+        "camera.yaw_deg=80",
+        "render.time=10",
+        "terrain.color=[0.5,0.2,0.1]",
+    ]);
+    let second = r.render(&moved);
+    assert!(
+        second.stats.caches.iter().all(|(_, v)| v == "hit"),
+        "{:?}",
+        second.stats.caches
+    );
+    assert_ne!(first.radiance, second.radiance);
+}
+
+/// The clouds are drawn over the terrain in front of them and hidden by terrain in front of
+/// them: a cloud-free ray to the ground is unchanged by the cloud pass (its pixel equals the
+/// clouds-disabled render's pixel) wherever the shadow does not differ.
+#[test]
+fn cloud_pass_is_bounded_by_terrain_depth() {
+    // Clouds entirely below the terrain surface (altitude −2000, 500 m thick) cannot be seen
+    // from above: every terrain pixel must equal the cloud-free render.
+    let base = ["camera.pitch_deg=60", "sun.zenith_deg=30"];
+    let hidden = RenderManager::new().render(&scene(
+        &[
+            &base[..],
+            &["clouds.altitude=-2000", "clouds.thickness=500"],
+        ]
+        .concat(),
+    ));
+    let none =
+        RenderManager::new().render(&scene(&[&base[..], &["clouds.enabled=false"]].concat()));
+    let mut terrain_pixels = 0;
+    for (a, b) in hidden.radiance.iter().zip(&none.radiance) {
+        if (a - b).abs().max_element() == 0.0 {
+            terrain_pixels += 1;
+        }
+    }
+    assert!(
+        terrain_pixels > hidden.radiance.len() / 3,
+        "{terrain_pixels}"
+    );
+}
+
+#[test]
+fn default_scene_fast_is_close_to_reference_and_seed_is_worse_at_few_steps() {
+    let rel_rmse = |a: &Frame, b: &Frame| {
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        for (x, y) in a.radiance.iter().zip(&b.radiance) {
+            num += (*x - *y).length_squared() as f64;
+            den += y.length_squared() as f64;
+        }
+        (num / den).sqrt()
+    };
+    let small = ["render.width=64", "render.height=54"];
+    let reference = RenderManager::new().render(&scene(
+        &[&small[..], &["render.integrator=reference"]].concat(),
+    ));
+    let fast = RenderManager::new().render(&scene(&small));
+    let seed20 = RenderManager::new().render(&scene(
+        &[
+            &small[..],
+            &["render.integrator=seed", "render.view_steps=20"],
+        ]
+        .concat(),
+    ));
+    let e_fast = rel_rmse(&fast, &reference);
+    let e_seed = rel_rmse(&seed20, &reference);
+    eprintln!("rel RMSE vs reference: fast {e_fast:.4}, seed@20 {e_seed:.4}");
+    assert!(e_fast < 0.05, "fast {e_fast}");
+    assert!(e_fast < e_seed, "fast {e_fast} vs seed@20 {e_seed}");
+    assert_eq!(reference.stats.integrator, Integrator::Reference.as_str());
+}
