@@ -19,7 +19,8 @@ use cloudscape::scene::parse::{apply_override, load_scene_file};
     version,
     about = "CPU renderer of landscapes under volumetric clouds",
     long_about = "CPU renderer of landscapes under volumetric clouds: our own software rasterizer for the \
-                  terrain and ray-marched volumetric clouds. With no subcommand, prints this help."
+                  terrain and ray-marched volumetric clouds. With no subcommand, opens the viewer on the \
+                  bundled default scene (or the last scene it showed)."
 )]
 pub struct Cli {
     /// Worker threads (default: RAYON_NUM_THREADS, else one per core).
@@ -31,6 +32,8 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
+    /// Open the interactive viewer on a scene file (or the bundled default scene).
+    View(ViewArgs),
     /// Render a scene to a PNG (tone-mapped) or EXR (linear radiance) file.
     Render(RenderArgs),
     /// Print the scene-file reference: every key with its type, range, unit and default.
@@ -91,6 +94,12 @@ struct RenderArgs {
 }
 
 #[derive(Args, Debug)]
+struct ViewArgs {
+    /// Scene file (TOML) to open.
+    scene: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
 struct SceneArgs {
     #[command(flatten)]
     source: SceneSource,
@@ -133,9 +142,15 @@ pub fn run() -> anyhow::Result<ExitCode> {
     configure_threads(cli.threads)?;
     match cli.command {
         None => {
-            use clap::CommandFactory;
-            Cli::command().print_help()?;
-            println!();
+            crate::viewer::run(None)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::View(a)) => {
+            let arg = match a.scene {
+                Some(p) => Some((load_scene_file(&p)?, p)),
+                None => None,
+            };
+            crate::viewer::run(arg)?;
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Keys) => {

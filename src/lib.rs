@@ -28,5 +28,5 @@ pub mod terrain;
 pub mod volume;
 
 pub use command::{Command, Facade};
-pub use render::{Frame, FrameStats, RenderManager};
+pub use render::{Frame, FrameStats, Quality, RenderManager};
 pub use scene::Scene;

@@ -63,6 +63,20 @@ pub struct FrameStats {
     pub caches: Vec<(String, String)>,
 }
 
+/// How much work a frame may take.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Quality {
+    /// The scene's settings as they are.
+    #[default]
+    Full,
+    /// Interactive preview (the viewer while the user drags or the clouds drift): the
+    /// sun-depth grid at half resolution per axis and at most `PREVIEW_MAX_VIEW_STEPS` steps.
+    Preview,
+}
+
+/// Step cap of the preview.
+pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
+
 /// Caches keyed by the parameters they depend on, and the passes.
 #[derive(Default)]
 pub struct RenderManager {
@@ -155,8 +169,13 @@ impl RenderManager {
         s
     }
 
-    /// Renders one frame of a validated scene.
+    /// Renders one frame of a validated scene at full quality.
     pub fn render(&mut self, scene: &Scene) -> Frame {
+        self.render_with(scene, Quality::Full)
+    }
+
+    /// Renders one frame of a validated scene.
+    pub fn render_with(&mut self, scene: &Scene, quality: Quality) -> Frame {
         let (w, h) = (scene.render.width.max(1), scene.render.height.max(1));
         let n = w as usize * h as usize;
         let mut stats = FrameStats {
@@ -191,7 +210,18 @@ impl RenderManager {
         let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.sun_dir.y > 0.0;
         let sun_grid = match (&medium, scene.render.integrator) {
             (Some(m), Integrator::Fast) if sun_on => {
-                let g = SunDepthGrid::build(m, sky.sun_dir);
+                let g = match quality {
+                    Quality::Full => SunDepthGrid::build(m, sky.sun_dir),
+                    Quality::Preview => SunDepthGrid::build_sized(
+                        m,
+                        sky.sun_dir,
+                        [
+                            SunDepthGrid::CELLS_XZ / 2,
+                            SunDepthGrid::CELLS_Y / 2,
+                            SunDepthGrid::CELLS_XZ / 2,
+                        ],
+                    ),
+                };
                 stats.light_samples += g.samples;
                 stats.passes_run.push("sun_depth_grid".into());
                 Some(g)
@@ -222,7 +252,10 @@ impl RenderManager {
             ambient: sky.ambient_radiance * scene.clouds.ambient as f32,
             multiscatter: scene.clouds.multiscatter,
             powder: scene.clouds.powder,
-            view_steps: scene.render.view_steps,
+            view_steps: match quality {
+                Quality::Full => scene.render.view_steps,
+                Quality::Preview => scene.render.view_steps.min(PREVIEW_MAX_VIEW_STEPS),
+            },
             light_steps: scene.render.light_steps,
         });
         stats.light_ms = ms_since(t_light);

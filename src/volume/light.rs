@@ -106,12 +106,21 @@ impl SunDepthGrid {
     pub const CELLS_XZ: usize = 96;
     pub const CELLS_Y: usize = 24;
 
+    /// The full-quality grid (`CELLS_XZ` × `CELLS_Y` × `CELLS_XZ`).
+    pub fn build(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
+        Self::build_sized(
+            medium,
+            to_sun,
+            [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ],
+        )
+    }
+
     /// Precomputes the grid by marching from every node with steps of half the smallest cell
     /// side. No optical-depth cutoff and no τ bound on the step: the grid holds ∫σt, whose
     /// accuracy depends on resolving σt's variation, not on τ, and large τ values must stay
     /// exact for the interpolation between a dense node and a clear one.
-    pub fn build(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
-        let cells = [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ];
+    pub fn build_sized(medium: &CloudMedium, to_sun: Vec3, cells: [usize; 3]) -> SunDepthGrid {
+        let cells = cells.map(|c| c.max(1));
         let nodes = cells.map(|c| c + 1);
         let size = medium.bounds.size();
         let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);

@@ -1,0 +1,448 @@
+//! The side panel's groups. Each is a small struct with a `ui` that reads the current scene and
+//! pushes [`Command`]s; none of them mutates the scene.
+
+use std::ops::RangeInclusive;
+
+use cloudscape::Command;
+use cloudscape::scene::params::{self, ParamValue};
+use cloudscape::scene::{Integrator, Scene, SkyModel};
+use egui::{Slider, Ui};
+
+use super::ViewSettings;
+
+/// A slider for a float key: label, unit suffix, a practical UI range (values outside it that
+/// came from a file are kept), the key's documentation as a tooltip.
+pub fn float_slider(
+    ui: &mut Ui,
+    scene: &Scene,
+    key: &str,
+    label: &str,
+    range: RangeInclusive<f64>,
+    out: &mut Vec<Command>,
+) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Float(mut v) = (spec.get)(scene) else {
+        return;
+    };
+    let mut slider = Slider::new(&mut v, range)
+        .text(label)
+        .clamping(egui::SliderClamping::Never);
+    if !spec.unit.is_empty() {
+        slider = slider.suffix(format!(" {}", spec.unit));
+    }
+    let r = ui.add(slider).on_hover_text(format!(
+        "{}\n`{}`: {}",
+        spec.doc,
+        spec.key,
+        spec.kind.allowed()
+    ));
+    if r.changed() {
+        out.push(Command::SetParam {
+            key: key.to_string(),
+            value: ParamValue::Float(v),
+        });
+    }
+}
+
+fn log_slider(
+    ui: &mut Ui,
+    scene: &Scene,
+    key: &str,
+    label: &str,
+    range: RangeInclusive<f64>,
+    out: &mut Vec<Command>,
+) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Float(mut v) = (spec.get)(scene) else {
+        return;
+    };
+    let r = ui
+        .add(
+            Slider::new(&mut v, range)
+                .text(label)
+                .logarithmic(true)
+                .suffix(format!(" {}", spec.unit)),
+        )
+        .on_hover_text(format!(
+            "{}\n`{}`: {}",
+            spec.doc,
+            spec.key,
+            spec.kind.allowed()
+        ));
+    if r.changed() {
+        out.push(Command::SetParam {
+            key: key.to_string(),
+            value: ParamValue::Float(v),
+        });
+    }
+}
+
+fn int_slider(
+    ui: &mut Ui,
+    scene: &Scene,
+    key: &str,
+    label: &str,
+    range: RangeInclusive<u64>,
+    out: &mut Vec<Command>,
+) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Int(mut v) = (spec.get)(scene) else {
+        return;
+    };
+    let r = ui
+        .add(
+            Slider::new(&mut v, range)
+                .text(label)
+                .suffix(if spec.unit.is_empty() {
+                    String::new()
+                } else {
+                    format!(" {}", spec.unit)
+                }),
+        )
+        .on_hover_text(format!(
+            "{}\n`{}`: {}",
+            spec.doc,
+            spec.key,
+            spec.kind.allowed()
+        ));
+    if r.changed() {
+        out.push(Command::SetParam {
+            key: key.to_string(),
+            value: ParamValue::Int(v),
+        });
+    }
+}
+
+fn seed_field(ui: &mut Ui, scene: &Scene, key: &str, out: &mut Vec<Command>) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Int(mut v) = (spec.get)(scene) else {
+        return;
+    };
+    ui.horizontal(|ui| {
+        let label = ui.label("Seed");
+        let r = ui
+            .add(egui::DragValue::new(&mut v).range(0..=u32::MAX as u64))
+            .labelled_by(label.id)
+            .on_hover_text(spec.doc);
+        if ui
+            .button("Random")
+            .on_hover_text("New random seed")
+            .clicked()
+        {
+            v = cloudscape::math::hash_u32(v as u32 ^ 0x5eed) as u64;
+            out.push(Command::SetParam {
+                key: key.into(),
+                value: ParamValue::Int(v),
+            });
+        } else if r.changed() {
+            out.push(Command::SetParam {
+                key: key.into(),
+                value: ParamValue::Int(v),
+            });
+        }
+    });
+}
+
+fn checkbox(ui: &mut Ui, scene: &Scene, key: &str, label: &str, out: &mut Vec<Command>) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Bool(mut v) = (spec.get)(scene) else {
+        return;
+    };
+    if ui.checkbox(&mut v, label).on_hover_text(spec.doc).changed() {
+        out.push(Command::SetParam {
+            key: key.into(),
+            value: ParamValue::Bool(v),
+        });
+    }
+}
+
+fn color(ui: &mut Ui, scene: &Scene, key: &str, label: &str, out: &mut Vec<Command>) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Vec3(v) = (spec.get)(scene) else {
+        return;
+    };
+    let mut rgb = v.map(|c| c.clamp(0.0, 1.0) as f32);
+    ui.horizontal(|ui| {
+        if ui.color_edit_button_rgb(&mut rgb).changed() {
+            out.push(Command::SetParam {
+                key: key.into(),
+                value: ParamValue::Vec3(rgb.map(|c| c as f64)),
+            });
+        }
+        ui.label(label);
+    });
+}
+
+fn choice(ui: &mut Ui, scene: &Scene, key: &str, label: &str, out: &mut Vec<Command>) {
+    let Some(spec) = params::find(key) else {
+        return;
+    };
+    let ParamValue::Choice(current) = (spec.get)(scene) else {
+        return;
+    };
+    let params::Kind::Choice(options) = spec.kind else {
+        return;
+    };
+    egui::ComboBox::from_label(label)
+        .selected_text(current)
+        .show_ui(ui, |ui| {
+            for o in options {
+                if ui.selectable_label(*o == current, *o).clicked() && *o != current {
+                    out.push(Command::SetParam {
+                        key: key.into(),
+                        value: ParamValue::Choice(o),
+                    });
+                }
+            }
+        });
+}
+
+/// Sun: azimuth, zenith, intensity, colour.
+#[derive(Default)]
+pub struct SunPanel;
+
+impl SunPanel {
+    pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
+        float_slider(ui, scene, "sun.azimuth_deg", "Azimuth", 0.0..=360.0, out);
+        float_slider(ui, scene, "sun.zenith_deg", "Zenith", 0.0..=180.0, out);
+        float_slider(ui, scene, "sun.intensity", "Intensity", 0.0..=20.0, out);
+        color(ui, scene, "sun.color", "Colour", out);
+    }
+}
+
+/// Clouds: layer geometry, coverage, density, wind, phase, art terms, seed.
+#[derive(Default)]
+pub struct CloudPanel;
+
+impl CloudPanel {
+    pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
+        checkbox(ui, scene, "clouds.enabled", "Clouds", out);
+        choice(ui, scene, "clouds.shape", "Shape", out);
+        float_slider(ui, scene, "clouds.altitude", "Altitude", 0.0..=8000.0, out);
+        float_slider(
+            ui,
+            scene,
+            "clouds.thickness",
+            "Thickness",
+            50.0..=5000.0,
+            out,
+        );
+        float_slider(
+            ui,
+            scene,
+            "clouds.extent",
+            "Extent (width)",
+            1000.0..=50000.0,
+            out,
+        );
+        float_slider(ui, scene, "clouds.coverage", "Coverage", 0.0..=1.0, out);
+        log_slider(ui, scene, "clouds.density", "Density σt", 0.0001..=1.0, out);
+        float_slider(
+            ui,
+            scene,
+            "clouds.wind_speed",
+            "Wind speed",
+            0.0..=200.0,
+            out,
+        );
+        float_slider(
+            ui,
+            scene,
+            "clouds.wind_dir_deg",
+            "Wind direction",
+            0.0..=360.0,
+            out,
+        );
+        float_slider(ui, scene, "clouds.phase_g", "Phase g", -0.95..=0.95, out);
+        float_slider(ui, scene, "clouds.albedo", "Albedo", 0.0..=1.0, out);
+        float_slider(ui, scene, "clouds.ambient", "Ambient", 0.0..=4.0, out);
+        float_slider(ui, scene, "clouds.detail", "Edge detail", 0.0..=1.0, out);
+        float_slider(
+            ui,
+            scene,
+            "clouds.noise_scale",
+            "Noise scale",
+            1000.0..=40000.0,
+            out,
+        );
+        checkbox(ui, scene, "clouds.multiscatter", "Multiple scattering", out);
+        checkbox(ui, scene, "clouds.powder", "Powder (dark edges)", out);
+        seed_field(ui, scene, "clouds.seed", out);
+    }
+}
+
+/// Terrain: relief, extent, grid, noise, material, seed.
+#[derive(Default)]
+pub struct TerrainPanel;
+
+impl TerrainPanel {
+    pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
+        checkbox(ui, scene, "terrain.enabled", "Terrain", out);
+        float_slider(ui, scene, "terrain.relief", "Relief", 0.0..=2000.0, out);
+        float_slider(ui, scene, "terrain.extent", "Extent", 1000.0..=50000.0, out);
+        int_slider(
+            ui,
+            scene,
+            "terrain.resolution",
+            "Grid resolution",
+            8..=1024,
+            out,
+        );
+        log_slider(
+            ui,
+            scene,
+            "terrain.frequency",
+            "Noise frequency",
+            0.00002..=0.005,
+            out,
+        );
+        int_slider(ui, scene, "terrain.octaves", "Noise octaves", 1..=12, out);
+        color(ui, scene, "terrain.color", "Colour", out);
+        float_slider(ui, scene, "terrain.diffuse", "Diffuse k_d", 0.0..=1.0, out);
+        seed_field(ui, scene, "terrain.seed", out);
+        ui.separator();
+        choice(ui, scene, "sky.model", "Sky", out);
+        if scene.sky.model == SkyModel::Atmosphere {
+            float_slider(ui, scene, "sky.haze", "Haze", 0.0..=5.0, out);
+        }
+    }
+}
+
+/// Named quality presets: (label, view steps, light steps).
+pub const QUALITY_PRESETS: &[(&str, u32, u32)] = &[
+    ("Low", 32, 6),
+    ("Medium", 64, 8),
+    ("High", 128, 12),
+    ("Ultra", 256, 16),
+];
+
+/// Render: integrator, quality, resolution scale, animation.
+#[derive(Default)]
+pub struct RenderPanel;
+
+impl RenderPanel {
+    pub fn ui(
+        &mut self,
+        ui: &mut Ui,
+        scene: &Scene,
+        view: &mut ViewSettings,
+        out: &mut Vec<Command>,
+    ) {
+        choice(ui, scene, "render.integrator", "Integrator", out);
+        if scene.render.integrator == Integrator::Reference {
+            ui.small("reference: converged ground truth, slow (seconds to minutes)");
+        }
+        let current = QUALITY_PRESETS
+            .iter()
+            .find(|(_, v, l)| *v == scene.render.view_steps && *l == scene.render.light_steps)
+            .map_or("Custom", |p| p.0);
+        egui::ComboBox::from_label("Quality")
+            .selected_text(current)
+            .show_ui(ui, |ui| {
+                for (name, v, l) in QUALITY_PRESETS {
+                    if ui.selectable_label(*name == current, *name).clicked() {
+                        out.push(Command::SetParam {
+                            key: "render.view_steps".into(),
+                            value: ParamValue::Int(*v as u64),
+                        });
+                        out.push(Command::SetParam {
+                            key: "render.light_steps".into(),
+                            value: ParamValue::Int(*l as u64),
+                        });
+                    }
+                }
+            });
+        int_slider(ui, scene, "render.view_steps", "View steps", 1..=512, out);
+        int_slider(ui, scene, "render.light_steps", "Light steps", 1..=64, out);
+        log_slider(ui, scene, "render.exposure", "Exposure", 0.05..=20.0, out);
+        ui.add(
+            Slider::new(&mut view.resolution_scale, 0.2..=1.0)
+                .text("Resolution scale")
+                .suffix(" ×"),
+        )
+        .on_hover_text("Render resolution = canvas size × this");
+        ui.horizontal(|ui| {
+            let label = if view.paused { "Play" } else { "Pause" };
+            if ui.button(label).on_hover_text("Space").clicked() {
+                view.paused = !view.paused;
+            }
+            ui.add(
+                Slider::new(&mut view.animation_speed, 0.0..=50.0)
+                    .text("Speed")
+                    .suffix(" ×"),
+            );
+        });
+        float_slider(ui, scene, "render.time", "Time", 0.0..=3600.0, out);
+    }
+}
+
+/// Stats of the newest frame.
+#[derive(Default)]
+pub struct StatsPanel;
+
+impl StatsPanel {
+    pub fn ui(
+        &mut self,
+        ui: &mut Ui,
+        stats: Option<&cloudscape::FrameStats>,
+        preview: bool,
+        ui_fps: f32,
+        render_fps: f32,
+    ) {
+        let Some(s) = stats else {
+            ui.label("rendering the first frame…");
+            return;
+        };
+        egui::Grid::new("stats")
+            .num_columns(2)
+            .striped(true)
+            .show(ui, |ui| {
+                let mut row = |k: &str, v: String| {
+                    ui.label(k);
+                    ui.monospace(v);
+                    ui.end_row();
+                };
+                row(
+                    "frame",
+                    format!(
+                        "{}×{} {}{}",
+                        s.width,
+                        s.height,
+                        s.integrator,
+                        if preview { " (preview)" } else { "" }
+                    ),
+                );
+                row("total", format!("{:.1} ms", s.total_ms));
+                row("  sun grid", format!("{:.1} ms", s.light_ms));
+                row("  terrain", format!("{:.1} ms", s.terrain_ms));
+                row("  sky", format!("{:.1} ms", s.sky_ms));
+                row("  clouds", format!("{:.1} ms", s.clouds_ms));
+                row("setup", format!("{:.1} ms", s.setup_ms));
+                row("view rays", format!("{}", s.view_rays));
+                row("density samples", format!("{}", s.density_samples));
+                row("light samples", format!("{}", s.light_samples));
+                row("triangles", format!("{}", s.triangles_drawn));
+                row("threads", format!("{}", s.threads));
+                row("render fps", format!("{render_fps:.1}"));
+                row("UI fps", format!("{ui_fps:.0}"));
+                if !s.passes_skipped.is_empty() {
+                    row("skipped", s.passes_skipped.join(", "));
+                }
+                let caches: Vec<String> =
+                    s.caches.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+                row("caches", caches.join(", "));
+            });
+    }
+}

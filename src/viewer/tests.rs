@@ -1,0 +1,226 @@
+//! UI tests with egui_kittest (no display needed): the viewer's panels and canvas issue the
+//! right commands, saves round-trip, and the UI never waits for the renderer.
+
+use std::time::{Duration, Instant};
+
+use cloudscape::Scene;
+use cloudscape::scene::parse::{apply_override, load_scene_file};
+use egui::accesskit::Role;
+use egui_kittest::Harness;
+use egui_kittest::kittest::Queryable;
+
+use super::file_dialog::{FileDialog, Purpose};
+use super::{ORBIT_DEG_PER_POINT, ViewSettings, ViewerApp, ZOOM_PER_SCROLL_POINT};
+
+/// A small, quick scene: the default with cheap settings.
+fn small_scene(extra: &[&str]) -> Scene {
+    let mut s = Scene::bundled_default();
+    for o in ["terrain.resolution=32", "render.view_steps=16"]
+        .iter()
+        .chain(extra)
+    {
+        apply_override(&mut s, o).unwrap();
+    }
+    s
+}
+
+fn harness(scene: Scene) -> Harness<'static, ViewerApp> {
+    let view = ViewSettings {
+        resolution_scale: 0.15,
+        paused: true,
+        ..ViewSettings::default()
+    };
+    let app = ViewerApp::new(scene, None, view);
+    Harness::builder()
+        .with_size([900.0, 600.0])
+        .build_ui_state(|ui, app: &mut ViewerApp| app.ui_contents(ui), app)
+}
+
+/// Steps the UI until `done` holds (the worker renders in the background).
+fn step_until(h: &mut Harness<'static, ViewerApp>, what: &str, done: impl Fn(&ViewerApp) -> bool) {
+    let start = Instant::now();
+    while !done(h.state()) {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "timed out waiting for {what}"
+        );
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn wait_first_frame(h: &mut Harness<'static, ViewerApp>) {
+    step_until(h, "the first frame", |a| a.latest_stats().is_some());
+    h.step();
+}
+
+#[test]
+fn dragging_the_canvas_orbits_by_the_expected_angles() {
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    let before = h.state().scene().camera;
+    let centre = h.get_by_label("Rendered frame").rect().center();
+    // Press, move in 20 small steps of (5, 2) points, release: (100, 40) points in all.
+    h.drag_at(centre);
+    h.step();
+    let mut p = centre;
+    for _ in 0..20 {
+        p += egui::vec2(5.0, 2.0);
+        h.hover_at(p);
+        h.step();
+    }
+    h.drop_at(p);
+    h.step();
+    let after = h.state().scene().camera;
+    let d_yaw = (after.yaw_deg - before.yaw_deg + 540.0).rem_euclid(360.0) - 180.0;
+    let d_pitch = after.pitch_deg - before.pitch_deg;
+    // Left drag of +100 points turns the camera by −100 · 0.3° in yaw, +40 · 0.3° in pitch.
+    let (want_yaw, want_pitch) = (-100.0 * ORBIT_DEG_PER_POINT, 40.0 * ORBIT_DEG_PER_POINT);
+    assert!(
+        (d_yaw - want_yaw).abs() < 1e-3,
+        "yaw changed by {d_yaw}, expected {want_yaw}"
+    );
+    assert!(
+        (d_pitch - want_pitch).abs() < 1e-3,
+        "pitch changed by {d_pitch}, expected {want_pitch}"
+    );
+    assert_eq!(after.distance, before.distance);
+}
+
+#[test]
+fn wheel_zooms_the_distance() {
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    let before = h.state().scene().camera.distance;
+    let centre = h.get_by_label("Rendered frame").rect().center();
+    h.hover_at(centre);
+    h.step();
+    h.event(egui::Event::MouseWheel {
+        unit: egui::MouseWheelUnit::Point,
+        delta: egui::vec2(0.0, 80.0),
+        phase: egui::TouchPhase::Move,
+        source: egui::MouseWheelSource::Wheel,
+        modifiers: egui::Modifiers::NONE,
+    });
+    for _ in 0..120 {
+        h.step();
+    }
+    let after = h.state().scene().camera.distance;
+    let want = before * (-80.0 * ZOOM_PER_SCROLL_POINT).exp();
+    assert!(
+        (after / want - 1.0).abs() < 0.02,
+        "distance {after}, expected ≈ {want}"
+    );
+}
+
+#[test]
+fn slider_change_issues_the_matching_command() {
+    let mut h = harness(small_scene(&[]));
+    h.step();
+    h.get_by_role_and_label(Role::Slider, "Zenith")
+        .set_value_accesskit(70.0);
+    h.step();
+    assert_eq!(h.state().scene().sun.zenith_deg, 70.0);
+    h.get_by_role_and_label(Role::Slider, "Wind speed")
+        .set_value_accesskit(42.0);
+    h.step();
+    assert_eq!(h.state().scene().clouds.wind_speed, 42.0);
+    // The next render request carries the new scene.
+    step_until(&mut h, "a frame with the new zenith", |a| {
+        a.latest
+            .as_ref()
+            .is_some_and(|f| f.scene.sun.zenith_deg == 70.0 && f.scene.clouds.wind_speed == 42.0)
+    });
+}
+
+#[test]
+fn save_then_open_round_trips_the_scene_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("saved.toml");
+    let mut h = harness(small_scene(&[
+        "clouds.density=0.0123",
+        "sun.azimuth_deg=33.3",
+    ]));
+    h.step();
+    h.get_by_role_and_label(Role::Slider, "Coverage")
+        .set_value_accesskit(0.61);
+    h.step();
+    let saved = h.state().scene();
+    assert!(h.state_mut().save_scene(&path));
+    assert_eq!(load_scene_file(&path).unwrap(), saved);
+    // Change the scene, then open the file through the dialog's Open button.
+    h.get_by_role_and_label(Role::Slider, "Coverage")
+        .set_value_accesskit(0.2);
+    h.step();
+    assert_ne!(h.state().scene(), saved);
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenScene, Some(&path)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    h.step();
+    let mut reopened = h.state().scene();
+    // The canvas decides the image size; everything else comes from the file.
+    reopened.render.width = saved.render.width;
+    reopened.render.height = saved.render.height;
+    assert_eq!(reopened, saved);
+}
+
+#[test]
+fn requests_while_a_render_is_in_flight_never_block_the_ui() {
+    // A slow reference render is in flight while the user keeps moving a slider.
+    let mut h = harness(small_scene(&["render.integrator=reference"]));
+    h.step();
+    step_until(&mut h, "the worker to start", |a| a.render_in_flight());
+    let mut longest = Duration::ZERO;
+    let mut steps_while_busy = 0;
+    for k in 0..30 {
+        h.get_by_role_and_label(Role::Slider, "Azimuth")
+            .set_value_accesskit(10.0 + k as f64);
+        let t = Instant::now();
+        h.step();
+        longest = longest.max(t.elapsed());
+        steps_while_busy += usize::from(h.state().render_in_flight());
+    }
+    assert!(
+        steps_while_busy > 0,
+        "the render finished too fast to test anything"
+    );
+    assert!(
+        longest < Duration::from_secs(2),
+        "a UI frame took {longest:?} while rendering"
+    );
+    // Back to the fast integrator: the newest request wins and arrives.
+    h.state_mut().execute(cloudscape::Command::Override(
+        "render.integrator=fast".into(),
+    ));
+    step_until(&mut h, "the newest frame", |a| {
+        a.latest.as_ref().is_some_and(|f| {
+            f.scene.sun.azimuth_deg == 39.0
+                && f.scene.render.integrator == cloudscape::scene::Integrator::Fast
+        })
+    });
+}
+
+#[test]
+fn keyboard_orbits_zooms_resets_and_pauses() {
+    let mut h = harness(small_scene(&[]));
+    h.step();
+    let home = h.state().scene().camera;
+    h.key_press(egui::Key::ArrowLeft);
+    h.step();
+    assert!(
+        (h.state().scene().camera.yaw_deg - (home.yaw_deg + super::KEY_ORBIT_DEG)).abs() < 1e-9
+    );
+    h.key_press(egui::Key::Minus);
+    h.step();
+    assert!(h.state().scene().camera.distance > home.distance);
+    h.key_press(egui::Key::R);
+    h.step();
+    assert_eq!(h.state().scene().camera, home);
+    assert!(h.state().view.paused);
+    h.key_press(egui::Key::Space);
+    h.step();
+    assert!(!h.state().view.paused);
+}

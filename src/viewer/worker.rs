@@ -1,0 +1,202 @@
+//! The render worker: one background thread that owns a `RenderManager` (and so its caches),
+//! takes the newest request from a one-slot mailbox (a newer request replaces an older one that
+//! has not started: latest wins), renders it on the rayon pool, tone-maps it and hands the
+//! finished frame back. The UI thread never waits for it.
+
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+
+use cloudscape::output::tonemap_pixel;
+use cloudscape::{FrameStats, Quality, RenderManager, Scene};
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// What the UI asks for.
+#[derive(Clone, Debug)]
+pub struct RenderRequest {
+    /// Increasing id; results carry it so the UI can tell which request they answer.
+    pub id: u64,
+    pub scene: Scene,
+    pub quality: Quality,
+}
+
+/// A finished frame.
+pub struct RenderedFrame {
+    pub id: u64,
+    pub quality: Quality,
+    pub scene: Scene,
+    pub image: egui::ColorImage,
+    /// Linear radiance (for EXR screenshots).
+    pub radiance: Vec<Vec3>,
+    pub stats: FrameStats,
+}
+
+#[derive(Default)]
+struct Mailbox {
+    request: Option<RenderRequest>,
+    busy: bool,
+    quit: bool,
+}
+
+struct Shared {
+    mailbox: Mutex<Mailbox>,
+    wake: Condvar,
+    repaint: Mutex<Option<egui::Context>>,
+}
+
+/// Handle to the worker thread; dropping it stops and joins the thread.
+pub struct RenderWorker {
+    shared: Arc<Shared>,
+    results: Receiver<RenderedFrame>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl RenderWorker {
+    pub fn spawn() -> RenderWorker {
+        let shared = Arc::new(Shared {
+            mailbox: Mutex::new(Mailbox::default()),
+            wake: Condvar::new(),
+            repaint: Mutex::new(None),
+        });
+        let (tx, rx) = channel();
+        let s = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("cloudscape-render".into())
+            .spawn(move || worker_loop(&s, &tx))
+            .ok();
+        RenderWorker {
+            shared,
+            results: rx,
+            thread,
+        }
+    }
+
+    /// Lets the worker wake the UI when a frame is ready.
+    pub fn set_repaint_context(&self, ctx: &egui::Context) {
+        if let Ok(mut r) = self.shared.repaint.lock()
+            && r.is_none()
+        {
+            *r = Some(ctx.clone());
+        }
+    }
+
+    /// Queues a request, replacing any request that has not started yet. Never blocks on a
+    /// render in flight.
+    pub fn request(&self, req: RenderRequest) {
+        if let Ok(mut m) = self.shared.mailbox.lock() {
+            m.request = Some(req);
+        }
+        self.shared.wake.notify_one();
+    }
+
+    /// Whether a render is running or queued.
+    pub fn is_busy(&self) -> bool {
+        self.shared
+            .mailbox
+            .lock()
+            .map(|m| m.busy || m.request.is_some())
+            .unwrap_or(false)
+    }
+
+    /// The newest finished frame since the last call, if any (older ones are dropped).
+    pub fn poll(&self) -> Option<RenderedFrame> {
+        let mut newest = None;
+        while let Ok(f) = self.results.try_recv() {
+            newest = Some(f);
+        }
+        newest
+    }
+}
+
+impl Drop for RenderWorker {
+    fn drop(&mut self) {
+        if let Ok(mut m) = self.shared.mailbox.lock() {
+            m.quit = true;
+            m.request = None;
+        }
+        self.shared.wake.notify_all();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Niceness of the render threads: the UI thread keeps priority on a 2-core machine, so it
+/// stays responsive while both cores render.
+const RENDER_NICENESS: i32 = 10;
+
+/// Lowers the calling thread's scheduling priority (Linux: per-thread niceness). Best effort.
+fn lower_thread_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: gettid and setpriority have no memory-safety preconditions; a failure only
+    // leaves the priority unchanged.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, RENDER_NICENESS);
+    }
+}
+
+fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
+    lower_thread_priority();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .thread_name(|i| format!("cloudscape-render-{i}"))
+        .start_handler(|_| lower_thread_priority())
+        .build()
+        .ok();
+    let mut renderer = RenderManager::new();
+    loop {
+        let req = {
+            let Ok(mut m) = shared.mailbox.lock() else {
+                return;
+            };
+            loop {
+                if m.quit {
+                    return;
+                }
+                if let Some(r) = m.request.take() {
+                    m.busy = true;
+                    break r;
+                }
+                m = match shared.wake.wait(m) {
+                    Ok(m) => m,
+                    Err(_) => return,
+                };
+            }
+        };
+        let mut work = || {
+            let frame = renderer.render_with(&req.scene, req.quality);
+            let exposure = req.scene.render.exposure as f32;
+            let rgb: Vec<u8> = frame
+                .radiance
+                .par_iter()
+                .flat_map_iter(|l| tonemap_pixel(*l, exposure))
+                .collect();
+            (frame, rgb)
+        };
+        let (frame, rgb) = match &pool {
+            Some(p) => p.install(work),
+            None => work(),
+        };
+        let image = egui::ColorImage::from_rgb([frame.width as usize, frame.height as usize], &rgb);
+        let done = RenderedFrame {
+            id: req.id,
+            quality: req.quality,
+            scene: req.scene,
+            image,
+            radiance: frame.radiance,
+            stats: frame.stats,
+        };
+        if let Ok(mut m) = shared.mailbox.lock() {
+            m.busy = false;
+        }
+        if tx.send(done).is_err() {
+            return;
+        }
+        if let Ok(r) = shared.repaint.lock()
+            && let Some(ctx) = r.as_ref()
+        {
+            ctx.request_repaint();
+        }
+    }
+}
