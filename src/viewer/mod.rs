@@ -342,7 +342,7 @@ impl ViewerApp {
                         self.dialog = Some(FileDialog::new(Purpose::SaveExr, None));
                     }
                     ui.separator();
-                    if ui.button("Quit").clicked() {
+                    if ui.button("Quit (Ctrl+Q)").clicked() {
                         ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
                     }
                 });
@@ -565,6 +565,10 @@ impl ViewerApp {
                 self.view.paused = !self.view.paused;
             }
         });
+        // Outside the input closure: the viewport command needs the context's write lock.
+        if ui.input(|i| i.modifiers.command && i.key_pressed(Key::Q)) {
+            ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
+        }
     }
 
     fn file_dialog(&mut self, ctx: &egui::Context, out: &mut Vec<Command>) {
