@@ -70,7 +70,7 @@ pub enum Quality {
     #[default]
     Full,
     /// Interactive preview (the viewer while the user drags or the clouds drift): the
-    /// sun-depth grid at half resolution per axis and at most `PREVIEW_MAX_VIEW_STEPS` steps.
+    /// sun-depth grid by the layer sweep and at most `PREVIEW_MAX_VIEW_STEPS` steps.
     Preview,
 }
 
@@ -212,15 +212,7 @@ impl RenderManager {
             (Some(m), Integrator::Fast) if sun_on => {
                 let g = match quality {
                     Quality::Full => SunDepthGrid::build(m, sky.sun_dir),
-                    Quality::Preview => SunDepthGrid::build_sized(
-                        m,
-                        sky.sun_dir,
-                        [
-                            SunDepthGrid::CELLS_XZ / 2,
-                            SunDepthGrid::CELLS_Y / 2,
-                            SunDepthGrid::CELLS_XZ / 2,
-                        ],
-                    ),
+                    Quality::Preview => SunDepthGrid::build_preview(m, sky.sun_dir),
                 };
                 stats.light_samples += g.samples;
                 stats.passes_run.push("sun_depth_grid".into());

@@ -210,9 +210,13 @@ impl MarchContext<'_> {
             ..Default::default()
         };
         let mut k = 0u32;
+        // The majorant cell of the current sample, looked up only when the ray leaves it.
+        let (mut maj, mut t_cell) = (0.0f32, f32::NEG_INFINITY);
         while k < n {
             let t = t0 + (k as f32 + jitter) * dt;
-            let (maj, t_cell) = grid.cell_at(ray, t);
+            if t >= t_cell {
+                (maj, t_cell) = grid.cell_at(ray, t);
+            }
             if maj <= 0.0 {
                 // Skip every sample that lies in this empty cell.
                 let next = ((t_cell - t0) / dt - jitter).ceil();

@@ -97,24 +97,30 @@ pub struct MajorantGrid {
 }
 
 impl MajorantGrid {
-    #[inline]
-    fn index(&self, p: Vec3) -> [usize; 3] {
-        let q = (p - self.origin) / self.cell;
-        [
-            (q.x.max(0.0) as usize).min(self.dims[0] - 1),
-            (q.y.max(0.0) as usize).min(self.dims[1] - 1),
-            (q.z.max(0.0) as usize).min(self.dims[2] - 1),
-        ]
-    }
-
     /// The majorant of the cell the ray is in just after parameter `t`, and the parameter
-    /// where the ray leaves that cell (always > t). The lookup point is nudged forward by a
-    /// few ulps of `t`, so a ray sitting exactly on a cell face is assigned the cell ahead.
+    /// where the ray leaves that cell (always > t).
+    ///
+    /// A point within `FACE_EPS` cell widths of a face is assigned to the cell on the side the
+    /// ray is moving to (a tie-break in cell units, so it works at any distance from the
+    /// origin, where a nudge in metres would be lost to float rounding).
     #[inline]
     pub fn cell_at(&self, ray: &Ray, t: f32) -> (f32, f32) {
-        let nudge = (1.0 + t.abs()) * 4e-6;
-        let p = ray.at(t + nudge);
-        let [i, j, k] = self.index(p);
+        const FACE_EPS: f32 = 1e-4;
+        let p = ray.at(t);
+        let q = (p - self.origin) / self.cell;
+        let mut idx = [0usize; 3];
+        for a in 0..3 {
+            let f = q[a].floor();
+            let mut i = f;
+            let d = ray.dir[a];
+            if d > 0.0 && f + 1.0 - q[a] < FACE_EPS {
+                i += 1.0;
+            } else if d < 0.0 && q[a] - f < FACE_EPS {
+                i -= 1.0;
+            }
+            idx[a] = (i.max(0.0) as usize).min(self.dims[a] - 1);
+        }
+        let [i, j, k] = idx;
         let v = self.values[(k * self.dims[1] + j) * self.dims[0] + i];
         let lo = self.origin + self.cell * Vec3::new(i as f32, j as f32, k as f32);
         let hi = lo + self.cell;
@@ -127,7 +133,9 @@ impl MajorantGrid {
                 t_exit = t_exit.min((lo[a] - ray.origin[a]) / d);
             }
         }
-        (v, t_exit.max(t + 2.0 * nudge))
+        // Progress of at least a sliver of a cell, whatever the rounding.
+        let min_advance = FACE_EPS * self.cell.min_element();
+        (v, t_exit.max(t + min_advance))
     }
 
     pub fn max(&self) -> f32 {
