@@ -38,6 +38,9 @@ enum Cmd {
     Render(RenderArgs),
     /// Print the scene-file reference: every key with its type, range, unit and default.
     Keys,
+    /// Compare two EXR renders: relative RMSE of linear radiance, max error, PSNR of the
+    /// tone-mapped images. The second file is the reference.
+    Compare(CompareArgs),
     /// Print a scene (the bundled default, or FILE with --set applied) as a complete TOML file.
     Scene(SceneArgs),
 }
@@ -97,6 +100,17 @@ struct RenderArgs {
 struct ViewArgs {
     /// Scene file (TOML) to open.
     scene: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct CompareArgs {
+    /// The image to measure (.exr).
+    image: PathBuf,
+    /// The reference (.exr), e.g. rendered with --set render.integrator=reference.
+    reference: PathBuf,
+    /// Print JSON instead of a line of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -162,6 +176,27 @@ pub fn run() -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Render(a)) => render(a),
+        Some(Cmd::Compare(a)) => {
+            let (w, h, img) = cloudscape::output::load_exr(&a.image)?;
+            let (rw, rh, reference) = cloudscape::output::load_exr(&a.reference)?;
+            if (w, h) != (rw, rh) {
+                bail!(
+                    "{} is {w}×{h} but {} is {rw}×{rh}",
+                    a.image.display(),
+                    a.reference.display()
+                );
+            }
+            let e = cloudscape::output::compare(&img, &reference, 1.0);
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&e)?);
+            } else {
+                println!(
+                    "rel_rmse {:.5}  max_abs {:.4}  psnr {:.2} dB",
+                    e.rel_rmse, e.max_abs, e.psnr_db
+                );
+            }
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }
 

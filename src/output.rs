@@ -146,6 +146,57 @@ pub fn save_image(
     }
 }
 
+/// Error of an image against a reference of the same size.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ImageError {
+    /// Relative RMSE of linear radiance: sqrt(Σ|a − r|² / Σ|r|²) over all pixels and channels.
+    pub rel_rmse: f64,
+    /// Largest absolute per-channel difference of linear radiance.
+    pub max_abs: f64,
+    /// PSNR (dB) of the tone-mapped 8-bit sRGB images (exposure 1); infinite when identical.
+    pub psnr_db: f64,
+}
+
+/// Compares linear radiance images (same size) — see [`ImageError`].
+pub fn compare(a: &[Vec3], reference: &[Vec3], exposure: f32) -> ImageError {
+    let (mut num, mut den, mut max_abs, mut se8) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for (x, r) in a.iter().zip(reference) {
+        num += (*x - *r).length_squared() as f64;
+        den += r.length_squared() as f64;
+        max_abs = max_abs.max((*x - *r).abs().max_element() as f64);
+        let (p, q) = (tonemap_pixel(*x, exposure), tonemap_pixel(*r, exposure));
+        for c in 0..3 {
+            let d = p[c] as f64 - q[c] as f64;
+            se8 += d * d;
+        }
+    }
+    let n8 = (reference.len() * 3).max(1) as f64;
+    let mse8 = se8 / n8;
+    ImageError {
+        rel_rmse: if den > 0.0 {
+            (num / den).sqrt()
+        } else {
+            num.sqrt()
+        },
+        max_abs,
+        psnr_db: if mse8 > 0.0 {
+            10.0 * (255.0f64 * 255.0 / mse8).log10()
+        } else {
+            f64::INFINITY
+        },
+    }
+}
+
+/// Reads an EXR written by [`save_image`] back as linear radiance.
+pub fn load_exr(path: &Path) -> anyhow::Result<(u32, u32, Vec<Vec3>)> {
+    use anyhow::Context;
+    let img = image::open(path)
+        .with_context(|| format!("cannot read {}", path.display()))?
+        .into_rgb32f();
+    let (w, h) = img.dimensions();
+    Ok((w, h, img.pixels().map(|p| Vec3::from_array(p.0)).collect()))
+}
+
 /// Writes text atomically (scene files, JSON).
 pub fn save_text(path: &Path, text: &str) -> anyhow::Result<()> {
     write_atomic(path, |w| Ok(w.write_all(text.as_bytes())?))
@@ -166,6 +217,19 @@ mod tests {
         assert_eq!(tonemap_pixel(Vec3::ZERO, 1.0), [0, 0, 0]);
         assert_eq!(tonemap_pixel(Vec3::splat(1e9), 1.0), [255, 255, 255]);
         assert_eq!(tonemap_pixel(Vec3::splat(f32::NAN), 1.0), [0, 0, 0]);
+    }
+
+    #[test]
+    fn compare_measures_relative_error() {
+        let r = vec![Vec3::ONE; 4];
+        let e = compare(&r, &r, 1.0);
+        assert_eq!(e.rel_rmse, 0.0);
+        assert!(e.psnr_db.is_infinite());
+        let a: Vec<Vec3> = r.iter().map(|v| *v * 1.1).collect();
+        let e = compare(&a, &r, 1.0);
+        assert!((e.rel_rmse - 0.1).abs() < 1e-6, "{}", e.rel_rmse);
+        assert!((e.max_abs - 0.1).abs() < 1e-6);
+        assert!(e.psnr_db.is_finite() && e.psnr_db > 20.0);
     }
 
     #[test]

@@ -80,6 +80,9 @@ pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
 /// Caches keyed by the parameters they depend on, and the passes.
 #[derive(Default)]
 pub struct RenderManager {
+    /// Divides the `reference` integrator's step bounds (0 or 1 = as documented); used to
+    /// measure the reference's own convergence.
+    pub reference_refinement: f32,
     mesh: Option<(Terrain, Arc<Mesh>)>,
     textures: Option<Arc<CloudTextures>>,
     sky: Option<(SkyKey, Arc<Sky>)>,
@@ -249,6 +252,7 @@ impl RenderManager {
                 Quality::Preview => scene.render.view_steps.min(PREVIEW_MAX_VIEW_STEPS),
             },
             light_steps: scene.render.light_steps,
+            reference_refinement: self.reference_refinement.max(1.0),
         });
         stats.light_ms = ms_since(t_light);
 

@@ -208,3 +208,25 @@ fn default_scene_fast_is_close_to_reference_and_seed_is_worse_at_few_steps() {
     assert!(e_fast < e_seed, "fast {e_fast} vs seed@20 {e_seed}");
     assert_eq!(reference.stats.integrator, Integrator::Reference.as_str());
 }
+
+/// How converged the reference is: halving all its step bounds changes the default scene's
+/// frame by less than 0.5 % (relative RMSE of linear radiance).
+#[test]
+fn reference_is_converged_under_step_halving() {
+    let s = scene(&[
+        "render.integrator=reference",
+        "render.width=48",
+        "render.height=40",
+    ]);
+    let a = RenderManager::new().render(&s);
+    let mut fine = RenderManager::new();
+    fine.reference_refinement = 2.0;
+    let b = fine.render(&s);
+    let e = cloudscape::output::compare(&a.radiance, &b.radiance, 1.0);
+    eprintln!(
+        "reference vs 2x finer: rel RMSE {:.5}, PSNR {:.1} dB",
+        e.rel_rmse, e.psnr_db
+    );
+    assert!(b.stats.density_samples > a.stats.density_samples * 3 / 2);
+    assert!(e.rel_rmse < 5e-3, "{e:?}");
+}

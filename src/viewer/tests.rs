@@ -224,3 +224,23 @@ fn keyboard_orbits_zooms_resets_and_pauses() {
     h.step();
     assert!(!h.state().view.paused);
 }
+
+#[test]
+fn screenshots_save_the_full_quality_frame_as_png_and_exr() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    for name in ["shot.png", "shot.exr"] {
+        let path = dir.path().join(name);
+        h.state_mut().save_screenshot(path.clone());
+        step_until(&mut h, name, |_| path.exists());
+        let img = image::open(&path).unwrap();
+        let stats = h.state().latest_stats().unwrap().clone();
+        assert_eq!(
+            (img.width(), img.height()),
+            (stats.width, stats.height),
+            "{name}"
+        );
+        assert!(stats.width > 10 && stats.height > 10);
+    }
+}

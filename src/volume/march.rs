@@ -66,6 +66,9 @@ pub struct MarchContext<'a> {
     pub powder: bool,
     pub view_steps: u32,
     pub light_steps: u32,
+    /// `reference` only: divides its step bounds (1 = the reference; 2 = twice as fine), to
+    /// measure its own convergence.
+    pub reference_refinement: f32,
 }
 
 /// The result of one view ray through the clouds.
@@ -90,7 +93,9 @@ impl MarchContext<'_> {
     fn sun_tau(&self, p: Vec3) -> (f32, u32) {
         match self.integrator {
             Integrator::Seed => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
-            Integrator::Reference => march_fine(self.medium, p, self.to_sun, REFERENCE_LIGHT),
+            Integrator::Reference => {
+                march_fine(self.medium, p, self.to_sun, self.reference_light())
+            }
             Integrator::Fast => match self.sun_grid {
                 Some(g) => (g.tau(p), 0),
                 None => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
@@ -114,8 +119,18 @@ impl MarchContext<'_> {
 
     fn sun_tau_anywhere(&self, p: Vec3) -> (f32, u32) {
         match self.integrator {
-            Integrator::Reference => march_fine(self.medium, p, self.to_sun, REFERENCE_LIGHT),
+            Integrator::Reference => {
+                march_fine(self.medium, p, self.to_sun, self.reference_light())
+            }
             _ => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
+        }
+    }
+
+    fn reference_light(&self) -> FineMarch {
+        let r = self.reference_refinement.max(1.0);
+        FineMarch {
+            max_step_m: REFERENCE_LIGHT.max_step_m / r,
+            ..REFERENCE_LIGHT
         }
     }
 
@@ -264,8 +279,9 @@ impl MarchContext<'_> {
                 t = t_cell;
                 continue;
             }
-            let dt = REFERENCE_VIEW_STEP_M
-                .min(REFERENCE_VIEW_STEP_TAU / maj)
+            let refine = self.reference_refinement.max(1.0);
+            let dt = (REFERENCE_VIEW_STEP_M / refine)
+                .min(REFERENCE_VIEW_STEP_TAU / refine / maj)
                 .min(t_cell - t)
                 .max((1.0 + t.abs()) * 1e-5)
                 .min(t1 - t);
@@ -327,6 +343,7 @@ mod tests {
             powder: false,
             view_steps: steps,
             light_steps: 8,
+            reference_refinement: 1.0,
         };
         let y = 1000.0 - h;
         let ray = Ray {
