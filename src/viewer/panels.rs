@@ -10,14 +10,28 @@ use egui::{Slider, Ui};
 
 use super::ViewSettings;
 
+/// The tooltip of a key: its documentation, name and allowed values.
+fn tooltip(spec: &params::ParamSpec) -> String {
+    format!("{}\n`{}`: {}", spec.doc, spec.key, spec.kind.allowed())
+}
+
+fn unit_suffix(spec: &params::ParamSpec) -> String {
+    if spec.unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {}", spec.unit)
+    }
+}
+
 /// A slider for a float key: label, unit suffix, a practical UI range (values outside it that
-/// came from a file are kept), the key's documentation as a tooltip.
-pub fn float_slider(
+/// came from a file are kept), the key's documentation as a tooltip; `log` for a logarithmic
+/// scale.
+fn number_slider(
     ui: &mut Ui,
     scene: &Scene,
-    key: &str,
-    label: &str,
+    (key, label): (&str, &str),
     range: RangeInclusive<f64>,
+    log: bool,
     out: &mut Vec<Command>,
 ) {
     let Some(spec) = params::find(key) else {
@@ -26,24 +40,28 @@ pub fn float_slider(
     let ParamValue::Float(mut v) = (spec.get)(scene) else {
         return;
     };
-    let mut slider = Slider::new(&mut v, range)
+    let slider = Slider::new(&mut v, range)
         .text(label)
-        .clamping(egui::SliderClamping::Never);
-    if !spec.unit.is_empty() {
-        slider = slider.suffix(format!(" {}", spec.unit));
-    }
-    let r = ui.add(slider).on_hover_text(format!(
-        "{}\n`{}`: {}",
-        spec.doc,
-        spec.key,
-        spec.kind.allowed()
-    ));
-    if r.changed() {
+        .logarithmic(log)
+        .clamping(egui::SliderClamping::Never)
+        .suffix(unit_suffix(spec));
+    if ui.add(slider).on_hover_text(tooltip(spec)).changed() {
         out.push(Command::SetParam {
             key: key.to_string(),
             value: ParamValue::Float(v),
         });
     }
+}
+
+pub fn float_slider(
+    ui: &mut Ui,
+    scene: &Scene,
+    key: &str,
+    label: &str,
+    range: RangeInclusive<f64>,
+    out: &mut Vec<Command>,
+) {
+    number_slider(ui, scene, (key, label), range, false, out);
 }
 
 fn log_slider(
@@ -54,31 +72,7 @@ fn log_slider(
     range: RangeInclusive<f64>,
     out: &mut Vec<Command>,
 ) {
-    let Some(spec) = params::find(key) else {
-        return;
-    };
-    let ParamValue::Float(mut v) = (spec.get)(scene) else {
-        return;
-    };
-    let r = ui
-        .add(
-            Slider::new(&mut v, range)
-                .text(label)
-                .logarithmic(true)
-                .suffix(format!(" {}", spec.unit)),
-        )
-        .on_hover_text(format!(
-            "{}\n`{}`: {}",
-            spec.doc,
-            spec.key,
-            spec.kind.allowed()
-        ));
-    if r.changed() {
-        out.push(Command::SetParam {
-            key: key.to_string(),
-            value: ParamValue::Float(v),
-        });
-    }
+    number_slider(ui, scene, (key, label), range, true, out);
 }
 
 fn int_slider(
@@ -99,18 +93,9 @@ fn int_slider(
         .add(
             Slider::new(&mut v, range)
                 .text(label)
-                .suffix(if spec.unit.is_empty() {
-                    String::new()
-                } else {
-                    format!(" {}", spec.unit)
-                }),
+                .suffix(unit_suffix(spec)),
         )
-        .on_hover_text(format!(
-            "{}\n`{}`: {}",
-            spec.doc,
-            spec.key,
-            spec.kind.allowed()
-        ));
+        .on_hover_text(tooltip(spec));
     if r.changed() {
         out.push(Command::SetParam {
             key: key.to_string(),
