@@ -86,6 +86,36 @@ pub struct RenderManager {
     mesh: Option<(Terrain, Arc<Mesh>)>,
     textures: Option<Arc<CloudTextures>>,
     sky: Option<(SkyKey, Arc<Sky>)>,
+    medium: Option<(MediumKey, Arc<CloudMedium>)>,
+    sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
+}
+
+/// What the cloud medium (density field + majorants) depends on: the cloud shape parameters
+/// and the time, not the optical art terms.
+#[derive(Clone, PartialEq)]
+struct MediumKey {
+    clouds: Clouds,
+    time: f64,
+}
+
+impl MediumKey {
+    fn new(c: &Clouds, time: f64) -> MediumKey {
+        let mut clouds = c.clone();
+        clouds.albedo = 0.0;
+        clouds.phase_g = 0.0;
+        clouds.ambient = 0.0;
+        clouds.multiscatter = false;
+        clouds.powder = false;
+        MediumKey { clouds, time }
+    }
+}
+
+/// What the sun-depth grid depends on: the medium, the sun direction and the quality.
+#[derive(Clone, PartialEq)]
+struct SunGridKey {
+    medium: MediumKey,
+    to_sun: [u32; 3],
+    quality: Quality,
 }
 
 #[derive(Clone, PartialEq)]
@@ -172,6 +202,60 @@ impl RenderManager {
         s
     }
 
+    /// The cloud medium at the scene's time (rebuilt when the cloud shape or the time change).
+    fn medium(
+        &mut self,
+        scene: &Scene,
+        textures: Option<Arc<CloudTextures>>,
+        stats: &mut FrameStats,
+    ) -> Arc<CloudMedium> {
+        let key = MediumKey::new(&scene.clouds, scene.render.time);
+        if let Some((k, m)) = &self.medium
+            && *k == key
+        {
+            stats.caches.push(("cloud_medium".into(), "hit".into()));
+            return m.clone();
+        }
+        let m = Arc::new(CloudMedium::new(&scene.clouds, scene.render.time, textures));
+        self.medium = Some((key, m.clone()));
+        stats.caches.push(("cloud_medium".into(), "rebuilt".into()));
+        m
+    }
+
+    /// The τ_sun grid (rebuilt when the medium, the sun or the quality change; a camera move
+    /// reuses it).
+    fn sun_grid(
+        &mut self,
+        scene: &Scene,
+        medium: &CloudMedium,
+        to_sun: Vec3,
+        quality: Quality,
+        stats: &mut FrameStats,
+    ) -> Arc<SunDepthGrid> {
+        let key = SunGridKey {
+            medium: MediumKey::new(&scene.clouds, scene.render.time),
+            to_sun: to_sun.to_array().map(f32::to_bits),
+            quality,
+        };
+        if let Some((k, g)) = &self.sun_grid
+            && *k == key
+        {
+            stats.caches.push(("sun_depth_grid".into(), "hit".into()));
+            return g.clone();
+        }
+        let g = Arc::new(match quality {
+            Quality::Full => SunDepthGrid::build(medium, to_sun),
+            Quality::Preview => SunDepthGrid::build_preview(medium, to_sun),
+        });
+        stats.light_samples += g.samples;
+        stats.passes_run.push("sun_depth_grid".into());
+        stats
+            .caches
+            .push(("sun_depth_grid".into(), "rebuilt".into()));
+        self.sun_grid = Some((key, g.clone()));
+        g
+    }
+
     /// Renders one frame of a validated scene at full quality.
     pub fn render(&mut self, scene: &Scene) -> Frame {
         self.render_with(scene, Quality::Full)
@@ -207,19 +291,14 @@ impl RenderManager {
         let t_frame = Instant::now();
         // 2. Light: the medium at this time, the τ_sun grid.
         let t_light = Instant::now();
-        let medium = clouds_on
-            .is_ok()
-            .then(|| CloudMedium::new(&scene.clouds, scene.render.time, textures));
+        let medium = match clouds_on {
+            Ok(()) => Some(self.medium(scene, textures, &mut stats)),
+            Err(_) => None,
+        };
         let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.sun_dir.y > 0.0;
         let sun_grid = match (&medium, scene.render.integrator) {
             (Some(m), Integrator::Fast) if sun_on => {
-                let g = match quality {
-                    Quality::Full => SunDepthGrid::build(m, sky.sun_dir),
-                    Quality::Preview => SunDepthGrid::build_preview(m, sky.sun_dir),
-                };
-                stats.light_samples += g.samples;
-                stats.passes_run.push("sun_depth_grid".into());
-                Some(g)
+                Some(self.sun_grid(scene, m, sky.sun_dir, quality, &mut stats))
             }
             (_, Integrator::Fast) => {
                 let why = if medium.is_none() {
@@ -232,10 +311,10 @@ impl RenderManager {
             }
             _ => None,
         };
-        let ctx = medium.as_ref().map(|m| MarchContext {
+        let ctx = medium.as_deref().map(|m| MarchContext {
             integrator: scene.render.integrator,
             medium: m,
-            sun_grid: sun_grid.as_ref(),
+            sun_grid: sun_grid.as_deref(),
             to_sun: sky.sun_dir,
             sun_irradiance: if sun_on {
                 sky.sun_irradiance

@@ -131,15 +131,15 @@ fn sun_below_horizon_takes_no_light_samples() {
 }
 
 #[test]
-fn camera_move_rebuilds_no_cache() {
+fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     let mut r = RenderManager::new();
-    let s = scene(&[]);
-    let first = r.render(&s);
+    let first = r.render(&scene(&[]));
     assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
+    assert_eq!(first.stats.caches.len(), 5, "{:?}", first.stats.caches);
     let moved = scene(&[
         "camera.yaw_deg=80",
-        "render.time=10",
         "terrain.color=[0.5,0.2,0.1]",
+        "clouds.albedo=0.5",
     ]);
     let second = r.render(&moved);
     assert!(
@@ -147,12 +147,33 @@ fn camera_move_rebuilds_no_cache() {
         "{:?}",
         second.stats.caches
     );
+    assert_eq!(
+        second.stats.light_samples, 0,
+        "no light work for a camera move"
+    );
     assert_ne!(first.radiance, second.radiance);
+    // The same frame from a fresh manager (no caches) is identical: reuse is exact.
+    assert_eq!(
+        RenderManager::new().render(&moved).radiance,
+        second.radiance
+    );
+    // Advancing the time rebuilds the medium and the light, not the mesh, textures or sky.
+    let later = r.render(&scene(&[
+        "camera.yaw_deg=80",
+        "terrain.color=[0.5,0.2,0.1]",
+        "clouds.albedo=0.5",
+        "render.time=10",
+    ]));
+    let rebuilt: Vec<&str> = later
+        .stats
+        .caches
+        .iter()
+        .filter(|(_, v)| v == "rebuilt")
+        .map(|(k, _)| k.as_str())
+        .collect();
+    assert_eq!(rebuilt, ["cloud_medium", "sun_depth_grid"]);
 }
 
-/// The clouds are drawn over the terrain in front of them and hidden by terrain in front of
-/// them: a cloud-free ray to the ground is unchanged by the cloud pass (its pixel equals the
-/// clouds-disabled render's pixel) wherever the shadow does not differ.
 #[test]
 fn cloud_pass_is_bounded_by_terrain_depth() {
     // Clouds entirely below the terrain surface (altitude −2000, 500 m thick) cannot be seen
