@@ -88,6 +88,7 @@ pub struct RenderManager {
     sky: Option<(SkyKey, Arc<Sky>)>,
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
+    shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
 }
 
 /// What the cloud medium (density field + majorants) depends on: the cloud shape parameters
@@ -116,6 +117,37 @@ struct SunGridKey {
     medium: MediumKey,
     to_sun: [u32; 3],
     quality: Quality,
+}
+
+/// What the terrain's vertex colours depend on (not the camera): the terrain, the sky, the
+/// clouds' shadow (the medium and how the integrator computes sun transmittance).
+#[derive(Clone)]
+struct ShadingKey {
+    terrain: Terrain,
+    sky: SkyKey,
+    medium: Option<MediumKey>,
+    integrator: Integrator,
+    light_steps: u32,
+    reference_refinement: u32,
+    /// The grid actually used (held, so pointer identity is meaningful).
+    sun_grid: Option<Arc<SunDepthGrid>>,
+}
+
+impl PartialEq for ShadingKey {
+    fn eq(&self, o: &Self) -> bool {
+        let grids = match (&self.sun_grid, &o.sun_grid) {
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            (None, None) => true,
+            _ => false,
+        };
+        grids
+            && self.terrain == o.terrain
+            && self.sky == o.sky
+            && self.medium == o.medium
+            && self.integrator == o.integrator
+            && self.light_steps == o.light_steps
+            && self.reference_refinement == o.reference_refinement
+    }
 }
 
 #[derive(Clone, PartialEq)]
@@ -237,8 +269,11 @@ impl RenderManager {
             to_sun: to_sun.to_array().map(f32::to_bits),
             quality,
         };
+        // A full-quality grid of the same medium and sun also serves a preview.
         if let Some((k, g)) = &self.sun_grid
-            && *k == key
+            && k.medium == key.medium
+            && k.to_sun == key.to_sun
+            && (k.quality == quality || k.quality == Quality::Full)
         {
             stats.caches.push(("sun_depth_grid".into(), "hit".into()));
             return g.clone();
@@ -343,9 +378,37 @@ impl RenderManager {
             Some(mesh) => {
                 let albedo = Vec3::from_array(scene.terrain.color.map(|c| c as f32))
                     * (scene.terrain.diffuse as f32 / std::f32::consts::PI);
-                let (vertex_colors, light_samples) =
-                    shade_vertices(mesh, albedo, &sky, sun_on, ctx.as_ref());
-                stats.light_samples += light_samples;
+                let key = ShadingKey {
+                    terrain: scene.terrain.clone(),
+                    sky: SkyKey {
+                        sun: scene.sun.clone(),
+                        sky: scene.sky.clone(),
+                    },
+                    medium: medium
+                        .as_ref()
+                        .map(|_| MediumKey::new(&scene.clouds, scene.render.time)),
+                    integrator: scene.render.integrator,
+                    light_steps: scene.render.light_steps,
+                    reference_refinement: self.reference_refinement.to_bits(),
+                    sun_grid: sun_grid.clone(),
+                };
+                let vertex_colors = match &self.shading {
+                    Some((k, c)) if *k == key => {
+                        stats.caches.push(("terrain_shading".into(), "hit".into()));
+                        c.clone()
+                    }
+                    _ => {
+                        let (c, light_samples) =
+                            shade_vertices(mesh, albedo, &sky, sun_on, ctx.as_ref());
+                        stats.light_samples += light_samples;
+                        stats
+                            .caches
+                            .push(("terrain_shading".into(), "rebuilt".into()));
+                        let c = Arc::new(c);
+                        self.shading = Some((key, c.clone()));
+                        c
+                    }
+                };
                 let rs = rasterize(
                     &view,
                     &mesh.positions,

@@ -130,23 +130,25 @@ fn sun_below_horizon_takes_no_light_samples() {
     }
 }
 
+fn rebuilt(f: &Frame) -> Vec<&str> {
+    f.stats
+        .caches
+        .iter()
+        .filter(|(_, v)| v == "rebuilt")
+        .map(|(k, _)| k.as_str())
+        .collect()
+}
+
 #[test]
 fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     let mut r = RenderManager::new();
     let first = r.render(&scene(&[]));
     assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
-    assert_eq!(first.stats.caches.len(), 5, "{:?}", first.stats.caches);
-    let moved = scene(&[
-        "camera.yaw_deg=80",
-        "terrain.color=[0.5,0.2,0.1]",
-        "clouds.albedo=0.5",
-    ]);
+    assert_eq!(first.stats.caches.len(), 6, "{:?}", first.stats.caches);
+    // A camera move re-renders but rebuilds nothing and takes no light samples.
+    let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
     let second = r.render(&moved);
-    assert!(
-        second.stats.caches.iter().all(|(_, v)| v == "hit"),
-        "{:?}",
-        second.stats.caches
-    );
+    assert!(rebuilt(&second).is_empty(), "{:?}", second.stats.caches);
     assert_eq!(
         second.stats.light_samples, 0,
         "no light work for a camera move"
@@ -157,21 +159,20 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
         RenderManager::new().render(&moved).radiance,
         second.radiance
     );
-    // Advancing the time rebuilds the medium and the light, not the mesh, textures or sky.
-    let later = r.render(&scene(&[
+    // A terrain colour or cloud albedo change reuses the light data; only the shading reruns.
+    let recolour = [
         "camera.yaw_deg=80",
         "terrain.color=[0.5,0.2,0.1]",
         "clouds.albedo=0.5",
-        "render.time=10",
-    ]));
-    let rebuilt: Vec<&str> = later
-        .stats
-        .caches
-        .iter()
-        .filter(|(_, v)| v == "rebuilt")
-        .map(|(k, _)| k.as_str())
-        .collect();
-    assert_eq!(rebuilt, ["cloud_medium", "sun_depth_grid"]);
+    ];
+    assert_eq!(rebuilt(&r.render(&scene(&recolour))), ["terrain_shading"]);
+    // Advancing the time rebuilds the medium, the light and the shading, not the mesh,
+    // the textures or the sky.
+    let later = r.render(&scene(&[&recolour[..], &["render.time=10"]].concat()));
+    assert_eq!(
+        rebuilt(&later),
+        ["cloud_medium", "sun_depth_grid", "terrain_shading"]
+    );
 }
 
 #[test]
