@@ -39,7 +39,7 @@ shot() { import -window root "$1"; }
 # std-dev of a region (0..1) and its mean grey level (0..1).
 stat() { convert "$1" -crop "$2" +repage -colorspace Gray -format "%[fx:standard_deviation] %[fx:mean]" info:; }
 canvas_region="500x560+700+140"
-panel_region="420x600+0+40"
+panel_region="260x600+0+40"
 
 sleep 8                      # cache builds + the first frames
 xdotool mousemove 950 420

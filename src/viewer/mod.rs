@@ -397,7 +397,8 @@ impl ViewerApp {
         let (ui_fps, render_fps) = (self.ui_rate.per_second(), self.render_rate.per_second());
         egui::Panel::left("controls")
             .resizable(true)
-            .default_size(320.0)
+            .default_size(330.0)
+            .size_range(240.0..=460.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
                     egui::CollapsingHeader::new("Sun")

@@ -396,7 +396,7 @@ impl StatsPanel {
             .show(ui, |ui| {
                 let mut row = |k: &str, v: String| {
                     ui.label(k);
-                    ui.monospace(v);
+                    ui.add(egui::Label::new(egui::RichText::new(v).monospace()).wrap());
                     ui.end_row();
                 };
                 row(
