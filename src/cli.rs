@@ -41,6 +41,10 @@ enum Cmd {
     /// Compare two EXR renders: relative RMSE of linear radiance, max error, PSNR of the
     /// tone-mapped images. The second file is the reference.
     Compare(CompareArgs),
+    /// Run the numerical-stability battery (stiff media, extreme g, sun, camera, sizes, time,
+    /// convergence, determinism) on small images and print the table. Exit status 1 if any
+    /// case fails.
+    Stability(StabilityArgs),
     /// Print a scene (the bundled default, or FILE with --set applied) as a complete TOML file.
     Scene(SceneArgs),
 }
@@ -114,6 +118,13 @@ struct CompareArgs {
 }
 
 #[derive(Args, Debug)]
+struct StabilityArgs {
+    /// Also write the report as JSON: {"cases": [{"name", "pass", ...}], "all_pass"}.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
 struct SceneArgs {
     #[command(flatten)]
     source: SceneSource,
@@ -176,6 +187,23 @@ pub fn run() -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Render(a)) => render(a),
+        Some(Cmd::Stability(a)) => {
+            if let Some(j) = &a.json {
+                check_output_path(j, "--json")?;
+            }
+            let report = cloudscape::stability::run();
+            print!("{}", cloudscape::stability::markdown(&report));
+            let failed = report.cases.iter().filter(|c| !c.pass).count();
+            println!("{} passed, {failed} failed", report.cases.len() - failed);
+            if let Some(j) = &a.json {
+                save_text(j, &(serde_json::to_string_pretty(&report)? + "\n"))?;
+            }
+            Ok(if report.all_pass {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
         Some(Cmd::Compare(a)) => {
             let (w, h, img) = cloudscape::output::load_exr(&a.image)?;
             let (rw, rh, reference) = cloudscape::output::load_exr(&a.reference)?;

@@ -22,6 +22,8 @@ pub mod render;
 pub mod scene;
 /// The precomputed atmosphere: sky radiance, sunlight attenuation, ambient.
 pub mod sky;
+/// The numerical-stability battery behind `cloudscape stability`.
+pub mod stability;
 /// Perlin fBm heightmap → triangle grid with averaged vertex normals.
 pub mod terrain;
 /// The cloud medium, phase function, sun optical depth and the integrators.

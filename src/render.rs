@@ -330,10 +330,10 @@ impl RenderManager {
             Ok(()) => Some(self.medium(scene, textures, &mut stats)),
             Err(_) => None,
         };
-        let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.sun_dir.y > 0.0;
+        let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.light_dir.y >= 0.0;
         let sun_grid = match (&medium, scene.render.integrator) {
             (Some(m), Integrator::Fast) if sun_on => {
-                Some(self.sun_grid(scene, m, sky.sun_dir, quality, &mut stats))
+                Some(self.sun_grid(scene, m, sky.light_dir, quality, &mut stats))
             }
             (_, Integrator::Fast) => {
                 let why = if medium.is_none() {
@@ -350,7 +350,7 @@ impl RenderManager {
             integrator: scene.render.integrator,
             medium: m,
             sun_grid: sun_grid.as_deref(),
-            to_sun: sky.sun_dir,
+            to_sun: sky.light_dir,
             sun_irradiance: if sun_on {
                 sky.sun_irradiance
             } else {
@@ -512,7 +512,7 @@ fn shade_vertices(
         .zip(mesh.normals.par_iter())
         .map(|(p, nrm)| {
             let ambient = sky.ambient_irradiance * (0.5 * (1.0 + nrm.y));
-            let cos = nrm.dot(sky.sun_dir).max(0.0);
+            let cos = nrm.dot(sky.light_dir).max(0.0);
             let (t_cloud, samples) = match ctx {
                 Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(*p),
                 _ => (1.0, 0),

@@ -53,8 +53,12 @@ const SUN_STEPS: usize = 12;
 #[derive(Clone, Debug)]
 pub struct Sky {
     pub model: SkyModel,
-    /// Unit vector toward the sun.
+    /// Unit vector toward the sun's centre (sky, sun disk).
     pub sun_dir: Vec3,
+    /// Direction of the direct light: toward the sun, with the elevation held at the horizon
+    /// while the upper part of the disk is still visible (so sunlight fades continuously and
+    /// never comes from below the horizon).
+    pub light_dir: Vec3,
     /// Sunlight reaching the scene (irradiance on a surface facing the sun), linear RGB.
     pub sun_irradiance: Vec3,
     /// Sky irradiance on a horizontal surface (upper hemisphere, cosine-weighted).
@@ -162,6 +166,7 @@ impl Sky {
             return Sky {
                 model,
                 sun_dir,
+                light_dir: sun_dir,
                 sun_irradiance: e_sun * above,
                 ambient_irradiance: Vec3::ZERO,
                 ambient_radiance: Vec3::ZERO,
@@ -205,9 +210,18 @@ impl Sky {
                 single_scattering(observer, d, sun_d, haze).as_vec3()
             })
             .collect();
+        let horizontal = Vec3::new(sun_dir.x, 0.0, sun_dir.z)
+            .try_normalize()
+            .unwrap_or(Vec3::Z);
+        let light_dir = if sun_dir.y >= 0.0 {
+            sun_dir
+        } else {
+            horizontal
+        };
         let mut sky = Sky {
             model,
             sun_dir,
+            light_dir,
             sun_irradiance,
             ambient_irradiance: Vec3::ZERO,
             ambient_radiance: Vec3::ZERO,

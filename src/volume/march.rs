@@ -85,7 +85,7 @@ pub struct RayResult {
 impl MarchContext<'_> {
     /// Whether the sun contributes at all (light marches are skipped otherwise).
     fn sun_on(&self) -> bool {
-        self.sun_irradiance.max_element() > 0.0 && self.to_sun.y > 0.0
+        self.sun_irradiance.max_element() > 0.0 && self.to_sun.y >= 0.0
     }
 
     /// τ_sun at `p` with the integrator's light method; returns (τ, samples).
@@ -251,6 +251,8 @@ impl MarchContext<'_> {
                 out.radiance += j * (out.transmittance * -(-tau).exp_m1());
                 out.transmittance *= (-tau).exp();
                 if out.transmittance < FAST_MIN_TRANSMITTANCE {
+                    // Treated as opaque from here: what lies behind is not seen.
+                    out.transmittance = 0.0;
                     break;
                 }
             }
@@ -294,6 +296,8 @@ impl MarchContext<'_> {
                 radiance += j.as_dvec3() * (transmittance * -(-tau).exp_m1());
                 transmittance *= (-tau).exp();
                 if transmittance < REFERENCE_MIN_TRANSMITTANCE as f64 {
+                    // Treated as opaque from here: what lies behind is not seen.
+                    transmittance = 0.0;
                     break;
                 }
             }
