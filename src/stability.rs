@@ -812,8 +812,8 @@ pub fn markdown(report: &Report) -> String {
     for c in &report.cases {
         s.push_str(&format!(
             "| {} | {} | {} | {:.3e} | {:.3e} | {} | {} | {} |\n",
-            c.name,
-            c.params,
+            c.name.replace('|', "\\|"),
+            c.params.replace('|', "\\|"),
             if c.finite { "yes" } else { "NO" },
             c.min,
             c.max,
