@@ -97,17 +97,22 @@ pub struct RenderManager {
 struct MediumKey {
     clouds: Clouds,
     time: f64,
+    skip_empty: bool,
 }
 
 impl MediumKey {
-    fn new(c: &Clouds, time: f64) -> MediumKey {
+    fn new(c: &Clouds, time: f64, skip_empty: bool) -> MediumKey {
         let mut clouds = c.clone();
         clouds.albedo = 0.0;
         clouds.phase_g = 0.0;
         clouds.ambient = 0.0;
         clouds.multiscatter = false;
         clouds.powder = false;
-        MediumKey { clouds, time }
+        MediumKey {
+            clouds,
+            time,
+            skip_empty,
+        }
     }
 }
 
@@ -167,6 +172,29 @@ fn mesh_key(t: &Terrain) -> Terrain {
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Whether the box `[lo, hi]` lies entirely outside the view frustum: all eight corners beyond
+/// one of its planes (near plane, left, right, top, bottom). Conservative: `false` when unsure.
+pub fn outside_frustum(view: &View, lo: Vec3, hi: Vec3) -> bool {
+    let corners: Vec<Vec3> = (0..8)
+        .map(|k| {
+            let p = Vec3::new(
+                if k & 1 == 0 { lo.x } else { hi.x },
+                if k & 2 == 0 { lo.y } else { hi.y },
+                if k & 4 == 0 { lo.z } else { hi.z },
+            );
+            view.clip_from_view(view.to_view(p))
+        })
+        .collect();
+    let planes: [fn(Vec3) -> f32; 5] = [
+        |c| c.z - crate::raster::NEAR_M,
+        |c| c.z - c.x,
+        |c| c.z + c.x,
+        |c| c.z - c.y,
+        |c| c.z + c.y,
+    ];
+    planes.iter().any(|d| corners.iter().all(|c| d(*c) < 0.0))
 }
 
 /// Whether the cloud pass has anything to draw.
@@ -241,14 +269,17 @@ impl RenderManager {
         textures: Option<Arc<CloudTextures>>,
         stats: &mut FrameStats,
     ) -> Arc<CloudMedium> {
-        let key = MediumKey::new(&scene.clouds, scene.render.time);
+        let key = MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty);
         if let Some((k, m)) = &self.medium
             && *k == key
         {
             stats.caches.push(("cloud_medium".into(), "hit".into()));
             return m.clone();
         }
-        let m = Arc::new(CloudMedium::new(&scene.clouds, scene.render.time, textures));
+        let m = Arc::new(
+            CloudMedium::new(&scene.clouds, scene.render.time, textures)
+                .with_skipping(scene.render.skip_empty),
+        );
         self.medium = Some((key, m.clone()));
         stats.caches.push(("cloud_medium".into(), "rebuilt".into()));
         m
@@ -265,7 +296,7 @@ impl RenderManager {
         stats: &mut FrameStats,
     ) -> Arc<SunDepthGrid> {
         let key = SunGridKey {
-            medium: MediumKey::new(&scene.clouds, scene.render.time),
+            medium: MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty),
             to_sun: to_sun.to_array().map(f32::to_bits),
             quality,
         };
@@ -374,7 +405,15 @@ impl RenderManager {
         let t_terrain = Instant::now();
         let mut color = vec![Vec3::ZERO; n];
         let mut inv_depth = vec![0.0f32; n];
+        let terrain_culled = scene.render.skip_empty
+            && mesh.as_ref().is_some_and(|m| {
+                let (lo, hi) = m.bounds();
+                outside_frustum(&view, lo, hi)
+            });
         match &mesh {
+            Some(_) if terrain_culled => stats
+                .passes_skipped
+                .push("terrain (outside the frame)".into()),
             Some(mesh) => {
                 let albedo = Vec3::from_array(scene.terrain.color.map(|c| c as f32))
                     * (scene.terrain.diffuse as f32 / std::f32::consts::PI);
@@ -384,9 +423,9 @@ impl RenderManager {
                         sun: scene.sun.clone(),
                         sky: scene.sky.clone(),
                     },
-                    medium: medium
-                        .as_ref()
-                        .map(|_| MediumKey::new(&scene.clouds, scene.render.time)),
+                    medium: medium.as_ref().map(|_| {
+                        MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty)
+                    }),
                     integrator: scene.render.integrator,
                     light_steps: scene.render.light_steps,
                     reference_refinement: self.reference_refinement.to_bits(),
@@ -448,7 +487,14 @@ impl RenderManager {
 
         // 5. Clouds, composited over the background.
         let t_clouds = Instant::now();
+        let clouds_culled = scene.render.skip_empty
+            && ctx
+                .as_ref()
+                .is_some_and(|c| outside_frustum(&view, c.medium.bounds.min, c.medium.bounds.max));
         match (&ctx, &clouds_on) {
+            (Some(_), _) if clouds_culled => stats
+                .passes_skipped
+                .push("clouds (cloud box outside the frame)".into()),
             (Some(ctx), _) => {
                 let counts: (u64, u64, u64) = color
                     .par_chunks_mut(w as usize)

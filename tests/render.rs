@@ -252,3 +252,65 @@ fn reference_is_converged_under_step_halving() {
     assert!(b.stats.density_samples > a.stats.density_samples * 3 / 2);
     assert!(e.rel_rmse < 5e-3, "{e:?}");
 }
+
+/// Skipping is exact: the same frames with every skip turned off (`render.skip_empty = false`)
+/// match within 1e-6 relative, while the skips save work.
+#[test]
+fn skipping_does_not_change_the_picture() {
+    for (integrator, w, h) in [("fast", 96, 72), ("reference", 24, 18)] {
+        let on = scene(&[
+            &format!("render.integrator={integrator}"),
+            &format!("render.width={w}"),
+            &format!("render.height={h}"),
+        ]);
+        let mut off = on.clone();
+        off.render.skip_empty = false;
+        let (a, b) = (
+            RenderManager::new().render(&on),
+            RenderManager::new().render(&off),
+        );
+        let e = cloudscape::output::compare(&a.radiance, &b.radiance, 1.0);
+        assert!(e.rel_rmse <= 1e-6, "{integrator}: {e:?}");
+        assert!(
+            b.stats.density_samples > a.stats.density_samples,
+            "{integrator}: skipping saved nothing"
+        );
+    }
+}
+
+/// A cloud box or terrain entirely outside the frame runs no pass: zero view rays and
+/// triangles, and the picture equals the unculled one.
+#[test]
+fn off_screen_passes_are_skipped() {
+    // 39 km out on the +Z side, facing away from the scene (toward +Z): terrain and clouds
+    // are behind the camera.
+    let s = scene(&[
+        "camera.pivot=[0,500,40000]",
+        "camera.distance=1000",
+        "camera.yaw_deg=180",
+        "camera.pitch_deg=0",
+        "camera.fov_y_deg=20",
+    ]);
+    let f = RenderManager::new().render(&s);
+    assert_eq!(f.stats.view_rays, 0);
+    assert_eq!(f.stats.triangles_drawn, 0);
+    assert!(
+        f.stats
+            .passes_skipped
+            .iter()
+            .any(|p| p.starts_with("clouds (cloud box outside")),
+        "{:?}",
+        f.stats.passes_skipped
+    );
+    assert!(
+        f.stats
+            .passes_skipped
+            .iter()
+            .any(|p| p.starts_with("terrain (outside")),
+        "{:?}",
+        f.stats.passes_skipped
+    );
+    let mut unculled = s.clone();
+    unculled.render.skip_empty = false;
+    assert_eq!(RenderManager::new().render(&unculled).radiance, f.radiance);
+}

@@ -117,6 +117,9 @@ pub struct RenderSettings {
     pub time: f64,
     /// Linear exposure multiplier applied before the tone map.
     pub exposure: f64,
+    /// Debug switch: `false` turns off every exact skip (empty-space skipping, pass culling)
+    /// to verify that skipping does not change the picture.
+    pub skip_empty: bool,
 }
 
 /// `[camera]`: the orbit camera.
@@ -244,6 +247,7 @@ impl Default for Scene {
                 light_steps: 8,
                 time: 0.0,
                 exposure: 1.0,
+                skip_empty: true,
             },
             camera: CameraSettings {
                 pivot: [0.0, 800.0, 0.0],

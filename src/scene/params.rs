@@ -429,6 +429,11 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "s",
             "Seconds of cloud drift."
         ),
+        boolean!(
+            "render.skip_empty",
+            render.skip_empty,
+            "Debug: false turns off the exact skips (empty space, off-screen passes) to verify that they do not change the picture."
+        ),
         float!(
             "render.exposure",
             render.exposure,

@@ -103,7 +103,7 @@ fn integrate(medium: &CloudMedium, p: Vec3, dir: Vec3, len: f32, max_step: f32) 
     while t < len {
         let (maj, t_cell) = grid.cell_at(&ray, t);
         let t_end = t_cell.min(len);
-        if maj > 0.0 {
+        if maj > 0.0 || !medium.skip_empty {
             let n = (((t_end - t) / max_step).ceil() as u32).clamp(1, 4096);
             let dt = (t_end - t) / n as f32;
             let mut sum = 0.0;

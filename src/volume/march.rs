@@ -232,7 +232,7 @@ impl MarchContext<'_> {
             if t >= t_cell {
                 (maj, t_cell) = grid.cell_at(ray, t);
             }
-            if maj <= 0.0 {
+            if maj <= 0.0 && self.medium.skip_empty {
                 // Skip every sample that lies in this empty cell.
                 let next = ((t_cell - t0) / dt - jitter).ceil();
                 k = if next.is_finite() && next > k as f32 {
@@ -277,7 +277,7 @@ impl MarchContext<'_> {
             iterations += 1;
             let (maj, t_cell) = grid.cell_at(ray, t);
             let t_cell = t_cell.min(t1);
-            if maj <= 0.0 {
+            if maj <= 0.0 && self.medium.skip_empty {
                 t = t_cell;
                 continue;
             }

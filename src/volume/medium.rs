@@ -83,6 +83,8 @@ pub struct CloudMedium {
     pub bounds: Aabb,
     /// σt at full noise density (1/m).
     pub density: f32,
+    /// Whether marches may skip cells whose majorant is zero (`render.skip_empty`).
+    pub skip_empty: bool,
     field: Field,
     majorant: MajorantGrid,
 }
@@ -184,6 +186,7 @@ impl CloudMedium {
         let mut medium = CloudMedium {
             bounds,
             density,
+            skip_empty: true,
             field,
             majorant: MajorantGrid {
                 dims: [1, 1, 1],
@@ -194,6 +197,12 @@ impl CloudMedium {
         };
         medium.majorant = medium.build_majorants();
         medium
+    }
+
+    /// The same medium with empty-space skipping on or off.
+    pub fn with_skipping(mut self, skip_empty: bool) -> CloudMedium {
+        self.skip_empty = skip_empty;
+        self
     }
 
     pub fn majorants(&self) -> &MajorantGrid {
