@@ -149,6 +149,8 @@ pub struct ViewerApp {
     /// `CLOUDSCAPE_VIEWER_LOG=1`: one diagnostics line per second on stderr.
     log: Option<Instant>,
     last_ms: [f64; 2],
+    /// CPU time of recent UI frames (ms), from eframe.
+    ui_cpu_ms: VecDeque<f32>,
 }
 
 impl ViewerApp {
@@ -179,6 +181,7 @@ impl ViewerApp {
             render_rate: Rate::default(),
             log: std::env::var_os("CLOUDSCAPE_VIEWER_LOG").map(|_| Instant::now()),
             last_ms: [0.0; 2],
+            ui_cpu_ms: VecDeque::new(),
         }
     }
 
@@ -269,8 +272,14 @@ impl ViewerApp {
             && now.duration_since(t) >= Duration::from_secs(1)
         {
             self.log = Some(now);
+            let mut cpu: Vec<f32> = self.ui_cpu_ms.drain(..).collect();
+            cpu.sort_by(f32::total_cmp);
+            let p95 = cpu
+                .get(cpu.len().saturating_sub(1) * 95 / 100)
+                .copied()
+                .unwrap_or(0.0);
             eprintln!(
-                "viewer: ui_fps={:.1} render_fps={:.2} full_ms={:.1} preview_ms={:.1} busy={}",
+                "viewer: ui_fps={:.1} ui_cpu_p95_ms={p95:.2} render_fps={:.2} full_ms={:.1} preview_ms={:.1} busy={}",
                 self.ui_rate.per_second(),
                 self.render_rate.per_second(),
                 self.last_ms[0],
@@ -734,7 +743,12 @@ fn same_picture(a: &Scene, b: &Scene) -> bool {
 }
 
 impl eframe::App for ViewerApp {
-    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+    fn ui(&mut self, ui: &mut egui::Ui, frame: &mut eframe::Frame) {
+        if self.log.is_some()
+            && let Some(cpu) = frame.info().cpu_usage
+        {
+            self.ui_cpu_ms.push_back(cpu * 1e3);
+        }
         self.ui_contents(ui);
     }
 
