@@ -83,6 +83,13 @@ fn frame_values(f: &Frame) -> Vec<f64> {
         .collect()
 }
 
+/// Every pixel finite and non-negative.
+fn physical(f: &Frame) -> bool {
+    f.radiance
+        .iter()
+        .all(|p| p.is_finite() && p.min_element() >= 0.0)
+}
+
 fn small(overrides: &[&str], w: u32, h: u32) -> Scene {
     let mut s = Scene::bundled_default();
     s.render.width = w;
@@ -458,10 +465,7 @@ fn cameras(out: &mut Vec<CaseResult>) {
                 h,
             );
             let f = render(&s);
-            ok &= f
-                .radiance
-                .iter()
-                .all(|p| p.is_finite() && p.min_element() >= 0.0);
+            ok &= physical(&f);
             values.extend(frame_values(&f));
             names.push(*name);
         }
@@ -732,10 +736,7 @@ fn accepted_extremes(out: &mut Vec<CaseResult>) {
         let mut s = small(&[], 24, 18);
         ok &= apply_override(&mut s, o).is_ok();
         let f = render(&s);
-        ok &= f
-            .radiance
-            .iter()
-            .all(|p| p.is_finite() && p.min_element() >= 0.0);
+        ok &= physical(&f);
         values.extend(frame_values(&f));
     }
     out.push(

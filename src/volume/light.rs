@@ -118,6 +118,14 @@ fn integrate(medium: &CloudMedium, p: Vec3, dir: Vec3, len: f32, max_step: f32) 
     (tau, samples)
 }
 
+/// Node layout of a grid of `cells` over the medium's box: (cells, nodes, cell size, origin).
+fn layout(medium: &CloudMedium, cells: [usize; 3]) -> ([usize; 3], [usize; 3], Vec3, Vec3) {
+    let cells = cells.map(|c| c.max(1));
+    let size = medium.bounds.size();
+    let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);
+    (cells, cells.map(|c| c + 1), cell, medium.bounds.min)
+}
+
 /// τ_sun on the `(nx+1)(ny+1)(nz+1)` nodes of a grid spanning the cloud box.
 #[derive(Clone, Debug)]
 pub struct SunDepthGrid {
@@ -162,15 +170,11 @@ impl SunDepthGrid {
     /// previous layer and takes `τ(p) = τ(q) + ∫ₚ^q σt`, with `τ(q)` interpolated bilinearly in
     /// that layer. Each segment integral uses midpoint samples at most half a cell apart:
     /// a few samples per node instead of a march to the exit, at the price of a little
-    /// numerical diffusion of the shadow (compared with [`Self::build_marched`] in a test and
-    /// reported by the bench). Exact for a uniform medium wherever τ is linear over a cell
+    /// numerical diffusion of the shadow (compared with [`Self::build_marched`] in a test).
+    /// Exact for a uniform medium wherever τ is linear over a cell
     /// (e.g. an overhead sun).
     pub fn build_sized(medium: &CloudMedium, to_sun: Vec3, cells: [usize; 3]) -> SunDepthGrid {
-        let cells = cells.map(|c| c.max(1));
-        let nodes = cells.map(|c| c + 1);
-        let size = medium.bounds.size();
-        let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);
-        let origin = medium.bounds.min;
+        let (cells, nodes, cell, origin) = layout(medium, cells);
         let max_step = 0.5 * cell.min_element().max(1e-3);
         // The sweep axis and the two axes spanning a layer.
         let rate = |i: usize| to_sun[i].abs() / cell[i].max(1e-6);
@@ -253,11 +257,7 @@ impl SunDepthGrid {
     /// accuracy depends on resolving σt's variation, not on τ, and large τ values must stay
     /// exact for the interpolation between a dense node and a clear one.
     pub fn build_marched(medium: &CloudMedium, to_sun: Vec3, cells: [usize; 3]) -> SunDepthGrid {
-        let cells = cells.map(|c| c.max(1));
-        let nodes = cells.map(|c| c + 1);
-        let size = medium.bounds.size();
-        let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);
-        let origin = medium.bounds.min;
+        let (_, nodes, cell, origin) = layout(medium, cells);
         let settings = FineMarch {
             max_step_m: 0.5 * cell.min_element().max(1e-3),
             max_step_tau: f32::INFINITY,
