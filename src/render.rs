@@ -89,6 +89,7 @@ pub struct RenderManager {
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
+    cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
 }
 
 /// What the cloud medium (density field + majorants) depends on: the cloud shape parameters
@@ -485,7 +486,9 @@ impl RenderManager {
         stats.passes_run.push("sky".into());
         stats.sky_ms = ms_since(t_sky);
 
-        // 5. Clouds, composited over the background.
+        // 5. Clouds, composited over the background. The cloud layer (in-scattered radiance
+        //    and transmittance per pixel) does not depend on the terrain's colour, so it is
+        //    kept and reused when only that (or the exposure) changed.
         let t_clouds = Instant::now();
         let clouds_culled = scene.render.skip_empty
             && ctx
@@ -496,38 +499,32 @@ impl RenderManager {
                 .passes_skipped
                 .push("clouds (cloud box outside the frame)".into()),
             (Some(ctx), _) => {
-                let counts: (u64, u64, u64) = color
-                    .par_chunks_mut(w as usize)
-                    .zip(inv_depth.par_chunks(w as usize))
-                    .enumerate()
-                    .map(|(j, (row, depth))| {
-                        let mut c = (0u64, 0u64, 0u64);
-                        for (i, (px, d)) in row.iter_mut().zip(depth).enumerate() {
-                            let ray = view.ray(i as u32, j as u32);
-                            let t_max = if *d > 0.0 {
-                                (1.0 / *d) / ray.dir.dot(view.forward).max(1e-6)
-                            } else {
-                                f32::INFINITY
-                            };
-                            let Some((t0, t1)) = ctx.medium.bounds.intersect(&ray, t_max) else {
-                                continue;
-                            };
-                            if t1 <= t0 {
-                                continue;
-                            }
-                            let r = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
-                            *px = r.radiance + *px * r.transmittance;
-                            c.0 += 1;
-                            c.1 += r.density_samples as u64;
-                            c.2 += r.light_samples as u64;
-                        }
-                        c
-                    })
-                    .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
-                stats.view_rays = counts.0;
-                stats.density_samples = counts.1;
-                stats.light_samples += counts.2;
-                stats.passes_run.push("clouds".into());
+                let key = CloudLayerKey::new(scene, quality, self.reference_refinement);
+                let layer = match &self.cloud_layer {
+                    Some((k, layer)) if *k == key => {
+                        stats.caches.push(("cloud_layer".into(), "hit".into()));
+                        stats.passes_skipped.push(
+                            "clouds (cloud layer reused: only terrain colour changed)".into(),
+                        );
+                        layer.clone()
+                    }
+                    _ => {
+                        let footprint = if scene.render.skip_empty {
+                            screen_footprint(&view, ctx.medium.bounds.min, ctx.medium.bounds.max)
+                        } else {
+                            None
+                        };
+                        let layer = Arc::new(march_cloud_layer(&view, ctx, &inv_depth, footprint));
+                        stats.view_rays = layer.view_rays;
+                        stats.density_samples = layer.density_samples;
+                        stats.light_samples += layer.light_samples;
+                        stats.caches.push(("cloud_layer".into(), "rebuilt".into()));
+                        stats.passes_run.push("clouds".into());
+                        self.cloud_layer = Some((key, layer.clone()));
+                        layer
+                    }
+                };
+                layer.composite_over(&mut color);
             }
             (None, Err(why)) => stats.passes_skipped.push(format!("clouds ({why})")),
             (None, Ok(())) => stats.passes_skipped.push("clouds".into()),
@@ -540,6 +537,144 @@ impl RenderManager {
             radiance: color,
             stats,
         }
+    }
+}
+
+/// What the cloud layer of a frame depends on: everything but the terrain's colour and the
+/// exposure (the terrain's *depth* bounds the view rays, so its shape and the camera count).
+#[derive(Clone, PartialEq)]
+struct CloudLayerKey {
+    scene: Scene,
+    quality: Quality,
+    reference_refinement: u32,
+}
+
+impl CloudLayerKey {
+    fn new(scene: &Scene, quality: Quality, reference_refinement: f32) -> CloudLayerKey {
+        let mut scene = scene.clone();
+        scene.terrain.color = [0.0; 3];
+        scene.terrain.diffuse = 0.0;
+        scene.render.exposure = 1.0;
+        CloudLayerKey {
+            scene,
+            quality,
+            reference_refinement: reference_refinement.to_bits(),
+        }
+    }
+}
+
+/// The clouds of one frame, separable from what lies behind them: a pixel's final radiance is
+/// `radiance + transmittance · background`.
+pub struct CloudLayer {
+    width: usize,
+    /// Per pixel; zero where no ray entered the cloud box.
+    radiance: Vec<Vec3>,
+    /// Per pixel; one where no ray entered the cloud box.
+    transmittance: Vec<f32>,
+    view_rays: u64,
+    density_samples: u64,
+    light_samples: u64,
+}
+
+impl CloudLayer {
+    fn composite_over(&self, background: &mut [Vec3]) {
+        background
+            .par_chunks_mut(self.width)
+            .zip(self.radiance.par_chunks(self.width))
+            .zip(self.transmittance.par_chunks(self.width))
+            .for_each(|((row, l), t)| {
+                for ((px, l), t) in row.iter_mut().zip(l).zip(t) {
+                    if *t < 1.0 || *l != Vec3::ZERO {
+                        *px = *l + *px * *t;
+                    }
+                }
+            });
+    }
+}
+
+/// Pixel rectangle `[x0, x1) × [y0, y1)` outside which no pixel centre's ray can meet the box
+/// `[lo, hi]`: the bounding rectangle of the projected corners (the projection of a convex body
+/// in front of the eye is the hull of its projected corners), widened by one pixel for
+/// rounding. `None` (= the whole frame) when a corner lies behind the near plane.
+pub fn screen_footprint(view: &View, lo: Vec3, hi: Vec3) -> Option<[u32; 4]> {
+    let (mut x_lo, mut y_lo) = (f32::INFINITY, f32::INFINITY);
+    let (mut x_hi, mut y_hi) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
+    for k in 0..8 {
+        let p = Vec3::new(
+            if k & 1 == 0 { lo.x } else { hi.x },
+            if k & 2 == 0 { lo.y } else { hi.y },
+            if k & 4 == 0 { lo.z } else { hi.z },
+        );
+        let clip = view.clip_from_view(view.to_view(p));
+        if clip.z.is_nan() || clip.z <= crate::raster::NEAR_M {
+            return None;
+        }
+        let (x, y) = view.screen_from_clip(clip);
+        x_lo = x_lo.min(x);
+        x_hi = x_hi.max(x);
+        y_lo = y_lo.min(y);
+        y_hi = y_hi.max(y);
+    }
+    let clamp = |v: f32, n: u32| v.clamp(0.0, n as f32) as u32;
+    Some([
+        clamp(x_lo.floor() - 1.0, view.width),
+        clamp(x_hi.ceil() + 1.0, view.width),
+        clamp(y_lo.floor() - 1.0, view.height),
+        clamp(y_hi.ceil() + 1.0, view.height),
+    ])
+}
+
+/// Marches every pixel's view ray through the cloud box, bounded by the terrain's depth
+/// (`inv_depth` = 1/view depth, 0 where no terrain); only inside `footprint` when given.
+fn march_cloud_layer(
+    view: &View,
+    ctx: &MarchContext<'_>,
+    inv_depth: &[f32],
+    footprint: Option<[u32; 4]>,
+) -> CloudLayer {
+    let (w, h) = (view.width as usize, view.height as usize);
+    let [x0, x1, y0, y1] = footprint.unwrap_or([0, view.width, 0, view.height]);
+    let mut radiance = vec![Vec3::ZERO; w * h];
+    let mut transmittance = vec![1.0f32; w * h];
+    let counts: (u64, u64, u64) = radiance
+        .par_chunks_mut(w)
+        .zip(transmittance.par_chunks_mut(w))
+        .zip(inv_depth.par_chunks(w))
+        .enumerate()
+        .filter(|(j, _)| (y0..y1).contains(&(*j as u32)))
+        .map(|(j, ((l_row, t_row), depth))| {
+            let mut c = (0u64, 0u64, 0u64);
+            for i in x0 as usize..x1 as usize {
+                let ray = view.ray(i as u32, j as u32);
+                let d = depth[i];
+                let t_max = if d > 0.0 {
+                    (1.0 / d) / ray.dir.dot(view.forward).max(1e-6)
+                } else {
+                    f32::INFINITY
+                };
+                let Some((t0, t1)) = ctx.medium.bounds.intersect(&ray, t_max) else {
+                    continue;
+                };
+                if t1 <= t0 {
+                    continue;
+                }
+                let r = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
+                l_row[i] = r.radiance;
+                t_row[i] = r.transmittance;
+                c.0 += 1;
+                c.1 += r.density_samples as u64;
+                c.2 += r.light_samples as u64;
+            }
+            c
+        })
+        .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+    CloudLayer {
+        width: w,
+        radiance,
+        transmittance,
+        view_rays: counts.0,
+        density_samples: counts.1,
+        light_samples: counts.2,
     }
 }
 

@@ -144,11 +144,17 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     let mut r = RenderManager::new();
     let first = r.render(&scene(&[]));
     assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
-    assert_eq!(first.stats.caches.len(), 6, "{:?}", first.stats.caches);
-    // A camera move re-renders but rebuilds nothing and takes no light samples.
+    assert_eq!(first.stats.caches.len(), 7, "{:?}", first.stats.caches);
+    // A camera move re-renders (the cloud layer is the frame itself) but rebuilds no cache
+    // and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
     let second = r.render(&moved);
-    assert!(rebuilt(&second).is_empty(), "{:?}", second.stats.caches);
+    assert_eq!(
+        rebuilt(&second),
+        ["cloud_layer"],
+        "{:?}",
+        second.stats.caches
+    );
     assert_eq!(
         second.stats.light_samples, 0,
         "no light work for a camera move"
@@ -165,14 +171,49 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
         "terrain.color=[0.5,0.2,0.1]",
         "clouds.albedo=0.5",
     ];
-    assert_eq!(rebuilt(&r.render(&scene(&recolour))), ["terrain_shading"]);
+    assert_eq!(
+        rebuilt(&r.render(&scene(&recolour))),
+        ["terrain_shading", "cloud_layer"]
+    );
     // Advancing the time rebuilds the medium, the light and the shading, not the mesh,
     // the textures or the sky.
     let later = r.render(&scene(&[&recolour[..], &["render.time=10"]].concat()));
     assert_eq!(
         rebuilt(&later),
-        ["cloud_medium", "sun_depth_grid", "terrain_shading"]
+        [
+            "cloud_medium",
+            "sun_depth_grid",
+            "terrain_shading",
+            "cloud_layer"
+        ]
     );
+}
+
+/// A terrain colour (or exposure) change re-shades the terrain but reuses the cloud layer:
+/// no view ray is marched, and the picture equals a render from scratch.
+#[test]
+fn terrain_colour_change_reuses_the_cloud_layer() {
+    for quality in [cloudscape::Quality::Full, cloudscape::Quality::Preview] {
+        let mut r = RenderManager::new();
+        let first = r.render_with(&scene(&[]), quality);
+        assert!(first.stats.view_rays > 0);
+        let recoloured = scene(&["terrain.color=[0.8,0.3,0.1]", "terrain.diffuse=0.9"]);
+        let second = r.render_with(&recoloured, quality);
+        assert_eq!(second.stats.view_rays, 0, "{:?}", second.stats);
+        assert_eq!(second.stats.density_samples, 0);
+        assert!(
+            second
+                .stats
+                .caches
+                .contains(&("cloud_layer".into(), "hit".into()))
+        );
+        assert_ne!(first.radiance, second.radiance);
+        let fresh = RenderManager::new().render_with(&recoloured, quality);
+        assert_eq!(fresh.radiance, second.radiance);
+        // A change of the terrain's shape changes its depth: the layer is marched again.
+        let reshaped = r.render_with(&scene(&["terrain.relief=900"]), quality);
+        assert!(reshaped.stats.view_rays > 0);
+    }
 }
 
 #[test]
@@ -313,4 +354,66 @@ fn off_screen_passes_are_skipped() {
     let mut unculled = s.clone();
     unculled.render.skip_empty = false;
     assert_eq!(RenderManager::new().render(&unculled).radiance, f.radiance);
+}
+
+/// The per-parameter table of the README ("What a change recomputes"): starting from a warm
+/// frame of the default scene, each change rebuilds exactly these caches.
+#[test]
+fn each_parameter_change_rebuilds_only_what_depends_on_it() {
+    let table: [(&str, &[&str]); 14] = [
+        ("camera.yaw_deg=75", &["cloud_layer"]),
+        ("render.width=80", &["cloud_layer"]),
+        ("render.exposure=2", &[]),
+        ("terrain.color=[0.3,0.3,0.3]", &["terrain_shading"]),
+        (
+            "terrain.relief=500",
+            &["terrain_mesh", "terrain_shading", "cloud_layer"],
+        ),
+        ("clouds.albedo=0.8", &["cloud_layer"]),
+        ("clouds.phase_g=0.2", &["cloud_layer"]),
+        (
+            "render.time=5",
+            &[
+                "cloud_medium",
+                "sun_depth_grid",
+                "terrain_shading",
+                "cloud_layer",
+            ],
+        ),
+        (
+            "clouds.coverage=0.4",
+            &[
+                "cloud_medium",
+                "sun_depth_grid",
+                "terrain_shading",
+                "cloud_layer",
+            ],
+        ),
+        (
+            "clouds.seed=3",
+            &[
+                "noise_textures",
+                "cloud_medium",
+                "sun_depth_grid",
+                "terrain_shading",
+                "cloud_layer",
+            ],
+        ),
+        (
+            "sun.azimuth_deg=200",
+            &["sky", "sun_depth_grid", "terrain_shading", "cloud_layer"],
+        ),
+        (
+            "sun.intensity=3",
+            &["sky", "terrain_shading", "cloud_layer"],
+        ),
+        ("sky.haze=2", &["sky", "terrain_shading", "cloud_layer"]),
+        ("render.view_steps=32", &["cloud_layer"]),
+    ];
+    for (change, expected) in table {
+        let mut r = RenderManager::new();
+        r.render(&scene(&[]));
+        let f = r.render(&scene(&[change]));
+        assert_eq!(rebuilt(&f), expected, "{change}: {:?}", f.stats.caches);
+    }
 }
