@@ -47,6 +47,10 @@ enum Cmd {
     Stability(StabilityArgs),
     /// Print a scene (the bundled default, or FILE with --set applied) as a complete TOML file.
     Scene(SceneArgs),
+    /// Measure: still-frame pass times and errors against the reference (`seed` 240/8 and the
+    /// default integrator), a scripted orbit through the viewer's path, scaling with pixels and
+    /// threads, and what skips and caches save on the presets. Takes minutes.
+    Bench(BenchArgs),
 }
 
 /// Scene selection shared by the subcommands.
@@ -84,6 +88,7 @@ impl SceneSource {
             params::set(&mut scene, "render.height", ParamValue::Int(h))
                 .map_err(|m| anyhow::anyhow!("--height: {m}"))?;
         }
+        cloudscape::render::check_memory(&scene).map_err(|m| anyhow::anyhow!(m))?;
         Ok(scene)
     }
 }
@@ -121,6 +126,30 @@ struct CompareArgs {
 struct StabilityArgs {
     /// Also write the report as JSON: {"cases": [{"name", "pass", ...}], "all_pass"}.
     #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    #[command(flatten)]
+    source: SceneSource,
+    /// Frames of the scripted orbit.
+    #[arg(long, default_value_t = 120, value_name = "N")]
+    frames: u32,
+    /// Timed still frames per integrator, after one warm-up.
+    #[arg(long, default_value_t = 5, value_name = "N")]
+    runs: u32,
+    /// Orbit frames checked against a reference frame of the same camera and time.
+    #[arg(long, default_value_t = 8, value_name = "N")]
+    checks: u32,
+    /// Leave out the scaling section (time against pixels and threads).
+    #[arg(long)]
+    no_scaling: bool,
+    /// Leave out the skips-and-caches section (the presets).
+    #[arg(long)]
+    no_skips: bool,
+    /// Also write the numbers as JSON.
+    #[arg(long, value_name = "FILE.json")]
     json: Option<PathBuf>,
 }
 
@@ -187,6 +216,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Render(a)) => render(a),
+        Some(Cmd::Bench(a)) => bench(a),
         Some(Cmd::Stability(a)) => {
             if let Some(j) = &a.json {
                 check_output_path(j, "--json")?;
@@ -260,5 +290,54 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
         st.threads,
         a.out.display()
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
+    use cloudscape::bench::{BenchConfig, markdown, run};
+    let scene = a.source.load()?;
+    if let Some(j) = &a.json {
+        check_output_path(j, "--json")?;
+    }
+    for (flag, v, max) in [
+        ("--frames", a.frames, 100_000),
+        ("--runs", a.runs, 1000),
+        ("--checks", a.checks, 1000),
+    ] {
+        if v == 0 && flag != "--checks" || v > max {
+            bail!("{flag} = {v} is out of range: expected an integer in [1, {max}]");
+        }
+    }
+    let mut cfg = BenchConfig::new(scene.clone());
+    cfg.frames = a.frames;
+    cfg.runs = a.runs;
+    cfg.checks = a.checks;
+    if a.no_scaling {
+        cfg.scaling_threads.clear();
+    } else {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        cfg.scaling_threads = if cores >= 2 { vec![1, 2] } else { vec![1] };
+    }
+    if !a.no_skips {
+        let own = match &a.source.scene {
+            Some(p) => p.display().to_string(),
+            None => "default".into(),
+        };
+        cfg.skip_scenes.push((own, scene.clone()));
+        for (name, toml) in cloudscape::scene::PRESETS.iter().skip(1) {
+            let mut s = cloudscape::scene::parse_scene(toml, name)?;
+            s.render.width = scene.render.width;
+            s.render.height = scene.render.height;
+            cfg.skip_scenes.push(((*name).into(), s));
+        }
+    }
+    let t0 = std::time::Instant::now();
+    let report = run(&cfg, &mut |stage| {
+        eprintln!("[{:>6.1} s] {stage}", t0.elapsed().as_secs_f64());
+    });
+    print!("{}", markdown(&report));
+    if let Some(j) = &a.json {
+        save_text(j, &(serde_json::to_string_pretty(&report)? + "\n"))?;
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -7,7 +7,7 @@
 //! - [`RenderManager`]: framebuffer caches (mesh, noise textures, sky) and the passes.
 
 use crate::camera::{PITCH_LIMIT_DEG, orbit};
-use crate::render::{Frame, RenderManager};
+use crate::render::{Frame, RenderManager, check_memory};
 use crate::scene::params::{self, ParamValue};
 use crate::scene::parse::apply_override;
 use crate::scene::{CameraSettings, Scene, SceneError};
@@ -100,16 +100,19 @@ impl Facade {
     /// Executes one command. On error nothing changes.
     pub fn execute(&mut self, cmd: Command) -> Result<(), CommandError> {
         match cmd {
-            Command::LoadScene(scene) => self.load(*scene),
+            Command::LoadScene(scene) => {
+                check_memory(&scene).map_err(CommandError::Invalid)?;
+                self.load(*scene)
+            }
             Command::SetParam { key, value } => {
                 let mut s = self.scene();
                 params::set(&mut s, &key, value).map_err(CommandError::Invalid)?;
-                self.commit(s, key.starts_with("camera."));
+                self.commit(s, key.starts_with("camera."))?;
             }
             Command::Override(text) => {
                 let mut s = self.scene();
                 apply_override(&mut s, &text)?;
-                self.commit(s, text.trim_start().starts_with("camera."));
+                self.commit(s, text.trim_start().starts_with("camera."))?;
             }
             Command::Orbit {
                 d_yaw_deg,
@@ -125,13 +128,13 @@ impl Facade {
                         params::set(&mut s, "render.height", ParamValue::Int(height as u64))
                     })
                     .map_err(CommandError::Invalid)?;
-                self.commit(s, false);
+                self.commit(s, false)?;
             }
             Command::SetTime(t) => {
                 let mut s = self.scene();
                 params::set(&mut s, "render.time", ParamValue::Float(t))
                     .map_err(CommandError::Invalid)?;
-                self.commit(s, false);
+                self.commit(s, false)?;
             }
             Command::AdvanceTime(dt) => {
                 let t = self.scenes.scene.render.time + dt;
@@ -148,13 +151,16 @@ impl Facade {
         Ok(())
     }
 
-    /// Stores an edited scene; a camera key also moves the home camera.
-    fn commit(&mut self, s: Scene, camera_key: bool) {
+    /// Stores an edited scene (refused if its render would not fit in memory); a camera key
+    /// also moves the home camera.
+    fn commit(&mut self, s: Scene, camera_key: bool) -> Result<(), CommandError> {
+        check_memory(&s).map_err(CommandError::Invalid)?;
         self.camera.camera = s.camera.clone();
         if camera_key {
             self.camera.home = s.camera.clone();
         }
         self.scenes.scene = s;
+        Ok(())
     }
 
     /// Renders the current scene.

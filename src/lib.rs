@@ -4,6 +4,8 @@
 //! (bounded by depth) → tone map → image. The engine knows nothing of any GUI; the binary's
 //! viewer and CLI both drive it through [`command::Facade`].
 
+/// `cloudscape bench`: per-pass times, errors against the reference, the scripted orbit.
+pub mod bench;
 /// The orbit camera and the pinhole projection.
 pub mod camera;
 /// The command facade over the scene, camera and render managers.

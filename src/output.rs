@@ -68,6 +68,29 @@ pub fn tonemap(width: u32, height: u32, radiance: &[Vec3], exposure: f32) -> Srg
     SrgbImage(img)
 }
 
+/// Resamples a `w × h` radiance image to `out_w × out_h` by bilinear interpolation between
+/// pixel centres, clamped at the edges: what a GPU texture sampler does when the viewer shows
+/// a preview stretched to the full size.
+pub fn resample_bilinear(w: u32, h: u32, radiance: &[Vec3], out_w: u32, out_h: u32) -> Vec<Vec3> {
+    let (w, h) = (w.max(1) as usize, h.max(1) as usize);
+    let at = |x: usize, y: usize| radiance.get(y * w + x).copied().unwrap_or(Vec3::ZERO);
+    let mut out = Vec::with_capacity(out_w as usize * out_h as usize);
+    for j in 0..out_h {
+        let y = ((j as f32 + 0.5) * h as f32 / out_h as f32 - 0.5).clamp(0.0, (h - 1) as f32);
+        let (y0, fy) = (y.floor() as usize, y.fract());
+        let y1 = (y0 + 1).min(h - 1);
+        for i in 0..out_w {
+            let x = ((i as f32 + 0.5) * w as f32 / out_w as f32 - 0.5).clamp(0.0, (w - 1) as f32);
+            let (x0, fx) = (x.floor() as usize, x.fract());
+            let x1 = (x0 + 1).min(w - 1);
+            let top = at(x0, y0).lerp(at(x1, y0), fx);
+            let bottom = at(x0, y1).lerp(at(x1, y1), fx);
+            out.push(top.lerp(bottom, fy));
+        }
+    }
+    out
+}
+
 /// Writes bytes produced by `write` to `path` atomically: a temporary file in the same
 /// directory, flushed and synced, then renamed over `path`. On any failure the old file is
 /// untouched and the temporary file is removed.

@@ -13,6 +13,7 @@
 //! image is identical on any thread count.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use glam::Vec3;
@@ -77,11 +78,69 @@ pub enum Quality {
 /// Step cap of the preview.
 pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
 
+/// The viewer's preview resolution relative to the full image (its default; the viewer
+/// persists the user's choice).
+pub const PREVIEW_SCALE: f32 = 0.5;
+
+/// The scene of an interactive preview frame: the same scene at `scale` of its size (rounded,
+/// at least 1 px), rendered with [`Quality::Preview`] and shown stretched to the full size.
+/// The viewer and `cloudscape bench` both use it.
+pub fn preview_scene(scene: &Scene, scale: f32) -> Scene {
+    let s = scale.clamp(0.1, 1.0);
+    let mut scene = scene.clone();
+    scene.render.width = ((scene.render.width as f32 * s).round() as u32).max(1);
+    scene.render.height = ((scene.render.height as f32 * s).round() as u32).max(1);
+    scene
+}
+
+/// Memory a frame may need (estimate, see [`memory_estimate_bytes`]): half of the 24 GiB
+/// machine we target, so the rest of the system keeps running.
+pub const MEMORY_LIMIT_BYTES: u64 = 12 << 30;
+
+/// Bytes per pixel: colour and depth (16), cloud layer (16), tone-mapped image and encoder
+/// copies (≤ 32, EXR holds float RGB twice).
+const BYTES_PER_PIXEL: u64 = 64;
+/// Bytes per terrain quad: two triangles' indices and screen setup (≈ 150) and one vertex's
+/// position, normal, colour and clip coordinates (≈ 60).
+const BYTES_PER_QUAD: u64 = 210;
+/// Noise textures, majorants, sun-depth grid, sky tables and the program itself.
+const FIXED_BYTES: u64 = 64 << 20;
+
+/// An upper estimate of the memory a render of `scene` needs.
+pub fn memory_estimate_bytes(scene: &Scene) -> u64 {
+    let quads = if scene.terrain.enabled {
+        let n = scene.terrain.resolution as u64 + 1;
+        n * n
+    } else {
+        0
+    };
+    FIXED_BYTES + scene.pixel_count() * BYTES_PER_PIXEL + quads * BYTES_PER_QUAD
+}
+
+/// Refuses a scene whose render would need more than [`MEMORY_LIMIT_BYTES`], before anything
+/// is allocated; the message names the keys that decide it.
+pub fn check_memory(scene: &Scene) -> Result<(), String> {
+    let need = memory_estimate_bytes(scene);
+    if need <= MEMORY_LIMIT_BYTES {
+        return Ok(());
+    }
+    let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+    Err(format!(
+        "render.width × render.height = {} × {} (and terrain.resolution = {}) need an estimated \
+         {:.1} GiB, more than the limit of {:.0} GiB: lower the image size",
+        scene.render.width,
+        scene.render.height,
+        scene.terrain.resolution,
+        gib(need),
+        gib(MEMORY_LIMIT_BYTES)
+    ))
+}
+
 /// Caches keyed by the parameters they depend on, and the passes.
 #[derive(Default)]
 pub struct RenderManager {
-    /// Divides the `reference` integrator's step bounds (0 or 1 = as documented); used to
-    /// measure the reference's own convergence.
+    /// Divides the `reference` integrator's step bounds (0 or 1 = as documented; 2 = twice as
+    /// fine, used to measure the reference's own convergence; 0.5 = twice as coarse).
     pub reference_refinement: f32,
     mesh: Option<(Terrain, Arc<Mesh>)>,
     textures: Option<Arc<CloudTextures>>,
@@ -323,6 +382,16 @@ impl RenderManager {
         g
     }
 
+    /// Drops what belongs to one moment of the scene (cloud medium, sun-depth grid, terrain
+    /// shading, cloud layer) and keeps the setup caches (mesh, noise textures, sky): the next
+    /// frame costs what a frame at a new time costs. Used to time still frames.
+    pub fn forget_frame_data(&mut self) {
+        self.medium = None;
+        self.sun_grid = None;
+        self.shading = None;
+        self.cloud_layer = None;
+    }
+
     /// Renders one frame of a validated scene at full quality.
     pub fn render(&mut self, scene: &Scene) -> Frame {
         self.render_with(scene, Quality::Full)
@@ -330,6 +399,29 @@ impl RenderManager {
 
     /// Renders one frame of a validated scene.
     pub fn render_with(&mut self, scene: &Scene, quality: Quality) -> Frame {
+        self.render_frame(scene, quality, &AtomicBool::new(false)).0
+    }
+
+    /// Renders one frame unless `cancel` is set meanwhile: the long passes (terrain shading
+    /// with marched shadows, the cloud rows) check it, so a frame stops within about one
+    /// row's work. Returns `None` when cancelled; nothing partial enters the caches.
+    pub fn render_cancellable(
+        &mut self,
+        scene: &Scene,
+        quality: Quality,
+        cancel: &AtomicBool,
+    ) -> Option<Frame> {
+        let (frame, cancelled) = self.render_frame(scene, quality, cancel);
+        (!cancelled).then_some(frame)
+    }
+
+    fn render_frame(
+        &mut self,
+        scene: &Scene,
+        quality: Quality,
+        cancel: &AtomicBool,
+    ) -> (Frame, bool) {
+        let cancelled = || cancel.load(Ordering::Relaxed);
         let (w, h) = (scene.render.width.max(1), scene.render.height.max(1));
         let n = w as usize * h as usize;
         let mut stats = FrameStats {
@@ -398,7 +490,11 @@ impl RenderManager {
                 Quality::Preview => scene.render.view_steps.min(PREVIEW_MAX_VIEW_STEPS),
             },
             light_steps: scene.render.light_steps,
-            reference_refinement: self.reference_refinement.max(1.0),
+            reference_refinement: if self.reference_refinement > 0.0 {
+                self.reference_refinement
+            } else {
+                1.0
+            },
         });
         stats.light_ms = ms_since(t_light);
 
@@ -439,13 +535,15 @@ impl RenderManager {
                     }
                     _ => {
                         let (c, light_samples) =
-                            shade_vertices(mesh, albedo, &sky, sun_on, ctx.as_ref());
+                            shade_vertices(mesh, albedo, &sky, sun_on, ctx.as_ref(), cancel);
                         stats.light_samples += light_samples;
                         stats
                             .caches
                             .push(("terrain_shading".into(), "rebuilt".into()));
                         let c = Arc::new(c);
-                        self.shading = Some((key, c.clone()));
+                        if !cancelled() {
+                            self.shading = Some((key, c.clone()));
+                        }
                         c
                     }
                 };
@@ -514,13 +612,16 @@ impl RenderManager {
                         } else {
                             None
                         };
-                        let layer = Arc::new(march_cloud_layer(&view, ctx, &inv_depth, footprint));
+                        let layer =
+                            Arc::new(march_cloud_layer(&view, ctx, &inv_depth, footprint, cancel));
                         stats.view_rays = layer.view_rays;
                         stats.density_samples = layer.density_samples;
                         stats.light_samples += layer.light_samples;
                         stats.caches.push(("cloud_layer".into(), "rebuilt".into()));
                         stats.passes_run.push("clouds".into());
-                        self.cloud_layer = Some((key, layer.clone()));
+                        if !cancelled() {
+                            self.cloud_layer = Some((key, layer.clone()));
+                        }
                         layer
                     }
                 };
@@ -531,12 +632,13 @@ impl RenderManager {
         }
         stats.clouds_ms = ms_since(t_clouds);
         stats.total_ms = ms_since(t_frame);
-        Frame {
+        let frame = Frame {
             width: w,
             height: h,
             radiance: color,
             stats,
-        }
+        };
+        (frame, cancelled())
     }
 }
 
@@ -631,6 +733,7 @@ fn march_cloud_layer(
     ctx: &MarchContext<'_>,
     inv_depth: &[f32],
     footprint: Option<[u32; 4]>,
+    cancel: &AtomicBool,
 ) -> CloudLayer {
     let (w, h) = (view.width as usize, view.height as usize);
     let [x0, x1, y0, y1] = footprint.unwrap_or([0, view.width, 0, view.height]);
@@ -644,6 +747,9 @@ fn march_cloud_layer(
         .filter(|(j, _)| (y0..y1).contains(&(*j as u32)))
         .map(|(j, ((l_row, t_row), depth))| {
             let mut c = (0u64, 0u64, 0u64);
+            if cancel.load(Ordering::Relaxed) {
+                return c;
+            }
             for i in x0 as usize..x1 as usize {
                 let ray = view.ray(i as u32, j as u32);
                 let d = depth[i];
@@ -686,6 +792,7 @@ fn shade_vertices(
     sky: &Sky,
     sun_on: bool,
     ctx: Option<&MarchContext<'_>>,
+    cancel: &AtomicBool,
 ) -> (Vec<Vec3>, u64) {
     let shaded: Vec<(Vec3, u32)> = mesh
         .positions
@@ -695,6 +802,7 @@ fn shade_vertices(
             let ambient = sky.ambient_irradiance * (0.5 * (1.0 + nrm.y));
             let cos = nrm.dot(sky.light_dir).max(0.0);
             let (t_cloud, samples) = match ctx {
+                _ if cancel.load(Ordering::Relaxed) => (0.0, 0),
                 Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(*p),
                 _ => (1.0, 0),
             };

@@ -292,3 +292,80 @@ fn readme_documents_every_scene_key() {
         assert!(readme.contains(&format!("`{}`", p.key)), "{}", p.key);
     }
 }
+
+#[test]
+fn empty_huge_and_oversized_inputs_are_refused_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    let o = out.to_str().unwrap();
+    let empty = dir.path().join("empty.toml");
+    std::fs::write(&empty, "").unwrap();
+    assert_refused(
+        &["render", "--scene", empty.to_str().unwrap(), "--out", o],
+        &["empty.toml", "empty"],
+    );
+    // A 1 GB (sparse) file is refused from its size, without reading it.
+    let huge = dir.path().join("huge.toml");
+    std::fs::File::create(&huge)
+        .unwrap()
+        .set_len(1 << 30)
+        .unwrap();
+    assert_refused(
+        &["render", "--scene", huge.to_str().unwrap(), "--out", o],
+        &["huge.toml", "1073741824 bytes", "limit"],
+    );
+    // Within the key ranges but beyond the memory limit.
+    assert_refused(
+        &[
+            "render", "--out", o, "--width", "16384", "--height", "16384",
+        ],
+        &["render.width", "GiB", "limit"],
+    );
+    assert_refused(&["bench", "--frames", "0"], &["--frames", "[1, 100000]"]);
+    assert!(!out.exists());
+}
+
+#[test]
+fn bench_writes_the_contract_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let o = cloudscape(&[
+        "bench",
+        "--width",
+        "48",
+        "--height",
+        "36",
+        "--frames",
+        "4",
+        "--runs",
+        "1",
+        "--checks",
+        "2",
+        "--no-scaling",
+        "--no-skips",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("seed 240/8") && stdout.contains("Interactive orbit"));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "seed_ms",
+        "default_ms",
+        "seed_error",
+        "default_error",
+        "speedup",
+        "frame_ms_median",
+        "frame_ms_p95",
+        "frame_error_mean",
+        "frame_error_max",
+    ] {
+        let x = v[key].as_f64().unwrap_or(f64::NAN);
+        assert!(x.is_finite() && x >= 0.0, "{key} = {}", v[key]);
+    }
+    // The design's method is less accurate than the default at these settings.
+    assert!(v["seed_error"].as_f64() > v["default_error"].as_f64());
+    assert_eq!(v["interactive"]["checks"].as_array().map(Vec::len), Some(2));
+}

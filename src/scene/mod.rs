@@ -23,6 +23,20 @@ pub use parse::{SceneError, parse_scene, scene_to_toml};
 /// The bundled default scene, embedded in the binary (also at `assets/scenes/default.toml`).
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/scenes/default.toml");
 
+/// The presets shipped in `assets/scenes/` (embedded): display name and TOML.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("Fair-weather cumulus (default)", DEFAULT_SCENE_TOML),
+    (
+        "Overcast",
+        include_str!("../../assets/scenes/overcast.toml"),
+    ),
+    ("Sunset", include_str!("../../assets/scenes/sunset.toml")),
+    (
+        "Towering cumulus, low sun behind",
+        include_str!("../../assets/scenes/towering.toml"),
+    ),
+];
+
 /// Which cloud integrator renders the cloud pass (`render.integrator`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Integrator {
@@ -236,7 +250,7 @@ pub struct Scene {
 }
 
 impl Default for Scene {
-    /// The defaults of every key (an empty scene file means this scene).
+    /// The defaults of every key (what a scene text without keys means).
     fn default() -> Self {
         Scene {
             render: RenderSettings {

@@ -233,6 +233,13 @@ pub fn load_scene_file(path: &Path) -> Result<Scene, SceneError> {
             e.utf8_error().valid_up_to()
         ))
     })?;
+    if text.trim_start_matches('\u{feff}').trim().is_empty() {
+        return Err(fail(
+            "is empty: a scene file needs at least one key (without --scene the bundled default \
+             scene is used)"
+                .into(),
+        ));
+    }
     parse_scene(&text, &origin)
 }
 

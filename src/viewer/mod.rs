@@ -19,6 +19,7 @@ use cloudscape::FrameStats;
 use cloudscape::Quality;
 use cloudscape::command::{Command, Facade};
 use cloudscape::output::{save_image, save_text};
+use cloudscape::render::preview_scene;
 use cloudscape::scene::parse::load_scene_file;
 use cloudscape::scene::{Scene, parse_scene, scene_to_toml};
 use serde::{Deserialize, Serialize};
@@ -38,22 +39,7 @@ pub const KEY_ZOOM_FACTOR: f64 = 1.15;
 /// After the last input, wait this long before refining to full quality.
 pub const SETTLE: Duration = Duration::from_millis(250);
 
-/// Presets shipped in `assets/scenes/` (embedded).
-pub const PRESETS: &[(&str, &str)] = &[
-    (
-        "Fair-weather cumulus (default)",
-        include_str!("../../assets/scenes/default.toml"),
-    ),
-    (
-        "Overcast",
-        include_str!("../../assets/scenes/overcast.toml"),
-    ),
-    ("Sunset", include_str!("../../assets/scenes/sunset.toml")),
-    (
-        "Towering cumulus, low sun behind",
-        include_str!("../../assets/scenes/towering.toml"),
-    ),
-];
+pub use cloudscape::scene::PRESETS;
 
 /// Viewer settings that are not part of the scene; persisted.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -72,7 +58,7 @@ impl Default for ViewSettings {
     fn default() -> Self {
         ViewSettings {
             resolution_scale: 0.75,
-            preview_scale: 0.5,
+            preview_scale: cloudscape::render::PREVIEW_SCALE,
             paused: false,
             animation_speed: 10.0,
         }
@@ -238,6 +224,12 @@ impl ViewerApp {
         self.worker.is_busy()
     }
 
+    /// The scene of the frame on screen.
+    #[cfg(test)]
+    pub fn shown_scene(&self) -> Option<&Scene> {
+        self.shown.as_ref().map(|k| &k.scene)
+    }
+
     /// The stats of the newest finished frame.
     #[cfg(test)]
     pub fn latest_stats(&self) -> Option<&FrameStats> {
@@ -279,12 +271,13 @@ impl ViewerApp {
                 .copied()
                 .unwrap_or(0.0);
             eprintln!(
-                "viewer: ui_fps={:.1} ui_cpu_p95_ms={p95:.2} render_fps={:.2} full_ms={:.1} preview_ms={:.1} busy={}",
+                "viewer: ui_fps={:.1} ui_cpu_p95_ms={p95:.2} render_fps={:.2} full_ms={:.1} preview_ms={:.1} busy={} cancelled={}",
                 self.ui_rate.per_second(),
                 self.render_rate.per_second(),
                 self.last_ms[0],
                 self.last_ms[1],
-                self.worker.is_busy()
+                self.worker.is_busy(),
+                self.worker.cancelled_count()
             );
         }
     }
@@ -714,12 +707,10 @@ impl ViewerApp {
                 .as_ref()
                 .is_some_and(|s| s.quality == Quality::Full && s.scene == key.scene);
         if !already && !full_shown {
-            let mut scene = key.scene.clone();
-            if quality == Quality::Preview {
-                let s = self.view.preview_scale.clamp(0.1, 1.0);
-                scene.render.width = ((scene.render.width as f32 * s).round() as u32).max(1);
-                scene.render.height = ((scene.render.height as f32 * s).round() as u32).max(1);
-            }
+            let scene = match quality {
+                Quality::Preview => preview_scene(&key.scene, self.view.preview_scale),
+                Quality::Full => key.scene.clone(),
+            };
             self.next_id += 1;
             self.worker.request(RenderRequest {
                 id: self.next_id,

@@ -244,3 +244,83 @@ fn screenshots_save_the_full_quality_frame_as_png_and_exr() {
         assert!(stats.width > 10 && stats.height > 10);
     }
 }
+
+/// A slow full-quality render that is running when the worker is dropped (the viewer quits)
+/// is cancelled: the drop returns (no deadlock, the thread is joined) without waiting for the
+/// frame, and the worker counts the cancellation.
+#[test]
+fn quitting_cancels_the_render_in_flight() {
+    use super::worker::{RenderRequest, RenderWorker};
+    let mut s = small_scene(&["render.integrator=reference"]);
+    s.render.width = 320;
+    s.render.height = 240;
+    let worker = RenderWorker::spawn();
+    worker.request(RenderRequest {
+        id: 1,
+        scene: s,
+        quality: cloudscape::Quality::Full,
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(worker.is_busy());
+    let counter = worker.cancel_counter();
+    drop(worker);
+    assert_eq!(counter.load(std::sync::atomic::Ordering::Relaxed), 1);
+}
+
+/// A newer request cancels a full-quality refinement in flight: the old frame never arrives,
+/// the new one does.
+#[test]
+fn a_new_request_cancels_a_refinement_in_flight() {
+    use super::worker::{RenderRequest, RenderWorker};
+    let mut slow = small_scene(&["render.integrator=reference"]);
+    slow.render.width = 320;
+    slow.render.height = 240;
+    let mut quick = small_scene(&[]);
+    quick.render.width = 40;
+    quick.render.height = 30;
+    let worker = RenderWorker::spawn();
+    worker.request(RenderRequest {
+        id: 1,
+        scene: slow,
+        quality: cloudscape::Quality::Full,
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    worker.request(RenderRequest {
+        id: 2,
+        scene: quick,
+        quality: cloudscape::Quality::Preview,
+    });
+    let t = Instant::now();
+    let frame = loop {
+        if let Some(f) = worker.poll() {
+            break f;
+        }
+        assert!(t.elapsed() < Duration::from_secs(120), "no frame arrived");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    assert_eq!(frame.id, 2, "the cancelled refinement was delivered");
+    assert_eq!(worker.cancelled_count(), 1);
+}
+
+/// The window squeezed to nothing (or minimised, which egui reports as a zero-size screen)
+/// and back: no panic, no zero-size render request, and pictures resume.
+#[test]
+fn window_resized_to_zero_and_back_keeps_working() {
+    let mut h = harness(small_scene(&[]));
+    h.step();
+    for size in [[0.0, 0.0], [1.0, 1.0], [0.0, 600.0], [3.0, 2.0]] {
+        h.set_size(egui::vec2(size[0], size[1]));
+        for _ in 0..5 {
+            h.step();
+        }
+        let s = h.state().scene();
+        assert!(s.render.width >= 1 && s.render.height >= 1, "{size:?}");
+    }
+    h.set_size(egui::vec2(900.0, 600.0));
+    h.step();
+    let want = h.state().scene();
+    step_until(&mut h, "a frame after the resize", |a| {
+        a.shown_scene()
+            .is_some_and(|s| s.render.width == want.render.width)
+    });
+}

@@ -2,10 +2,20 @@
 //! takes the newest request from a one-slot mailbox (a newer request replaces an older one that
 //! has not started: latest wins), renders it on the rayon pool, tone-maps it and hands the
 //! finished frame back. The UI thread never waits for it.
+//!
+//! A render in flight is cancelled (it stops within about one row's work and leaves nothing
+//! partial in the caches) when the worker quits, and when a newer request arrives while it is a
+//! full-quality refinement or has run longer than [`STALE_AFTER`]; short previews finish, so a
+//! stream of requests during a drag still shows pictures.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// A preview that has run this long is cancelled by a newer request.
+pub const STALE_AFTER: Duration = Duration::from_millis(500);
 
 use cloudscape::output::tonemap_pixel;
 use cloudscape::{FrameStats, Quality, RenderManager, Scene};
@@ -37,10 +47,16 @@ struct Mailbox {
     request: Option<RenderRequest>,
     busy: bool,
     quit: bool,
+    /// The render in flight: its quality and when it started.
+    running: Option<(Quality, Instant)>,
 }
 
 struct Shared {
     mailbox: Mutex<Mailbox>,
+    /// Set to stop the render in flight.
+    cancel: AtomicBool,
+    /// Renders cancelled so far (diagnostics and tests).
+    cancelled: Arc<std::sync::atomic::AtomicU64>,
     wake: Condvar,
     repaint: Mutex<Option<egui::Context>>,
 }
@@ -56,6 +72,8 @@ impl RenderWorker {
     pub fn spawn() -> RenderWorker {
         let shared = Arc::new(Shared {
             mailbox: Mutex::new(Mailbox::default()),
+            cancel: AtomicBool::new(false),
+            cancelled: Arc::new(std::sync::atomic::AtomicU64::new(0)),
             wake: Condvar::new(),
             repaint: Mutex::new(None),
         });
@@ -86,8 +104,24 @@ impl RenderWorker {
     pub fn request(&self, req: RenderRequest) {
         if let Ok(mut m) = self.shared.mailbox.lock() {
             m.request = Some(req);
+            if let Some((quality, started)) = m.running
+                && (quality == Quality::Full || started.elapsed() > STALE_AFTER)
+            {
+                self.shared.cancel.store(true, Ordering::Relaxed);
+            }
         }
         self.shared.wake.notify_one();
+    }
+
+    /// The cancellation counter, readable after the worker is gone (tests).
+    #[cfg(test)]
+    pub fn cancel_counter(&self) -> Arc<std::sync::atomic::AtomicU64> {
+        self.shared.cancelled.clone()
+    }
+
+    /// How many renders were cancelled so far.
+    pub fn cancelled_count(&self) -> u64 {
+        self.shared.cancelled.load(Ordering::Relaxed)
     }
 
     /// Whether a render is running or queued.
@@ -115,6 +149,7 @@ impl Drop for RenderWorker {
             m.quit = true;
             m.request = None;
         }
+        self.shared.cancel.store(true, Ordering::Relaxed);
         self.shared.wake.notify_all();
         if let Some(t) = self.thread.take() {
             let _ = t.join();
@@ -156,6 +191,8 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
                 }
                 if let Some(r) = m.request.take() {
                     m.busy = true;
+                    m.running = Some((r.quality, Instant::now()));
+                    shared.cancel.store(false, Ordering::Relaxed);
                     break r;
                 }
                 m = match shared.wake.wait(m) {
@@ -165,18 +202,26 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
             }
         };
         let mut work = || {
-            let frame = renderer.render_with(&req.scene, req.quality);
+            let frame = renderer.render_cancellable(&req.scene, req.quality, &shared.cancel)?;
             let exposure = req.scene.render.exposure as f32;
             let rgb: Vec<u8> = frame
                 .radiance
                 .par_iter()
                 .flat_map_iter(|l| tonemap_pixel(*l, exposure))
                 .collect();
-            (frame, rgb)
+            Some((frame, rgb))
         };
-        let (frame, rgb) = match &pool {
+        let done = match &pool {
             Some(p) => p.install(work),
             None => work(),
+        };
+        let Some((frame, rgb)) = done else {
+            shared.cancelled.fetch_add(1, Ordering::Relaxed);
+            if let Ok(mut m) = shared.mailbox.lock() {
+                m.busy = false;
+                m.running = None;
+            }
+            continue;
         };
         let image = egui::ColorImage::from_rgb([frame.width as usize, frame.height as usize], &rgb);
         let done = RenderedFrame {
@@ -189,6 +234,7 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
         };
         if let Ok(mut m) = shared.mailbox.lock() {
             m.busy = false;
+            m.running = None;
         }
         if tx.send(done).is_err() {
             return;

@@ -66,8 +66,8 @@ pub struct MarchContext<'a> {
     pub powder: bool,
     pub view_steps: u32,
     pub light_steps: u32,
-    /// `reference` only: divides its step bounds (1 = the reference; 2 = twice as fine), to
-    /// measure its own convergence.
+    /// `reference` only: divides its step bounds (1 = the reference; 2 = twice as fine, to
+    /// measure its own convergence; 0.5 = twice as coarse, the bench's cheaper checks).
     pub reference_refinement: f32,
 }
 
@@ -127,7 +127,7 @@ impl MarchContext<'_> {
     }
 
     fn reference_light(&self) -> FineMarch {
-        let r = self.reference_refinement.max(1.0);
+        let r = self.reference_refinement.max(1e-3);
         FineMarch {
             max_step_m: REFERENCE_LIGHT.max_step_m / r,
             ..REFERENCE_LIGHT
@@ -281,7 +281,7 @@ impl MarchContext<'_> {
                 t = t_cell;
                 continue;
             }
-            let refine = self.reference_refinement.max(1.0);
+            let refine = self.reference_refinement.max(1e-3);
             let dt = (REFERENCE_VIEW_STEP_M / refine)
                 .min(REFERENCE_VIEW_STEP_TAU / refine / maj)
                 .min(t_cell - t)

@@ -1,0 +1,682 @@
+//! `cloudscape bench`: what a frame costs and what its picture is worth, measured in one run.
+//!
+//! 1. **Still frame** per integrator (`seed` at 240 view / 8 light steps, the scene's own
+//!    integrator at its quality): per-pass times over `runs` frames after a warm-up (each frame
+//!    recomputes everything a new moment needs: medium, sun-depth grid, terrain shading, cloud
+//!    layer; only the setup caches are kept), samples per pixel, and the error against the
+//!    `reference` integrator of the same frame.
+//! 2. **Interactive**: a scripted orbit with the wind on through the viewer's own path (a
+//!    `Quality::Preview` frame at [`PREVIEW_SCALE`] of the size on a persistent
+//!    `RenderManager`, tone-mapped like the viewer's worker), median and p95 frame time, and the
+//!    error of the displayed (stretched) frame against a reference of the same camera and time
+//!    at `checks` frames spread over the orbit.
+//! 3. **Scaling**: time against pixel count and thread count.
+//! 4. **Skips and caches**: what each saves on the default and preset scenes.
+//!
+//! The orbit checks use the reference at coarser step bounds (`check_refinement`, default ¼:
+//! steps 4× longer) to keep the bench within minutes; the still section measures how far that
+//! check reference is from the full one, so its error is part of the report.
+
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::command::{Command, Facade};
+use crate::output::{ImageError, compare, resample_bilinear, tonemap_pixel};
+use crate::render::{PREVIEW_SCALE, preview_scene};
+use crate::scene::{Integrator, Scene};
+use crate::{Frame, Quality, RenderManager};
+
+/// The design's method: `seed` at 240 view / 8 light steps.
+pub const SEED_VIEW_STEPS: u32 = 240;
+pub const SEED_LIGHT_STEPS: u32 = 8;
+/// Orbit speed of the scripted orbit (°/frame) and the animation step (s/frame, 30 fps).
+pub const ORBIT_DEG_PER_FRAME: f64 = 0.75;
+pub const ORBIT_SECONDS_PER_FRAME: f64 = 1.0 / 30.0;
+
+/// What to run.
+pub struct BenchConfig {
+    pub scene: Scene,
+    /// Frames of the scripted orbit.
+    pub frames: u32,
+    /// Timed still frames per integrator (after one warm-up frame).
+    pub runs: u32,
+    /// Orbit frames checked against a reference.
+    pub checks: u32,
+    /// `reference_refinement` of the orbit checks (1 = the full reference).
+    pub check_refinement: f32,
+    /// Thread counts of the scaling section (empty: skip the section).
+    pub scaling_threads: Vec<usize>,
+    /// Scenes whose skips and caches are measured (name, scene at the bench size).
+    pub skip_scenes: Vec<(String, Scene)>,
+}
+
+impl BenchConfig {
+    /// The defaults of `cloudscape bench` for a scene.
+    pub fn new(scene: Scene) -> BenchConfig {
+        BenchConfig {
+            scene,
+            frames: 120,
+            runs: 5,
+            checks: 8,
+            check_refinement: 0.25,
+            scaling_threads: vec![1, 2],
+            skip_scenes: Vec::new(),
+        }
+    }
+}
+
+/// Median, minimum and maximum of a set of timings (ms).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Stat {
+    pub median: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Stat {
+    pub fn of(values: &[f64]) -> Stat {
+        if values.is_empty() {
+            return Stat::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        Stat {
+            median: percentile_sorted(&v, 0.5),
+            min: v[0],
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// Linear-interpolated percentile `q` ∈ [0, 1] of sorted values.
+fn percentile_sorted(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let x = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (x - lo as f64)
+}
+
+/// One integrator's still frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct StillResult {
+    pub name: String,
+    pub integrator: String,
+    pub view_steps: u32,
+    pub light_steps: u32,
+    pub runs: u32,
+    pub total_ms: Stat,
+    pub light_ms: Stat,
+    pub terrain_ms: Stat,
+    pub sky_ms: Stat,
+    pub clouds_ms: Stat,
+    /// Tone mapping to 8-bit sRGB (what the viewer's worker does after each render).
+    pub composite_ms: Stat,
+    /// The cloud pass including its light data: `clouds_ms + light_ms` (per-run medians).
+    pub cloud_pass_ms: f64,
+    pub view_rays: u64,
+    pub density_samples_per_pixel: f64,
+    pub light_samples_per_pixel: f64,
+    pub error: ImageError,
+}
+
+/// The scripted orbit.
+#[derive(Clone, Debug, Serialize)]
+pub struct InteractiveResult {
+    pub frames: u32,
+    pub preview_width: u32,
+    pub preview_height: u32,
+    pub deg_per_frame: f64,
+    pub seconds_per_frame: f64,
+    pub frame_ms: Stat,
+    pub frame_ms_p95: f64,
+    /// Per checked frame: index, rel. RMSE, PSNR.
+    pub checks: Vec<(u32, f64, f64)>,
+}
+
+/// One row of the scaling section.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScalingRow {
+    pub integrator: String,
+    pub width: u32,
+    pub height: u32,
+    pub threads: usize,
+    pub total_ms: f64,
+    pub clouds_ms: f64,
+    pub ns_per_pixel_thread: f64,
+}
+
+/// What the skips and caches save on one scene (medians of full-size frames).
+#[derive(Clone, Debug, Serialize)]
+pub struct SkipRow {
+    pub scene: String,
+    /// A frame at a new moment, every exact skip on.
+    pub frame_ms: f64,
+    /// The same with `render.skip_empty = false`.
+    pub no_skip_ms: f64,
+    /// A camera move: the medium, sun-depth grid and shading are reused.
+    pub camera_move_ms: f64,
+    /// A terrain colour change: the cloud layer is reused too.
+    pub terrain_colour_ms: f64,
+    /// Builds of the setup caches (mesh, noise, sky) that every later frame reuses.
+    pub setup_ms: f64,
+    pub view_rays: u64,
+    pub view_rays_no_skip: u64,
+    pub density_samples: u64,
+    pub density_samples_no_skip: u64,
+    pub passes_skipped: Vec<String>,
+}
+
+/// The whole bench (also the `--json` file).
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub machine: String,
+    pub threads: usize,
+    pub width: u32,
+    pub height: u32,
+    /// Median `total_ms` of the `seed` 240/8 still frame.
+    pub seed_ms: f64,
+    /// Median `total_ms` of the default integrator's still frame.
+    pub default_ms: f64,
+    /// Relative RMSE against the reference.
+    pub seed_error: f64,
+    pub default_error: f64,
+    /// seed_ms / default_ms.
+    pub speedup: f64,
+    /// Speedup of the cloud pass including light data (`clouds_ms + light_ms`).
+    pub cloud_speedup: f64,
+    pub still: Vec<StillResult>,
+    pub reference_ms: f64,
+    /// The orbit checks' reference against the full reference (rel. RMSE, still frame).
+    pub check_reference_error: f64,
+    pub check_refinement: f32,
+    pub frame_ms_median: f64,
+    pub frame_ms_p95: f64,
+    pub frame_error_mean: f64,
+    pub frame_error_max: f64,
+    pub interactive: InteractiveResult,
+    pub scaling: Vec<ScalingRow>,
+    pub skips: Vec<SkipRow>,
+    /// Peak resident memory after the default still frames (MiB; Linux).
+    pub default_render_peak_rss_mib: Option<f64>,
+    pub bench_seconds: f64,
+}
+
+/// Peak resident set size of this process (MiB), from /proc/self/status (Linux only).
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+/// The CPU model and core count, best effort.
+pub fn machine_description() -> String {
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    format!("{model}, {cores} cores available")
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Tone-maps like the viewer's worker; returns the bytes (kept so the work is not elided).
+fn tonemap_bytes(frame: &Frame, exposure: f32) -> Vec<u8> {
+    frame
+        .radiance
+        .par_iter()
+        .flat_map_iter(|l| tonemap_pixel(*l, exposure))
+        .collect()
+}
+
+/// The `seed` 240/8 variant of a scene.
+pub fn seed_scene(scene: &Scene) -> Scene {
+    let mut s = scene.clone();
+    s.render.integrator = Integrator::Seed;
+    s.render.view_steps = SEED_VIEW_STEPS;
+    s.render.light_steps = SEED_LIGHT_STEPS;
+    s
+}
+
+fn with_integrator(scene: &Scene, integrator: Integrator) -> Scene {
+    let mut s = scene.clone();
+    s.render.integrator = integrator;
+    s
+}
+
+/// Renders the reference of a scene (refinement 1 = the documented reference).
+pub fn reference_frame(scene: &Scene, refinement: f32) -> Frame {
+    let mut r = RenderManager::new();
+    r.reference_refinement = refinement;
+    r.render(&with_integrator(scene, Integrator::Reference))
+}
+
+/// Still frames: one warm-up, then `runs` frames each at a new moment (setup caches kept).
+fn still_frames(scene: &Scene, runs: u32) -> (Vec<Frame>, Vec<f64>) {
+    let mut r = RenderManager::new();
+    r.render(scene);
+    let exposure = scene.render.exposure as f32;
+    let mut frames = Vec::new();
+    let mut composite = Vec::new();
+    for _ in 0..runs.max(1) {
+        r.forget_frame_data();
+        let f = r.render(scene);
+        let t = Instant::now();
+        let bytes = tonemap_bytes(&f, exposure);
+        composite.push(ms_since(t));
+        std::hint::black_box(bytes);
+        frames.push(f);
+    }
+    (frames, composite)
+}
+
+fn still_result(name: &str, scene: &Scene, runs: u32, reference: &[glam::Vec3]) -> StillResult {
+    let (frames, composite) = still_frames(scene, runs);
+    let stat = |f: fn(&Frame) -> f64| Stat::of(&frames.iter().map(f).collect::<Vec<_>>());
+    let last = &frames[frames.len() - 1];
+    let pixels = scene.pixel_count().max(1) as f64;
+    let clouds = stat(|f| f.stats.clouds_ms);
+    let light = stat(|f| f.stats.light_ms);
+    let cloud_pass = Stat::of(
+        &frames
+            .iter()
+            .map(|f| f.stats.clouds_ms + f.stats.light_ms)
+            .collect::<Vec<_>>(),
+    );
+    StillResult {
+        name: name.into(),
+        integrator: scene.render.integrator.as_str().into(),
+        view_steps: scene.render.view_steps,
+        light_steps: scene.render.light_steps,
+        runs: frames.len() as u32,
+        total_ms: stat(|f| f.stats.total_ms),
+        light_ms: light,
+        terrain_ms: stat(|f| f.stats.terrain_ms),
+        sky_ms: stat(|f| f.stats.sky_ms),
+        clouds_ms: clouds,
+        composite_ms: Stat::of(&composite),
+        cloud_pass_ms: cloud_pass.median,
+        view_rays: last.stats.view_rays,
+        density_samples_per_pixel: last.stats.density_samples as f64 / pixels,
+        light_samples_per_pixel: last.stats.light_samples as f64 / pixels,
+        error: compare(&last.radiance, reference, 1.0),
+    }
+}
+
+/// The scripted orbit through the viewer's path. Returns the result and, per checked frame,
+/// the scene and the displayed frame stretched to the full size.
+fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Vec3>)>) {
+    let scene = &cfg.scene;
+    let mut facade = Facade::new(scene.clone());
+    let mut renderer = RenderManager::new();
+    // The viewer has shown the scene before the orbit starts.
+    renderer.render_with(&preview_scene(scene, PREVIEW_SCALE), Quality::Preview);
+    let frames = cfg.frames.max(1);
+    let checks = cfg.checks.min(frames);
+    let check_at: Vec<u32> = (0..checks)
+        .map(|i| ((2 * i + 1) * frames) / (2 * checks))
+        .collect();
+    let exposure = scene.render.exposure as f32;
+    let (mut times, mut kept) = (Vec::new(), Vec::new());
+    let (mut pw, mut ph) = (0, 0);
+    for k in 0..frames {
+        // Commands cannot fail here (finite steps, clamped by the camera).
+        let _ = facade.execute(Command::Orbit {
+            d_yaw_deg: ORBIT_DEG_PER_FRAME,
+            d_pitch_deg: 0.0,
+        });
+        let _ = facade.execute(Command::AdvanceTime(ORBIT_SECONDS_PER_FRAME));
+        let s = facade.scene();
+        let t = Instant::now();
+        let f = renderer.render_with(&preview_scene(&s, PREVIEW_SCALE), Quality::Preview);
+        let bytes = tonemap_bytes(&f, exposure);
+        times.push(ms_since(t));
+        std::hint::black_box(bytes);
+        (pw, ph) = (f.width, f.height);
+        if check_at.contains(&k) {
+            let shown = resample_bilinear(
+                f.width,
+                f.height,
+                &f.radiance,
+                s.render.width,
+                s.render.height,
+            );
+            kept.push((k, s, shown));
+        }
+    }
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    (
+        InteractiveResult {
+            frames,
+            preview_width: pw,
+            preview_height: ph,
+            deg_per_frame: ORBIT_DEG_PER_FRAME,
+            seconds_per_frame: ORBIT_SECONDS_PER_FRAME,
+            frame_ms: Stat::of(&times),
+            frame_ms_p95: percentile_sorted(&sorted, 0.95),
+            checks: Vec::new(),
+        },
+        kept,
+    )
+}
+
+/// Median of `runs` frames of a scene at a new moment on a pool of `threads` threads.
+fn timed_on_threads(scene: &Scene, threads: usize, runs: u32) -> Option<(f64, f64)> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .ok()?;
+    Some(pool.install(|| {
+        let (frames, _) = still_frames(scene, runs);
+        let total = Stat::of(&frames.iter().map(|f| f.stats.total_ms).collect::<Vec<_>>());
+        let clouds = Stat::of(&frames.iter().map(|f| f.stats.clouds_ms).collect::<Vec<_>>());
+        (total.median, clouds.median)
+    }))
+}
+
+fn scaling(cfg: &BenchConfig) -> Vec<ScalingRow> {
+    let mut rows = Vec::new();
+    let (w, h) = (cfg.scene.render.width, cfg.scene.render.height);
+    for (integrator, scales) in [("fast", &[0.25f32, 0.5, 1.0][..]), ("seed", &[0.5, 1.0])] {
+        for &scale in scales {
+            let mut s = if integrator == "seed" {
+                seed_scene(&cfg.scene)
+            } else {
+                cfg.scene.clone()
+            };
+            s.render.width = ((w as f32 * scale).round() as u32).max(1);
+            s.render.height = ((h as f32 * scale).round() as u32).max(1);
+            for &threads in &cfg.scaling_threads {
+                if let Some((total, clouds)) = timed_on_threads(&s, threads, 3) {
+                    rows.push(ScalingRow {
+                        integrator: s.render.integrator.as_str().into(),
+                        width: s.render.width,
+                        height: s.render.height,
+                        threads,
+                        total_ms: total,
+                        clouds_ms: clouds,
+                        ns_per_pixel_thread: total * 1e6 * threads as f64
+                            / s.pixel_count().max(1) as f64,
+                    });
+                }
+            }
+        }
+    }
+    rows
+}
+
+fn skips(name: &str, scene: &Scene) -> SkipRow {
+    let median = |v: Vec<f64>| Stat::of(&v).median;
+    // Cold manager: the setup caches are built once.
+    let mut r = RenderManager::new();
+    let first = r.render(scene);
+    let (on, _) = still_frames(scene, 3);
+    let mut off_scene = scene.clone();
+    off_scene.render.skip_empty = false;
+    let (off, _) = still_frames(&off_scene, 3);
+    // Camera moves and terrain recolours on a warm manager.
+    let (mut moves, mut recolours) = (Vec::new(), Vec::new());
+    for k in 0..3 {
+        let mut s = scene.clone();
+        s.camera.yaw_deg += 2.0 * (k + 1) as f64;
+        r.render(&s);
+        let mut moved = s.clone();
+        moved.camera.yaw_deg += 1.0;
+        moves.push(r.render(&moved).stats.total_ms);
+        let mut recoloured = moved.clone();
+        recoloured.terrain.color[0] = (recoloured.terrain.color[0] * 0.5).min(1.0);
+        recolours.push(r.render(&recoloured).stats.total_ms);
+    }
+    let last_on = &on[on.len() - 1];
+    let last_off = &off[off.len() - 1];
+    SkipRow {
+        scene: name.into(),
+        frame_ms: median(on.iter().map(|f| f.stats.total_ms).collect()),
+        no_skip_ms: median(off.iter().map(|f| f.stats.total_ms).collect()),
+        camera_move_ms: median(moves),
+        terrain_colour_ms: median(recolours),
+        setup_ms: first.stats.setup_ms,
+        view_rays: last_on.stats.view_rays,
+        view_rays_no_skip: last_off.stats.view_rays,
+        density_samples: last_on.stats.density_samples,
+        density_samples_no_skip: last_off.stats.density_samples,
+        passes_skipped: last_on.stats.passes_skipped.clone(),
+    }
+}
+
+/// Runs the bench; `progress` hears what is being measured.
+pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
+    let t_bench = Instant::now();
+    let scene = &cfg.scene;
+    progress("reference frame");
+    let t = Instant::now();
+    let reference = reference_frame(scene, 1.0);
+    let reference_ms = ms_since(t);
+    let check_reference_error = if cfg.checks > 0 && cfg.check_refinement != 1.0 {
+        progress("check reference against the reference");
+        compare(
+            &reference_frame(scene, cfg.check_refinement).radiance,
+            &reference.radiance,
+            1.0,
+        )
+        .rel_rmse
+    } else {
+        0.0
+    };
+    progress("still frames: default integrator");
+    let default_name = format!(
+        "{} {} (default)",
+        scene.render.integrator.as_str(),
+        scene.render.view_steps
+    );
+    let default = still_result(&default_name, scene, cfg.runs, &reference.radiance);
+    let default_render_peak_rss_mib = peak_rss_mib();
+    progress("still frames: seed 240/8");
+    let seed = still_result(
+        "seed 240/8 (the design)",
+        &seed_scene(scene),
+        cfg.runs,
+        &reference.radiance,
+    );
+    progress("interactive orbit");
+    let (mut interactive, kept) = orbit(cfg);
+    for (i, (k, s, shown)) in kept.iter().enumerate() {
+        progress(&format!("orbit check {}/{}", i + 1, kept.len()));
+        let r = reference_frame(s, cfg.check_refinement);
+        let e = compare(shown, &r.radiance, 1.0);
+        interactive.checks.push((*k, e.rel_rmse, e.psnr_db));
+    }
+    let errors: Vec<f64> = interactive.checks.iter().map(|c| c.1).collect();
+    let scaling = if cfg.scaling_threads.is_empty() {
+        Vec::new()
+    } else {
+        progress("scaling");
+        scaling(cfg)
+    };
+    let mut skip_rows = Vec::new();
+    for (name, s) in &cfg.skip_scenes {
+        progress(&format!("skips and caches: {name}"));
+        skip_rows.push(skips(name, s));
+    }
+    BenchReport {
+        machine: machine_description(),
+        threads: rayon::current_num_threads(),
+        width: scene.render.width,
+        height: scene.render.height,
+        seed_ms: seed.total_ms.median,
+        default_ms: default.total_ms.median,
+        seed_error: seed.error.rel_rmse,
+        default_error: default.error.rel_rmse,
+        speedup: seed.total_ms.median / default.total_ms.median.max(1e-9),
+        cloud_speedup: seed.cloud_pass_ms / default.cloud_pass_ms.max(1e-9),
+        still: vec![seed, default],
+        reference_ms,
+        check_reference_error,
+        check_refinement: cfg.check_refinement,
+        frame_ms_median: interactive.frame_ms.median,
+        frame_ms_p95: interactive.frame_ms_p95,
+        frame_error_mean: if errors.is_empty() {
+            0.0
+        } else {
+            errors.iter().sum::<f64>() / errors.len() as f64
+        },
+        frame_error_max: errors.iter().copied().fold(0.0, f64::max),
+        interactive,
+        scaling,
+        skips: skip_rows,
+        default_render_peak_rss_mib,
+        bench_seconds: t_bench.elapsed().as_secs_f64(),
+    }
+}
+
+/// The report as Markdown tables (what `cloudscape bench` prints).
+pub fn markdown(r: &BenchReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "## Still frame, {} × {}, {} threads ({})\n",
+        r.width, r.height, r.threads, r.machine
+    );
+    let _ = writeln!(
+        s,
+        "| integrator | total ms (min–max) | light | terrain | sky | clouds | composite | density samples/px | light samples/px | rel. RMSE | PSNR dB |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for x in &r.still {
+        let _ = writeln!(
+            s,
+            "| {} | {:.0} ({:.0}–{:.0}) | {:.0} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} % | {:.1} |",
+            x.name,
+            x.total_ms.median,
+            x.total_ms.min,
+            x.total_ms.max,
+            x.light_ms.median,
+            x.terrain_ms.median,
+            x.sky_ms.median,
+            x.clouds_ms.median,
+            x.composite_ms.median,
+            x.density_samples_per_pixel,
+            x.light_samples_per_pixel,
+            100.0 * x.error.rel_rmse,
+            x.error.psnr_db
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nspeedup over the design's method: {:.1}× per frame, {:.1}× in the cloud pass (clouds + light). \
+         Reference: {:.1} s; the orbit checks' reference (steps ×{:.0}) differs from it by {:.4} % rel. RMSE.\n",
+        r.speedup,
+        r.cloud_speedup,
+        r.reference_ms / 1e3,
+        1.0 / r.check_refinement.max(1e-3),
+        100.0 * r.check_reference_error
+    );
+    let i = &r.interactive;
+    let _ = writeln!(
+        s,
+        "## Interactive orbit: {} frames, {}°/frame, {:.3} s of wind/frame, preview {} × {} shown at {} × {}\n",
+        i.frames,
+        i.deg_per_frame,
+        i.seconds_per_frame,
+        i.preview_width,
+        i.preview_height,
+        r.width,
+        r.height
+    );
+    let _ = writeln!(
+        s,
+        "| frame ms median | p95 | min–max | error mean | error max |\n|---|---|---|---|---|"
+    );
+    let _ = writeln!(
+        s,
+        "| {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % |\n",
+        r.frame_ms_median,
+        r.frame_ms_p95,
+        i.frame_ms.min,
+        i.frame_ms.max,
+        100.0 * r.frame_error_mean,
+        100.0 * r.frame_error_max
+    );
+    if !r.scaling.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Scaling\n\n| integrator | size | threads | total ms | clouds ms | ns per pixel·thread |\n|---|---|---|---|---|---|"
+        );
+        for x in &r.scaling {
+            let _ = writeln!(
+                s,
+                "| {} | {} × {} | {} | {:.0} | {:.0} | {:.0} |",
+                x.integrator,
+                x.width,
+                x.height,
+                x.threads,
+                x.total_ms,
+                x.clouds_ms,
+                x.ns_per_pixel_thread
+            );
+        }
+        let _ = writeln!(s);
+    }
+    if !r.skips.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Skips and caches (ms, medians)\n\n| scene | frame | skips off | saved by skips | camera move | terrain colour | setup (once) | view rays on / off | density samples on / off |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        for x in &r.skips {
+            let _ = writeln!(
+                s,
+                "| {} | {:.0} | {:.0} | {:.0} ({:.1}×) | {:.0} | {:.0} | {:.0} | {} / {} | {} / {} |",
+                x.scene,
+                x.frame_ms,
+                x.no_skip_ms,
+                x.no_skip_ms - x.frame_ms,
+                x.no_skip_ms / x.frame_ms.max(1e-9),
+                x.camera_move_ms,
+                x.terrain_colour_ms,
+                x.setup_ms,
+                x.view_rays,
+                x.view_rays_no_skip,
+                x.density_samples,
+                x.density_samples_no_skip
+            );
+        }
+        let _ = writeln!(s);
+    }
+    if let Some(m) = r.default_render_peak_rss_mib {
+        let _ = writeln!(
+            s,
+            "peak resident memory after the default frames: {m:.0} MiB"
+        );
+    }
+    let _ = writeln!(s, "bench time: {:.0} s", r.bench_seconds);
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stat_median_and_percentile() {
+        let s = Stat::of(&[5.0, 1.0, 3.0, 2.0, 4.0]);
+        assert_eq!((s.median, s.min, s.max), (3.0, 1.0, 5.0));
+        assert_eq!(Stat::of(&[1.0, 2.0]).median, 1.5);
+        assert!((percentile_sorted(&[0.0, 10.0, 20.0], 0.95) - 19.0).abs() < 1e-12);
+    }
+}
