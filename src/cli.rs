@@ -276,8 +276,11 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
     let frame = facade.render();
     save_image(&a.out, frame.width, frame.height, &frame.radiance, exposure)?;
     if let Some(s) = &a.stats {
-        let json = serde_json::to_string_pretty(&frame.stats)?;
-        save_text(s, &(json + "\n"))?;
+        let mut json = serde_json::to_value(&frame.stats)?;
+        if let (Some(m), Some(obj)) = (cloudscape::bench::peak_rss_mib(), json.as_object_mut()) {
+            obj.insert("peak_rss_mib".into(), m.into());
+        }
+        save_text(s, &(serde_json::to_string_pretty(&json)? + "\n"))?;
     }
     let st = &frame.stats;
     eprintln!(
