@@ -259,15 +259,21 @@ fn with_integrator(scene: &Scene, integrator: Integrator) -> Scene {
 }
 
 /// Renders the reference of a scene (refinement 1 = the documented reference).
-pub fn reference_frame(scene: &Scene, refinement: f32) -> Frame {
-    let mut r = RenderManager::new();
+/// `r`'s setup caches (noise textures, mesh, sky) are shared with the caller's other renders.
+pub fn reference_frame(r: &mut RenderManager, scene: &Scene, refinement: f32) -> Frame {
+    let before = r.reference_refinement;
     r.reference_refinement = refinement;
-    r.render(&with_integrator(scene, Integrator::Reference))
+    r.forget_frame_data();
+    let f = r.render(&with_integrator(scene, Integrator::Reference));
+    r.reference_refinement = before;
+    r.forget_frame_data();
+    f
 }
 
-/// Still frames: one warm-up, then `runs` frames each at a new moment (setup caches kept).
-fn still_frames(scene: &Scene, runs: u32) -> (Vec<Frame>, Vec<f64>) {
-    let mut r = RenderManager::new();
+/// Still frames: one warm-up, then `runs` frames each at a new moment (setup caches kept);
+/// returns the frames and the tone-mapping time of each.
+pub fn still_frames(r: &mut RenderManager, scene: &Scene, runs: u32) -> (Vec<Frame>, Vec<f64>) {
+    r.forget_frame_data();
     r.render(scene);
     let exposure = scene.render.exposure as f32;
     let mut frames = Vec::new();
@@ -284,8 +290,14 @@ fn still_frames(scene: &Scene, runs: u32) -> (Vec<Frame>, Vec<f64>) {
     (frames, composite)
 }
 
-fn still_result(name: &str, scene: &Scene, runs: u32, reference: &[glam::Vec3]) -> StillResult {
-    let (frames, composite) = still_frames(scene, runs);
+fn still_result(
+    r: &mut RenderManager,
+    name: &str,
+    scene: &Scene,
+    runs: u32,
+    reference: &[glam::Vec3],
+) -> StillResult {
+    let (frames, composite) = still_frames(r, scene, runs);
     let stat = |f: fn(&Frame) -> f64| Stat::of(&frames.iter().map(f).collect::<Vec<_>>());
     let last = &frames[frames.len() - 1];
     let pixels = scene.pixel_count().max(1) as f64;
@@ -376,20 +388,25 @@ fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Ve
 }
 
 /// Median of `runs` frames of a scene at a new moment on a pool of `threads` threads.
-fn timed_on_threads(scene: &Scene, threads: usize, runs: u32) -> Option<(f64, f64)> {
+fn timed_on_threads(
+    r: &mut RenderManager,
+    scene: &Scene,
+    threads: usize,
+    runs: u32,
+) -> Option<(f64, f64)> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .ok()?;
     Some(pool.install(|| {
-        let (frames, _) = still_frames(scene, runs);
+        let (frames, _) = still_frames(r, scene, runs);
         let total = Stat::of(&frames.iter().map(|f| f.stats.total_ms).collect::<Vec<_>>());
         let clouds = Stat::of(&frames.iter().map(|f| f.stats.clouds_ms).collect::<Vec<_>>());
         (total.median, clouds.median)
     }))
 }
 
-fn scaling(cfg: &BenchConfig) -> Vec<ScalingRow> {
+fn scaling(r: &mut RenderManager, cfg: &BenchConfig) -> Vec<ScalingRow> {
     let mut rows = Vec::new();
     let (w, h) = (cfg.scene.render.width, cfg.scene.render.height);
     for (integrator, scales) in [("fast", &[0.25f32, 0.5, 1.0][..]), ("seed", &[0.5, 1.0])] {
@@ -402,7 +419,7 @@ fn scaling(cfg: &BenchConfig) -> Vec<ScalingRow> {
             s.render.width = ((w as f32 * scale).round() as u32).max(1);
             s.render.height = ((h as f32 * scale).round() as u32).max(1);
             for &threads in &cfg.scaling_threads {
-                if let Some((total, clouds)) = timed_on_threads(&s, threads, 3) {
+                if let Some((total, clouds)) = timed_on_threads(r, &s, threads, 3) {
                     rows.push(ScalingRow {
                         integrator: s.render.integrator.as_str().into(),
                         width: s.render.width,
@@ -425,10 +442,10 @@ fn skips(name: &str, scene: &Scene) -> SkipRow {
     // Cold manager: the setup caches are built once.
     let mut r = RenderManager::new();
     let first = r.render(scene);
-    let (on, _) = still_frames(scene, 3);
+    let (on, _) = still_frames(&mut r, scene, 3);
     let mut off_scene = scene.clone();
     off_scene.render.skip_empty = false;
-    let (off, _) = still_frames(&off_scene, 3);
+    let (off, _) = still_frames(&mut r, &off_scene, 3);
     // Camera moves and terrain recolours on a warm manager.
     let (mut moves, mut recolours) = (Vec::new(), Vec::new());
     for k in 0..3 {
@@ -465,12 +482,13 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     let scene = &cfg.scene;
     progress("reference frame");
     let t = Instant::now();
-    let reference = reference_frame(scene, 1.0);
+    let mut r = RenderManager::new();
+    let reference = reference_frame(&mut r, scene, 1.0);
     let reference_ms = ms_since(t);
     let check_reference_error = if cfg.checks > 0 && cfg.check_refinement != 1.0 {
         progress("check reference against the reference");
         compare(
-            &reference_frame(scene, cfg.check_refinement).radiance,
+            &reference_frame(&mut r, scene, cfg.check_refinement).radiance,
             &reference.radiance,
             1.0,
         )
@@ -484,10 +502,11 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         scene.render.integrator.as_str(),
         scene.render.view_steps
     );
-    let default = still_result(&default_name, scene, cfg.runs, &reference.radiance);
+    let default = still_result(&mut r, &default_name, scene, cfg.runs, &reference.radiance);
     let default_render_peak_rss_mib = peak_rss_mib();
     progress("still frames: seed 240/8");
     let seed = still_result(
+        &mut r,
         "seed 240/8 (the design)",
         &seed_scene(scene),
         cfg.runs,
@@ -497,8 +516,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     let (mut interactive, kept) = orbit(cfg);
     for (i, (k, s, shown)) in kept.iter().enumerate() {
         progress(&format!("orbit check {}/{}", i + 1, kept.len()));
-        let r = reference_frame(s, cfg.check_refinement);
-        let e = compare(shown, &r.radiance, 1.0);
+        let check = reference_frame(&mut r, s, cfg.check_refinement);
+        let e = compare(shown, &check.radiance, 1.0);
         interactive.checks.push((*k, e.rel_rmse, e.psnr_db));
     }
     let errors: Vec<f64> = interactive.checks.iter().map(|c| c.1).collect();
@@ -506,7 +525,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         Vec::new()
     } else {
         progress("scaling");
-        scaling(cfg)
+        scaling(&mut r, cfg)
     };
     let mut skip_rows = Vec::new();
     for (name, s) in &cfg.skip_scenes {

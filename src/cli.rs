@@ -51,6 +51,14 @@ enum Cmd {
     /// default integrator), a scripted orbit through the viewer's path, scaling with pixels and
     /// threads, and what skips and caches save on the presets. Takes minutes.
     Bench(BenchArgs),
+    /// Write the cloud layer's extinction σt (1/m) at render.time as DIR/density.vol (Mitsuba's
+    /// binary grid format, values at cell centres) and the camera and light in world
+    /// coordinates as DIR/scene.json, for an external renderer.
+    ExportVolume(ExportArgs),
+    /// Error against run time: every integrator's quality knob swept, each setting timed and
+    /// compared with the reference; writes DIR/study.csv, study.md, study.json,
+    /// error_vs_time.png and a few frames as PNG. Takes minutes.
+    Study(StudyArgs),
 }
 
 /// Scene selection shared by the subcommands.
@@ -88,7 +96,10 @@ impl SceneSource {
             params::set(&mut scene, "render.height", ParamValue::Int(h))
                 .map_err(|m| anyhow::anyhow!("--height: {m}"))?;
         }
-        cloudscape::render::check_memory(&scene).map_err(|m| anyhow::anyhow!(m))?;
+        cloudscape::render::check_scene(&scene).map_err(|m| match &self.scene {
+            Some(p) => anyhow::anyhow!("{}: {m}", p.display()),
+            None => anyhow::anyhow!(m),
+        })?;
         Ok(scene)
     }
 }
@@ -151,6 +162,30 @@ struct BenchArgs {
     /// Also write the numbers as JSON.
     #[arg(long, value_name = "FILE.json")]
     json: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct ExportArgs {
+    #[command(flatten)]
+    source: SceneSource,
+    /// Output directory (created if needed).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Grid resolution per axis (N³ cells over the cloud box).
+    #[arg(long, default_value_t = 128, value_name = "N")]
+    res: usize,
+}
+
+#[derive(Args, Debug)]
+struct StudyArgs {
+    #[command(flatten)]
+    source: SceneSource,
+    /// Output directory (created if needed).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Timed frames per setting (the median is reported), after one warm-up.
+    #[arg(long, default_value_t = 5, value_name = "N")]
+    repeats: u32,
 }
 
 #[derive(Args, Debug)]
@@ -217,6 +252,8 @@ pub fn run() -> anyhow::Result<ExitCode> {
         }
         Some(Cmd::Render(a)) => render(a),
         Some(Cmd::Bench(a)) => bench(a),
+        Some(Cmd::ExportVolume(a)) => export_volume(a),
+        Some(Cmd::Study(a)) => study(a),
         Some(Cmd::Stability(a)) => {
             if let Some(j) = &a.json {
                 check_output_path(j, "--json")?;
@@ -342,5 +379,78 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
     if let Some(j) = &a.json {
         save_text(j, &(serde_json::to_string_pretty(&report)? + "\n"))?;
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
+    use cloudscape::export::{MAX_RES, exported_view, sample_grid, scene_medium};
+    let scene = a.source.load()?;
+    if a.res == 0 || a.res > MAX_RES {
+        bail!(
+            "--res = {} is out of range: expected an integer in [1, {MAX_RES}]",
+            a.res
+        );
+    }
+    if a.out.exists() && !a.out.is_dir() {
+        bail!("--out {} exists and is not a directory", a.out.display());
+    }
+    let medium = scene_medium(&scene).map_err(|m| anyhow::anyhow!("nothing to export: {m}"))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create the directory {}", a.out.display()))?;
+    let grid = sample_grid(&medium, a.res);
+    let view = exported_view(&scene, &grid);
+    let vol = a.out.join("density.vol");
+    cloudscape::volume::grid::write_vol(&vol, &grid)?;
+    save_text(
+        &a.out.join("scene.json"),
+        &(serde_json::to_string_pretty(&view)? + "\n"),
+    )?;
+    eprintln!(
+        "wrote {} ({}³ cells, σt max {:.4} /m) and scene.json",
+        vol.display(),
+        grid.res[0],
+        grid.max()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
+    use cloudscape::study::{default_settings, markdown, run, write_outputs};
+    let scene = a.source.load()?;
+    if a.repeats == 0 || a.repeats > 1000 {
+        bail!(
+            "--repeats = {} is out of range: expected an integer in [1, 1000]",
+            a.repeats
+        );
+    }
+    if a.out.exists() && !a.out.is_dir() {
+        bail!("--out {} exists and is not a directory", a.out.display());
+    }
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create the directory {}", a.out.display()))?;
+    let bar = indicatif::ProgressBar::new(1);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let (report, frames) = run(
+        &scene,
+        &default_settings(),
+        a.repeats,
+        &mut |done, total, what| {
+            bar.set_length(total);
+            bar.set_position(done);
+            bar.set_message(what.to_string());
+        },
+    );
+    bar.finish_and_clear();
+    write_outputs(&a.out, &report, &frames, scene.render.exposure as f32)?;
+    print!("{}", markdown(&report));
+    eprintln!(
+        "wrote {}/study.csv, study.md, study.json, error_vs_time.png and {} frames",
+        a.out.display(),
+        frames.len()
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -7,7 +7,7 @@
 //! - [`RenderManager`]: framebuffer caches (mesh, noise textures, sky) and the passes.
 
 use crate::camera::{PITCH_LIMIT_DEG, orbit};
-use crate::render::{Frame, RenderManager, check_memory};
+use crate::render::{Frame, RenderManager, check_scene};
 use crate::scene::params::{self, ParamValue};
 use crate::scene::parse::apply_override;
 use crate::scene::{CameraSettings, Scene, SceneError};
@@ -101,7 +101,7 @@ impl Facade {
     pub fn execute(&mut self, cmd: Command) -> Result<(), CommandError> {
         match cmd {
             Command::LoadScene(scene) => {
-                check_memory(&scene).map_err(CommandError::Invalid)?;
+                check_scene(&scene).map_err(CommandError::Invalid)?;
                 self.load(*scene)
             }
             Command::SetParam { key, value } => {
@@ -154,7 +154,7 @@ impl Facade {
     /// Stores an edited scene (refused if its render would not fit in memory); a camera key
     /// also moves the home camera.
     fn commit(&mut self, s: Scene, camera_key: bool) -> Result<(), CommandError> {
-        check_memory(&s).map_err(CommandError::Invalid)?;
+        check_scene(&s).map_err(CommandError::Invalid)?;
         self.camera.camera = s.camera.clone();
         if camera_key {
             self.camera.home = s.camera.clone();

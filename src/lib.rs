@@ -10,6 +10,8 @@ pub mod bench;
 pub mod camera;
 /// The command facade over the scene, camera and render managers.
 pub mod command;
+/// `cloudscape export-volume`: the σt grid (`.vol`) and the view for an external renderer.
+pub mod export;
 /// Rays, boxes, the robust slab test, deterministic per-pixel hashing.
 pub mod math;
 /// Tileable 3D Worley noise baked into periodic textures, trilinear sampling.
@@ -26,6 +28,8 @@ pub mod scene;
 pub mod sky;
 /// The numerical-stability battery behind `cloudscape stability`.
 pub mod stability;
+/// `cloudscape study`: error against run time per integrator and setting, the plot.
+pub mod study;
 /// Perlin fBm heightmap → triangle grid with averaged vertex normals.
 pub mod terrain;
 /// The cloud medium, phase function, sun optical depth and the integrators.

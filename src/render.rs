@@ -26,6 +26,7 @@ use crate::raster::{RasterTarget, rasterize};
 use crate::scene::{CloudShape, Clouds, Integrator, Scene, Sun, Terrain};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
+use crate::volume::grid::{VolGrid, load_cached};
 use crate::volume::light::SunDepthGrid;
 use crate::volume::march::MarchContext;
 use crate::volume::medium::{CloudMedium, CloudTextures};
@@ -149,6 +150,7 @@ pub struct RenderManager {
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
+    grid_id: Option<usize>,
 }
 
 /// What the cloud medium (density field + majorants) depends on: the cloud shape parameters
@@ -158,6 +160,8 @@ struct MediumKey {
     clouds: Clouds,
     time: f64,
     skip_empty: bool,
+    /// The grid read (identity: a changed file is a new grid).
+    grid: Option<usize>,
 }
 
 impl MediumKey {
@@ -168,10 +172,15 @@ impl MediumKey {
         clouds.ambient = 0.0;
         clouds.multiscatter = false;
         clouds.powder = false;
+        let static_grid = clouds.shape == CloudShape::Grid;
+        if static_grid {
+            clouds.wind_speed = 0.0;
+        }
         MediumKey {
             clouds,
-            time,
+            time: if static_grid { 0.0 } else { time },
             skip_empty,
+            grid: None,
         }
     }
 }
@@ -257,16 +266,42 @@ pub fn outside_frustum(view: &View, lo: Vec3, hi: Vec3) -> bool {
     planes.iter().any(|d| corners.iter().all(|c| d(*c) < 0.0))
 }
 
-/// Whether the cloud pass has anything to draw.
-pub fn clouds_visible(c: &Clouds) -> Result<(), &'static str> {
+/// Whether the cloud pass has anything to draw: `Err(reason)` if not; for `shape = "grid"`,
+/// the grid (read through a cache, so a file is read once).
+pub fn clouds_visible(c: &Clouds) -> Result<Option<Arc<VolGrid>>, String> {
     if !c.enabled {
-        return Err("clouds.enabled = false");
+        return Err("clouds.enabled = false".into());
+    }
+    if c.shape == CloudShape::Grid {
+        let grid = load_grid(c)?;
+        if grid.max() <= 0.0 {
+            return Err("clouds.grid holds no density".into());
+        }
+        return Ok(Some(grid));
     }
     if c.density <= 0.0 {
-        return Err("clouds.density = 0");
+        return Err("clouds.density = 0".into());
     }
     if c.shape == CloudShape::Worley && c.coverage <= 0.0 {
-        return Err("clouds.coverage = 0");
+        return Err("clouds.coverage = 0".into());
+    }
+    Ok(None)
+}
+
+/// The `.vol` grid of `clouds.grid`, or an error naming the key.
+pub fn load_grid(c: &Clouds) -> Result<Arc<VolGrid>, String> {
+    if c.grid.is_empty() {
+        return Err("clouds.shape = \"grid\" needs clouds.grid = \"FILE.vol\"".into());
+    }
+    load_cached(std::path::Path::new(&c.grid)).map_err(|e| format!("clouds.grid: {e}"))
+}
+
+/// Checks what a scene needs beyond its key ranges before anything is allocated: the memory
+/// estimate, and for `shape = "grid"` a readable, valid grid file.
+pub fn check_scene(scene: &Scene) -> Result<(), String> {
+    check_memory(scene)?;
+    if scene.clouds.shape == CloudShape::Grid {
+        load_grid(&scene.clouds)?;
     }
     Ok(())
 }
@@ -327,19 +362,22 @@ impl RenderManager {
         &mut self,
         scene: &Scene,
         textures: Option<Arc<CloudTextures>>,
+        grid: Option<Arc<VolGrid>>,
         stats: &mut FrameStats,
     ) -> Arc<CloudMedium> {
-        let key = MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty);
+        let mut key = MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty);
+        key.grid = grid.as_ref().map(|g| Arc::as_ptr(g) as usize);
         if let Some((k, m)) = &self.medium
             && *k == key
         {
             stats.caches.push(("cloud_medium".into(), "hit".into()));
             return m.clone();
         }
-        let m = Arc::new(
-            CloudMedium::new(&scene.clouds, scene.render.time, textures)
-                .with_skipping(scene.render.skip_empty),
-        );
+        let m = match grid {
+            Some(g) => CloudMedium::from_grid(g),
+            None => CloudMedium::new(&scene.clouds, scene.render.time, textures),
+        };
+        let m = Arc::new(m.with_skipping(scene.render.skip_empty));
         self.medium = Some((key, m.clone()));
         stats.caches.push(("cloud_medium".into(), "rebuilt".into()));
         m
@@ -436,12 +474,21 @@ impl RenderManager {
         // 1. Setup: caches.
         let t_setup = Instant::now();
         let clouds_on = clouds_visible(&scene.clouds);
+        // A grid file replaced on disk is a new medium: nothing derived from the old one stays.
+        let grid_id = clouds_on
+            .as_ref()
+            .ok()
+            .and_then(|g| g.as_ref().map(|g| Arc::as_ptr(g) as usize));
+        if grid_id.is_some() && grid_id != self.grid_id {
+            self.forget_frame_data();
+        }
+        self.grid_id = grid_id;
         let mesh = scene
             .terrain
             .enabled
             .then(|| self.mesh(&scene.terrain, &mut stats));
         let textures = match (&clouds_on, scene.clouds.shape) {
-            (Ok(()), CloudShape::Worley) => Some(self.textures(scene.clouds.seed, &mut stats)),
+            (Ok(_), CloudShape::Worley) => Some(self.textures(scene.clouds.seed, &mut stats)),
             _ => None,
         };
         let sky = self.sky(scene, &mut stats);
@@ -450,8 +497,8 @@ impl RenderManager {
         let t_frame = Instant::now();
         // 2. Light: the medium at this time, the τ_sun grid.
         let t_light = Instant::now();
-        let medium = match clouds_on {
-            Ok(()) => Some(self.medium(scene, textures, &mut stats)),
+        let medium = match &clouds_on {
+            Ok(grid) => Some(self.medium(scene, textures, grid.clone(), &mut stats)),
             Err(_) => None,
         };
         let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.light_dir.y >= 0.0;
@@ -628,7 +675,7 @@ impl RenderManager {
                 layer.composite_over(&mut color);
             }
             (None, Err(why)) => stats.passes_skipped.push(format!("clouds ({why})")),
-            (None, Ok(())) => stats.passes_skipped.push("clouds".into()),
+            (None, Ok(_)) => stats.passes_skipped.push("clouds".into()),
         }
         stats.clouds_ms = ms_since(t_clouds);
         stats.total_ms = ms_since(t_frame);

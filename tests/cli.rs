@@ -369,3 +369,165 @@ fn bench_writes_the_contract_keys() {
     assert!(v["seed_error"].as_f64() > v["default_error"].as_f64());
     assert_eq!(v["interactive"]["checks"].as_array().map(Vec::len), Some(2));
 }
+
+#[test]
+fn export_volume_writes_a_mitsuba_grid_that_renders_like_the_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let o = cloudscape(&[
+        "export-volume",
+        "--out",
+        out.to_str().unwrap(),
+        "--res",
+        "16",
+        "--width",
+        "40",
+        "--height",
+        "30",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let vol = std::fs::read(out.join("density.vol")).unwrap();
+    assert_eq!(vol.len(), 48 + 4 * 16 * 16 * 16);
+    assert_eq!(&vol[..4], b"VOL\x03");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    for key in [
+        "origin",
+        "target",
+        "up",
+        "fov_y_deg",
+        "width",
+        "height",
+        "sun_dir_to_light",
+        "sun_irradiance",
+        "albedo",
+        "g",
+        "background",
+        "sigma_t_scale",
+    ] {
+        assert!(!v[key].is_null(), "scene.json lacks {key}");
+    }
+    assert_eq!(v["width"], 40);
+    assert_eq!(v["sigma_t_scale"], 1.0);
+    // The grid renders (a scene file with a relative path resolves it beside the file).
+    let scene = dir.path().join("grid.toml");
+    std::fs::write(
+        &scene,
+        "[clouds]\nshape = \"grid\"\ngrid = \"exp/density.vol\"\n",
+    )
+    .unwrap();
+    let png = dir.path().join("g.png");
+    let stats = dir.path().join("g.json");
+    let o = cloudscape(&[
+        "render",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+        "--width",
+        "40",
+        "--height",
+        "30",
+        "--stats",
+        stats.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert!(s["view_rays"].as_u64().unwrap_or(0) > 0);
+    // Bad grids: a one-line error naming the key and the file, exit 2.
+    let bad = dir.path().join("bad.vol");
+    std::fs::write(&bad, &vol[..100]).unwrap();
+    let o = png.to_str().unwrap();
+    for (value, needles) in [
+        (
+            bad.to_str().unwrap().to_string(),
+            &["clouds.grid", "bad.vol", "truncated"][..],
+        ),
+        (
+            "/nonexistent/x.vol".to_string(),
+            &["clouds.grid", "/nonexistent/x.vol"][..],
+        ),
+        ("grid.toml".to_string(), &["clouds.grid", ".vol"][..]),
+    ] {
+        assert_refused(
+            &[
+                "render",
+                "--out",
+                o,
+                "--set",
+                "clouds.shape=grid",
+                "--set",
+                &format!("clouds.grid=\"{value}\""),
+            ],
+            needles,
+        );
+    }
+    assert_refused(
+        &[
+            "export-volume",
+            "--out",
+            out.to_str().unwrap(),
+            "--res",
+            "0",
+        ],
+        &["--res", "[1, 512]"],
+    );
+}
+
+#[test]
+fn study_writes_csv_markdown_plot_and_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let o = cloudscape(&[
+        "study",
+        "--out",
+        out.to_str().unwrap(),
+        "--width",
+        "24",
+        "--height",
+        "18",
+        "--repeats",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("integrator,view_steps,light_steps,ms,rel_rmse,psnr"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 25, "{csv}");
+    assert!(
+        rows.iter()
+            .any(|r| r[0] == "seed" && r[1] == "240" && r[2] == "8")
+    );
+    assert!(rows.iter().any(|r| r[0] == "fast" && r[1] == "64"));
+    for r in &rows {
+        let err: f64 = r[4].parse().unwrap();
+        assert!(err.is_finite() && err >= 0.0, "{r:?}");
+    }
+    // The design's method converges: 300 steps beat 20 steps.
+    let err_at = |steps: &str| -> f64 {
+        rows.iter()
+            .find(|r| r[0] == "seed" && r[1] == steps && r[2] == "8")
+            .map(|r| r[4].parse().unwrap())
+            .unwrap()
+    };
+    assert!(err_at("300") < err_at("20"));
+    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+    assert!(md.contains("observed order") && md.contains("Pareto"));
+    for png in [
+        "error_vs_time.png",
+        "reference.png",
+        "seed_240_8.png",
+        "fast_64_8.png",
+    ] {
+        let img = image::open(out.join(png)).unwrap();
+        assert!(img.width() > 0, "{png}");
+    }
+    let names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+}

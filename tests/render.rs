@@ -417,3 +417,38 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
         assert_eq!(rebuilt(&f), expected, "{change}: {:?}", f.stats.caches);
     }
 }
+
+/// `clouds.shape = "grid"` on the exported grid of a uniform box renders the uniform box: the
+/// same medium, so the same picture (up to the majorant layout's effect on step placement).
+#[test]
+fn grid_of_a_uniform_box_renders_like_the_uniform_box() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = dir.path().join("box.vol");
+    for integrator in ["fast", "reference"] {
+        let (w, h) = if integrator == "fast" {
+            (96, 72)
+        } else {
+            (24, 18)
+        };
+        let uniform = scene(&[
+            "clouds.shape=uniform",
+            "clouds.density=0.002",
+            &format!("render.integrator={integrator}"),
+            &format!("render.width={w}"),
+            &format!("render.height={h}"),
+        ]);
+        let medium = cloudscape::export::scene_medium(&uniform).unwrap();
+        let grid = cloudscape::export::sample_grid(&medium, 8);
+        cloudscape::volume::grid::write_vol(&vol, &grid).unwrap();
+        let mut g = uniform.clone();
+        apply_override(&mut g, "clouds.shape=grid").unwrap();
+        apply_override(&mut g, &format!("clouds.grid={:?}", vol.to_str().unwrap())).unwrap();
+        let (a, b) = (
+            RenderManager::new().render(&uniform),
+            RenderManager::new().render(&g),
+        );
+        assert!(b.stats.view_rays > 0);
+        let e = cloudscape::output::compare(&b.radiance, &a.radiance, 1.0);
+        assert!(e.rel_rmse < 2e-3, "{integrator}: {e:?}");
+    }
+}

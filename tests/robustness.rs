@@ -15,6 +15,7 @@ use cloudscape::command::{Command, Facade};
 use cloudscape::scene::params::{self, Kind, ParamValue};
 use cloudscape::scene::parse::{load_scene_file, parse_scene};
 use cloudscape::scene::{PRESETS, Scene, scene_to_toml};
+use cloudscape::volume::grid::{VolGrid, read_vol};
 use cloudscape::{Quality, RenderManager};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
@@ -86,6 +87,22 @@ fn command() -> impl Strategy<Value = Command> {
                 Kind::Bool => ParamValue::Bool(b),
                 Kind::Choice(c) => ParamValue::Choice(c[i as usize % c.len()]),
                 Kind::Vec3(_) => ParamValue::Vec3([f, f * 0.5, -f]),
+                Kind::Path { .. } => ParamValue::Text(
+                    [
+                        "",
+                        "missing.vol",
+                        "not-a-grid.txt",
+                        concat!(
+                            env!("CARGO_MANIFEST_DIR"),
+                            "/tests/fuzz_corpus/vol_valid.vol"
+                        ),
+                        concat!(
+                            env!("CARGO_MANIFEST_DIR"),
+                            "/tests/fuzz_corpus/vol_nan_value.vol"
+                        ),
+                    ][i as usize % 5]
+                        .to_string(),
+                ),
             };
             Command::SetParam {
                 key: spec.key.to_string(),
@@ -323,9 +340,16 @@ fn fuzz_corpus_replays_cleanly() {
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        match load_scene_file(&path) {
-            Ok(s) => assert_valid(&s),
-            Err(e) => assert!(!e.to_string().contains('\n'), "{}: {e}", path.display()),
+        if path.extension().is_some_and(|e| e == "vol") {
+            match read_vol(&path) {
+                Ok(g) => assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0)),
+                Err(e) => assert!(!e.contains('\n'), "{}: {e}", path.display()),
+            }
+        } else {
+            match load_scene_file(&path) {
+                Ok(s) => assert_valid(&s),
+                Err(e) => assert!(!e.to_string().contains('\n'), "{}: {e}", path.display()),
+            }
         }
         n += 1;
     }
@@ -432,4 +456,73 @@ fn failed_write_keeps_the_old_file() {
     // A directory that does not exist: an error, nothing created.
     let missing = dir.path().join("no/such/dir/x.png");
     assert!(cloudscape::output::save_text(&missing, "x").is_err());
+}
+
+/// A small valid grid's bytes.
+fn valid_vol() -> Vec<u8> {
+    VolGrid {
+        res: [3, 2, 2],
+        bounds: cloudscape::math::Aabb::new(glam::Vec3::ZERO, glam::Vec3::new(3.0, 2.0, 2.0)),
+        values: (0..12).map(|v| v as f32 * 0.01).collect(),
+    }
+    .to_bytes()
+}
+
+/// The `.vol` reader under fire: random bytes, and a valid file with random bytes or whole
+/// header fields overwritten (lying resolutions, encodings, bboxes, NaN values) or cut short.
+/// Every input gives a valid grid or a one-line error; nothing panics or allocates wildly.
+#[test]
+fn fuzzed_vol_files_never_panic() {
+    let cases = fuzz_cases(2000);
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    };
+    let check = |bytes: &[u8]| match VolGrid::from_bytes(bytes, "f.vol") {
+        Ok(g) => {
+            assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0));
+            assert_eq!(g.values.len(), g.res.iter().product::<usize>());
+        }
+        Err(e) => assert!(e.starts_with("f.vol: ") && !e.contains('\n'), "{e}"),
+    };
+    let mut runner = TestRunner::new(config.clone());
+    runner
+        .run(&proptest::collection::vec(any::<u8>(), 0..200), |b| {
+            check(&b);
+            Ok(())
+        })
+        .unwrap();
+    let mut runner = TestRunner::new(config);
+    let edits = proptest::collection::vec((0usize..96, any::<u32>(), 0..3u8), 1..6);
+    runner
+        .run(&(edits, 0usize..120), |(edits, cut)| {
+            let mut b = valid_vol();
+            for (pos, word, kind) in edits {
+                let i = pos % b.len();
+                match kind {
+                    0 => b[i] = word as u8,
+                    1 => {
+                        // Overwrite an aligned 4-byte header field or value.
+                        let k = (i / 4) * 4;
+                        if k + 4 <= b.len() {
+                            b[k..k + 4].copy_from_slice(&word.to_le_bytes());
+                        }
+                    }
+                    _ => {
+                        let k = (i / 4) * 4;
+                        if k + 4 <= b.len() {
+                            b[k..k + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+                        }
+                    }
+                }
+            }
+            if cut < b.len() && cut % 3 == 0 {
+                b.truncate(cut);
+            }
+            check(&b);
+            Ok(())
+        })
+        .unwrap();
+    eprintln!(".vol reader: 2 × {cases} fuzzed inputs");
 }

@@ -74,20 +74,24 @@ pub enum CloudShape {
     Worley,
     /// The whole box is a homogeneous medium of extinction `clouds.density`.
     Uniform,
+    /// A static σt grid read from the `.vol` file `clouds.grid` (its own bbox).
+    Grid,
 }
 
 impl CloudShape {
-    pub const NAMES: &'static [&'static str] = &["worley", "uniform"];
+    pub const NAMES: &'static [&'static str] = &["worley", "uniform", "grid"];
     pub fn as_str(self) -> &'static str {
         match self {
             CloudShape::Worley => "worley",
             CloudShape::Uniform => "uniform",
+            CloudShape::Grid => "grid",
         }
     }
     pub fn from_name(s: &str) -> Option<Self> {
         match s {
             "worley" => Some(CloudShape::Worley),
             "uniform" => Some(CloudShape::Uniform),
+            "grid" => Some(CloudShape::Grid),
             _ => None,
         }
     }
@@ -193,6 +197,8 @@ pub struct Clouds {
     pub noise_scale: f64,
     /// How strongly the detail noise erodes the base shape's edges (0–1).
     pub detail: f64,
+    /// The `.vol` file of `shape = grid` ("" = none).
+    pub grid: String,
 }
 
 impl Clouds {
@@ -294,6 +300,7 @@ impl Default for Scene {
                 seed: 1,
                 noise_scale: 10000.0,
                 detail: 0.45,
+                grid: String::new(),
             },
             terrain: Terrain {
                 enabled: true,

@@ -14,6 +14,8 @@ pub enum ParamValue {
     Bool(bool),
     Choice(&'static str),
     Vec3([f64; 3]),
+    /// A file path (may be empty).
+    Text(String),
 }
 
 impl std::fmt::Display for ParamValue {
@@ -28,6 +30,7 @@ impl std::fmt::Display for ParamValue {
             ParamValue::Bool(b) => write!(f, "{b}"),
             ParamValue::Choice(s) => write!(f, "\"{s}\""),
             ParamValue::Vec3(v) => write!(f, "[{}, {}, {}]", v[0], v[1], v[2]),
+            ParamValue::Text(t) => write!(f, "{t:?}"),
         }
     }
 }
@@ -98,6 +101,10 @@ pub enum Kind {
     Choice(&'static [&'static str]),
     /// Three floats, each within the range.
     Vec3(Range),
+    /// A file path: empty, or ending in `.ext`; at most 4096 bytes.
+    Path {
+        ext: &'static str,
+    },
 }
 
 impl Kind {
@@ -109,6 +116,7 @@ impl Kind {
             Kind::Bool => "true or false".to_string(),
             Kind::Choice(c) => format!("one of {}", c.join(", ")),
             Kind::Vec3(r) => format!("[x, y, z] with each component in {r}"),
+            Kind::Path { ext } => format!("a path to a .{ext} file, or \"\""),
         }
     }
 }
@@ -134,6 +142,15 @@ impl ParamSpec {
             (Kind::Bool, ParamValue::Bool(_)) => true,
             (Kind::Choice(c), ParamValue::Choice(s)) => c.contains(s),
             (Kind::Vec3(r), ParamValue::Vec3(v)) => v.iter().all(|x| r.contains(*x)),
+            (Kind::Path { ext }, ParamValue::Text(t)) => {
+                t.is_empty()
+                    || (t.len() <= 4096
+                        && !t.contains('\0')
+                        && std::path::Path::new(t)
+                            .extension()
+                            .and_then(|e| e.to_str())
+                            .is_some_and(|e| e.eq_ignore_ascii_case(ext)))
+            }
             _ => false,
         };
         if ok {
@@ -208,6 +225,7 @@ impl ParamSpec {
                 }
                 ParamValue::Vec3(out)
             }
+            Kind::Path { .. } => ParamValue::Text(v.as_str().ok_or_else(wrong_type)?.to_string()),
         };
         self.check(&value)?;
         Ok(value)
@@ -223,6 +241,7 @@ impl ParamSpec {
             ParamValue::Vec3(v) => {
                 toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect())
             }
+            ParamValue::Text(t) => toml::Value::String(t),
         }
     }
 
@@ -509,7 +528,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "clouds.shape",
             clouds.shape,
             CloudShape,
-            "`worley`: procedural clouds; `uniform`: the whole box has extinction `clouds.density` (coverage ignored)."
+            "`worley`: procedural clouds; `uniform`: the whole box has extinction `clouds.density` (coverage ignored); `grid`: the static σt grid of `clouds.grid` (density, coverage, wind and the box keys do not apply)."
         ),
         float!(
             "clouds.altitude",
@@ -613,6 +632,18 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "",
             "Erosion of the cloud edges by detail noise."
         ),
+        ParamSpec {
+            key: "clouds.grid",
+            kind: Kind::Path { ext: "vol" },
+            unit: "",
+            doc: "σt grid (1/m) for `shape = \"grid\"`, in Mitsuba's `.vol` format (e.g. from `cloudscape export-volume`); relative paths are relative to the scene file.",
+            get: |s| ParamValue::Text(s.clouds.grid.clone()),
+            set: |s, v| {
+                if let ParamValue::Text(t) = v {
+                    s.clouds.grid = t;
+                }
+            },
+        },
         boolean!("terrain.enabled", terrain.enabled, "Draw the terrain."),
         int!(
             "terrain.seed",

@@ -240,7 +240,14 @@ pub fn load_scene_file(path: &Path) -> Result<Scene, SceneError> {
                 .into(),
         ));
     }
-    parse_scene(&text, &origin)
+    let mut scene = parse_scene(&text, &origin)?;
+    // Paths in a scene file are relative to the file.
+    let grid = Path::new(&scene.clouds.grid);
+    if !scene.clouds.grid.is_empty() && grid.is_relative() {
+        let dir = path.parent().unwrap_or(Path::new(""));
+        scene.clouds.grid = dir.join(grid).to_string_lossy().into_owned();
+    }
+    Ok(scene)
 }
 
 #[cfg(test)]

@@ -13,6 +13,8 @@ pub enum Purpose {
     SaveScene,
     SavePng,
     SaveExr,
+    /// A σt grid (`.vol`) for `clouds.shape = "grid"`.
+    OpenGrid,
 }
 
 impl Purpose {
@@ -22,6 +24,7 @@ impl Purpose {
             Purpose::SaveScene => "Save scene as",
             Purpose::SavePng => "Save screenshot (PNG)",
             Purpose::SaveExr => "Save screenshot (EXR, linear radiance)",
+            Purpose::OpenGrid => "Open density grid (.vol)",
         }
     }
     pub fn extension(self) -> &'static str {
@@ -29,10 +32,11 @@ impl Purpose {
             Purpose::OpenScene | Purpose::SaveScene => "toml",
             Purpose::SavePng => "png",
             Purpose::SaveExr => "exr",
+            Purpose::OpenGrid => "vol",
         }
     }
     fn saves(self) -> bool {
-        self != Purpose::OpenScene
+        !matches!(self, Purpose::OpenScene | Purpose::OpenGrid)
     }
 }
 

@@ -336,6 +336,9 @@ impl ViewerApp {
                             self.scene_path.as_deref(),
                         ));
                     }
+                    if ui.button("Open density grid (.vol)…").clicked() {
+                        self.dialog = Some(FileDialog::new(Purpose::OpenGrid, None));
+                    }
                     ui.separator();
                     if ui.button("Save screenshot (PNG)…").clicked() {
                         self.dialog = Some(FileDialog::new(Purpose::SavePng, None));
@@ -600,6 +603,14 @@ impl ViewerApp {
                         }
                     }
                     Purpose::SavePng | Purpose::SaveExr => self.save_screenshot(path),
+                    Purpose::OpenGrid => {
+                        out.push(Command::Override(format!(
+                            "clouds.grid={}",
+                            toml::Value::String(path.display().to_string())
+                        )));
+                        out.push(Command::Override("clouds.shape=grid".into()));
+                        self.status = Some((format!("clouds from {}", path.display()), false));
+                    }
                 }
             }
         }

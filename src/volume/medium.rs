@@ -22,6 +22,7 @@ use rayon::prelude::*;
 use crate::math::{Aabb, Ray, smoothstep};
 use crate::noise3d::{Texture3, WorleyOctave, bake_worley_fbm};
 use crate::scene::{CloudShape, Clouds};
+use crate::volume::grid::VolGrid;
 
 /// The base texture tiles this many times slower than the detail texture.
 pub const DETAIL_PERIOD_RATIO: f64 = 5.3;
@@ -66,6 +67,7 @@ impl CloudTextures {
 #[derive(Clone, Debug)]
 enum Field {
     Uniform,
+    Grid(Arc<VolGrid>),
     Worley {
         tex: Arc<CloudTextures>,
         inv_base_period: f32,
@@ -199,6 +201,24 @@ impl CloudMedium {
         medium
     }
 
+    /// The medium of a σt grid (`clouds.shape = "grid"`): the grid's bbox, its values.
+    pub fn from_grid(grid: Arc<VolGrid>) -> CloudMedium {
+        let mut medium = CloudMedium {
+            bounds: grid.bounds,
+            density: grid.max(),
+            skip_empty: true,
+            field: Field::Grid(grid),
+            majorant: MajorantGrid {
+                dims: [1, 1, 1],
+                cell: Vec3::ONE,
+                origin: Vec3::ZERO,
+                values: vec![0.0],
+            },
+        };
+        medium.majorant = medium.build_majorants();
+        medium
+    }
+
     /// The same medium with empty-space skipping on or off.
     pub fn with_skipping(mut self, skip_empty: bool) -> CloudMedium {
         self.skip_empty = skip_empty;
@@ -214,6 +234,7 @@ impl CloudMedium {
     pub fn sigma_t(&self, p: Vec3) -> f32 {
         match &self.field {
             Field::Uniform => self.density,
+            Field::Grid(g) => g.sample(p),
             Field::Worley {
                 tex,
                 inv_base_period,
@@ -252,6 +273,7 @@ impl CloudMedium {
         let size = self.bounds.size();
         let (dims, values) = match &self.field {
             Field::Uniform => ([1, 1, 1], vec![self.density]),
+            Field::Grid(g) => grid_majorants(g),
             Field::Worley {
                 tex,
                 inv_base_period,
@@ -317,6 +339,44 @@ impl CloudMedium {
             values,
         }
     }
+}
+
+/// Majorants of a σt grid: per majorant cell, the largest value whose trilinear support (one
+/// grid cell around its centre) touches the cell. At most 64 cells per axis.
+fn grid_majorants(g: &VolGrid) -> ([usize; 3], Vec<f32>) {
+    let dims = g.res.map(|r| r.clamp(1, 64));
+    let size = g.bounds.size();
+    let cell = size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
+    let gcell = g.cell();
+    let values = (0..dims[0] * dims[1] * dims[2])
+        .into_par_iter()
+        .map(|idx| {
+            let m = [
+                idx % dims[0],
+                (idx / dims[0]) % dims[1],
+                idx / (dims[0] * dims[1]),
+            ];
+            let mut range = [(0usize, 0usize); 3];
+            for a in 0..3 {
+                let lo = m[a] as f32 * cell[a] / gcell[a] - 0.5;
+                let hi = (m[a] + 1) as f32 * cell[a] / gcell[a] - 0.5;
+                let n = g.res[a] as i64;
+                let a0 = (lo.floor() as i64 - 1).clamp(0, n - 1) as usize;
+                let a1 = (hi.ceil() as i64 + 1).clamp(0, n - 1) as usize;
+                range[a] = (a0, a1);
+            }
+            let mut v = 0.0f32;
+            for k in range[2].0..=range[2].1 {
+                for j in range[1].0..=range[1].1 {
+                    for i in range[0].0..=range[0].1 {
+                        v = v.max(g.at(i, j, k));
+                    }
+                }
+            }
+            v
+        })
+        .collect();
+    (dims, values)
 }
 
 #[cfg(test)]

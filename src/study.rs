@@ -1,0 +1,565 @@
+//! `cloudscape study`: error against run time for every integrator and quality setting.
+//!
+//! The reference frame is rendered once (with a measure of its own convergence: its change when
+//! its step resolution doubles); every setting is timed (median of `repeats` frames after a
+//! warm-up, each recomputing what a new moment needs) and compared with it: relative RMSE of
+//! linear radiance over the frame and over cloud pixels only, the largest error, PSNR and SSIM
+//! of the tone-mapped images. The outputs — `study.csv`, `study.md`, `error_vs_time.png` and a
+//! few frames as PNG — are written only at the end, each to a temporary file renamed into
+//! place, so an interrupted study leaves no half-written file.
+
+use std::path::Path;
+
+use glam::Vec3;
+use serde::Serialize;
+
+use crate::bench::{Stat, reference_frame, still_frames};
+use crate::output::{compare, save_image, save_text, tonemap, write_atomic};
+use crate::scene::{Integrator, Scene};
+use crate::{Frame, RenderManager};
+
+/// One measured setting.
+#[derive(Clone, Debug, Serialize)]
+pub struct StudyRow {
+    pub integrator: String,
+    pub view_steps: u32,
+    pub light_steps: u32,
+    /// Median frame time (`total_ms`) and its spread.
+    pub ms: f64,
+    pub ms_min: f64,
+    pub ms_max: f64,
+    pub rel_rmse: f64,
+    /// Relative RMSE over the pixels the clouds change.
+    pub cloud_rel_rmse: f64,
+    pub max_abs: f64,
+    pub psnr: f64,
+    /// Mean SSIM (8 × 8 windows) of the tone-mapped images, from the `image-compare` crate.
+    pub ssim: f64,
+    pub density_samples_per_pixel: f64,
+}
+
+/// Fitted behaviour of one integrator.
+#[derive(Clone, Debug, Serialize)]
+pub struct Convergence {
+    pub integrator: String,
+    /// What was swept.
+    pub knob: String,
+    /// −slope of log(error) against log(steps), least squares over the sweep.
+    pub order: f64,
+    /// Time (ms, log–log interpolated along the sweep) to reach the error of `seed` at
+    /// 240/8; `None` if the sweep never reaches it.
+    pub ms_to_seed240_error: Option<f64>,
+}
+
+/// The whole study.
+#[derive(Clone, Debug, Serialize)]
+pub struct StudyReport {
+    pub width: u32,
+    pub height: u32,
+    pub threads: usize,
+    pub repeats: u32,
+    pub reference_ms: f64,
+    /// The reference against itself with steps twice as long (rel. RMSE): the change when its
+    /// resolution doubles.
+    pub reference_self_change: f64,
+    pub seed240_error: f64,
+    pub rows: Vec<StudyRow>,
+    pub convergence: Vec<Convergence>,
+}
+
+/// A setting to measure: (integrator, view steps, light steps).
+pub type Setting = (Integrator, u32, u32);
+
+/// The default sweeps: `seed` view steps 20…300 at 8 light steps (the design's table 4.1)
+/// and light steps 2…32 at 240 view steps (table 4.2); `fast` view steps 8…256.
+pub fn default_settings() -> Vec<Setting> {
+    let mut s: Vec<Setting> = (1..=15).map(|k| (Integrator::Seed, 20 * k, 8)).collect();
+    s.extend([2, 4, 16, 32].map(|l| (Integrator::Seed, 240, l)));
+    s.extend([8, 16, 32, 64, 128, 256].map(|v| (Integrator::Fast, v, 8)));
+    s
+}
+
+fn with_setting(scene: &Scene, (integrator, view, light): Setting) -> Scene {
+    let mut s = scene.clone();
+    s.render.integrator = integrator;
+    s.render.view_steps = view;
+    s.render.light_steps = light;
+    s
+}
+
+/// Relative RMSE over the pixels where `mask` holds.
+fn masked_rel_rmse(a: &[Vec3], reference: &[Vec3], mask: &[bool]) -> f64 {
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for ((x, r), m) in a.iter().zip(reference).zip(mask) {
+        if *m {
+            num += (*x - *r).length_squared() as f64;
+            den += r.length_squared() as f64;
+        }
+    }
+    if den > 0.0 { (num / den).sqrt() } else { 0.0 }
+}
+
+fn ssim(w: u32, h: u32, a: &[Vec3], b: &[Vec3], exposure: f32) -> f64 {
+    let (ta, tb) = (tonemap(w, h, a, exposure), tonemap(w, h, b, exposure));
+    image_compare::rgb_similarity_structure(&image_compare::Algorithm::MSSIMSimple, &ta.0, &tb.0)
+        .map_or(f64::NAN, |s| s.score)
+}
+
+/// Progress: (steps done, steps in all, what is running).
+pub type Progress<'a> = &'a mut dyn FnMut(u64, u64, &str);
+
+/// Runs the study on `scene` (at its size).
+pub fn run(
+    scene: &Scene,
+    settings: &[Setting],
+    repeats: u32,
+    progress: Progress<'_>,
+) -> (StudyReport, Vec<(String, Frame)>) {
+    let total = settings.len() as u64 + 3;
+    progress(0, total, "reference");
+    let t = std::time::Instant::now();
+    let mut r = RenderManager::new();
+    let reference = reference_frame(&mut r, scene, 1.0);
+    let reference_ms = t.elapsed().as_secs_f64() * 1e3;
+    progress(
+        1,
+        total,
+        "reference at half resolution (its own convergence)",
+    );
+    let coarse = reference_frame(&mut r, scene, 0.5);
+    let reference_self_change = compare(&coarse.radiance, &reference.radiance, 1.0).rel_rmse;
+    progress(2, total, "cloud mask");
+    let mut no_clouds = scene.clone();
+    no_clouds.clouds.enabled = false;
+    let background = r.render(&no_clouds);
+    let mean = reference
+        .radiance
+        .iter()
+        .map(|l| l.max_element() as f64)
+        .sum::<f64>()
+        / reference.radiance.len().max(1) as f64;
+    let mask: Vec<bool> = reference
+        .radiance
+        .iter()
+        .zip(&background.radiance)
+        .map(|(r, b)| ((*r - *b).abs().max_element() as f64) > 1e-3 * mean)
+        .collect();
+    let exposure = scene.render.exposure as f32;
+    let (w, h) = (scene.render.width, scene.render.height);
+    let pixels = scene.pixel_count().max(1) as f64;
+    let keep = [
+        (Integrator::Seed, 240, 8),
+        (Integrator::Seed, 40, 8),
+        (Integrator::Fast, 64, 8),
+        (Integrator::Fast, 8, 8),
+    ];
+    let mut frames = vec![("reference".to_string(), reference.clone())];
+    let mut rows = Vec::new();
+    for (k, setting) in settings.iter().enumerate() {
+        let label = format!("{} {}/{}", setting.0.as_str(), setting.1, setting.2);
+        progress(3 + k as u64, total, &label);
+        let s = with_setting(scene, *setting);
+        let (runs, _) = still_frames(&mut r, &s, repeats);
+        let times: Vec<f64> = runs.iter().map(|f| f.stats.total_ms).collect();
+        let stat = Stat::of(&times);
+        let Some(last) = runs.into_iter().last() else {
+            continue;
+        };
+        let e = compare(&last.radiance, &reference.radiance, exposure);
+        rows.push(StudyRow {
+            integrator: setting.0.as_str().into(),
+            view_steps: setting.1,
+            light_steps: setting.2,
+            ms: stat.median,
+            ms_min: stat.min,
+            ms_max: stat.max,
+            rel_rmse: e.rel_rmse,
+            cloud_rel_rmse: masked_rel_rmse(&last.radiance, &reference.radiance, &mask),
+            max_abs: e.max_abs,
+            psnr: e.psnr_db,
+            ssim: ssim(w, h, &last.radiance, &reference.radiance, exposure),
+            density_samples_per_pixel: last.stats.density_samples as f64 / pixels,
+        });
+        if keep.contains(setting) {
+            frames.push((label.replace([' ', '/'], "_"), last));
+        }
+    }
+    progress(total, total, "done");
+    let seed240_error = rows
+        .iter()
+        .find(|r| r.integrator == "seed" && r.view_steps == 240 && r.light_steps == 8)
+        .map_or(f64::NAN, |r| r.rel_rmse);
+    let convergence = ["seed", "fast"]
+        .iter()
+        .filter_map(|name| {
+            let sweep: Vec<&StudyRow> = rows
+                .iter()
+                .filter(|r| r.integrator == *name && r.light_steps == 8)
+                .collect();
+            (sweep.len() >= 2).then(|| Convergence {
+                integrator: name.to_string(),
+                knob: "view_steps (light_steps = 8)".into(),
+                order: -slope(
+                    &sweep
+                        .iter()
+                        .map(|r| ((r.view_steps as f64).ln(), r.rel_rmse.max(1e-12).ln()))
+                        .collect::<Vec<_>>(),
+                ),
+                ms_to_seed240_error: time_to_reach(&sweep, seed240_error),
+            })
+        })
+        .collect();
+    (
+        StudyReport {
+            width: w,
+            height: h,
+            threads: rayon::current_num_threads(),
+            repeats,
+            reference_ms,
+            reference_self_change,
+            seed240_error,
+            rows,
+            convergence,
+        },
+        frames,
+    )
+}
+
+/// Least-squares slope of y against x.
+fn slope(xy: &[(f64, f64)]) -> f64 {
+    let n = xy.len() as f64;
+    let (mx, my) = (
+        xy.iter().map(|p| p.0).sum::<f64>() / n,
+        xy.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = xy.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = xy.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx > 0.0 { sxy / sxx } else { 0.0 }
+}
+
+/// The time at which the sweep (ordered by cost) first reaches `target` error, interpolated
+/// log–log between the settings around the crossing; the cheapest setting's time if that one
+/// already does.
+fn time_to_reach(sweep: &[&StudyRow], target: f64) -> Option<f64> {
+    if !target.is_finite() {
+        return None;
+    }
+    let mut pts: Vec<(f64, f64)> = sweep.iter().map(|r| (r.ms, r.rel_rmse)).collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if pts.first()?.1 <= target {
+        return Some(pts[0].0);
+    }
+    pts.windows(2).find_map(|w| {
+        let ((t0, e0), (t1, e1)) = (w[0], w[1]);
+        (e0 > target && e1 <= target).then(|| {
+            let f = (target.ln() - e0.ln()) / (e1.ln() - e0.ln());
+            (t0.ln() + f * (t1.ln() - t0.ln())).exp()
+        })
+    })
+}
+
+/// Settings on the Pareto front: no other setting is both faster and more accurate.
+pub fn pareto_front(rows: &[StudyRow]) -> Vec<usize> {
+    (0..rows.len())
+        .filter(|&i| {
+            !rows.iter().enumerate().any(|(j, o)| {
+                j != i
+                    && o.ms <= rows[i].ms
+                    && o.rel_rmse <= rows[i].rel_rmse
+                    && (o.ms < rows[i].ms || o.rel_rmse < rows[i].rel_rmse)
+            })
+        })
+        .collect()
+}
+
+/// `study.csv`.
+pub fn csv(r: &StudyReport) -> String {
+    let mut s = String::from(
+        "integrator,view_steps,light_steps,ms,rel_rmse,psnr,ms_min,ms_max,cloud_rel_rmse,max_abs,ssim,density_samples_per_pixel,pareto\n",
+    );
+    let front = pareto_front(&r.rows);
+    for (i, x) in r.rows.iter().enumerate() {
+        s.push_str(&format!(
+            "{},{},{},{:.3},{:.6},{:.3},{:.3},{:.3},{:.6},{:.6},{:.5},{:.3},{}\n",
+            x.integrator,
+            x.view_steps,
+            x.light_steps,
+            x.ms,
+            x.rel_rmse,
+            x.psnr,
+            x.ms_min,
+            x.ms_max,
+            x.cloud_rel_rmse,
+            x.max_abs,
+            x.ssim,
+            x.density_samples_per_pixel,
+            front.contains(&i)
+        ));
+    }
+    s
+}
+
+/// `study.md`.
+pub fn markdown(r: &StudyReport) -> String {
+    let mut s = format!(
+        "Study at {} × {}, {} threads, median of {} frames per setting. Reference: {:.1} s; its change when its step resolution doubles: {:.4} % rel. RMSE.\n\n",
+        r.width,
+        r.height,
+        r.threads,
+        r.repeats,
+        r.reference_ms / 1e3,
+        100.0 * r.reference_self_change
+    );
+    s.push_str("| integrator | view steps | light steps | ms (min–max) | rel. RMSE | clouds only | max error | PSNR dB | SSIM | density samples/px | Pareto |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let front = pareto_front(&r.rows);
+    for (i, x) in r.rows.iter().enumerate() {
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.0} ({:.0}–{:.0}) | {:.2} % | {:.2} % | {:.3} | {:.1} | {:.4} | {:.1} | {} |\n",
+            x.integrator,
+            x.view_steps,
+            x.light_steps,
+            x.ms,
+            x.ms_min,
+            x.ms_max,
+            100.0 * x.rel_rmse,
+            100.0 * x.cloud_rel_rmse,
+            x.max_abs,
+            x.psnr,
+            x.ssim,
+            x.density_samples_per_pixel,
+            if front.contains(&i) { "★" } else { "" }
+        ));
+    }
+    s.push_str("\n| integrator | swept | observed order | time to the error of seed 240/8 |\n|---|---|---|---|\n");
+    for c in &r.convergence {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} | {} |\n",
+            c.integrator,
+            c.knob,
+            c.order,
+            c.ms_to_seed240_error
+                .map_or("not reached".into(), |t| format!("{t:.0} ms"))
+        ));
+    }
+    s.push_str(&format!(
+        "\nseed 240/8 error: {:.2} % rel. RMSE.\n",
+        100.0 * r.seed240_error
+    ));
+    s
+}
+
+static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+/// `error_vs_time.png`: log–log error against time, one curve per integrator and sweep, the
+/// Pareto front marked.
+pub fn plot(r: &StudyReport, path: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    let (w, h) = (1000u32, 700u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ms: Vec<f64> = r.rows.iter().map(|x| x.ms).collect();
+        let err: Vec<f64> = r.rows.iter().map(|x| x.rel_rmse.max(1e-6)).collect();
+        let range = |v: &[f64]| {
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().copied().fold(0.0, f64::max);
+            (lo / 1.5)..(hi * 1.5)
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "Error against frame time, {} × {}, {} threads",
+                    r.width, r.height, r.threads
+                ),
+                ("sans-serif", 26),
+            )
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(range(&ms).log_scale(), range(&err).log_scale())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc("frame time (ms, median)")
+            .y_desc("relative RMSE vs reference")
+            .label_style(("sans-serif", 16))
+            .y_label_formatter(&|v| format!("{:.1} %", 100.0 * v))
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let curves: [(&str, bool, RGBColor, &str); 3] = [
+            (
+                "seed",
+                true,
+                RGBColor(200, 60, 40),
+                "seed (design), view steps 20–300",
+            ),
+            (
+                "seed",
+                false,
+                RGBColor(230, 150, 40),
+                "seed at 240 view steps, light steps 2–32",
+            ),
+            (
+                "fast",
+                true,
+                RGBColor(40, 90, 200),
+                "fast (default), view steps 8–256",
+            ),
+        ];
+        for (name, view_sweep, color, label) in curves {
+            let mut pts: Vec<(f64, f64, u32)> = r
+                .rows
+                .iter()
+                .filter(|x| {
+                    x.integrator == name
+                        && if view_sweep {
+                            x.light_steps == 8
+                        } else {
+                            x.view_steps == 240
+                        }
+                })
+                .map(|x| {
+                    (
+                        x.ms,
+                        x.rel_rmse.max(1e-6),
+                        if view_sweep {
+                            x.view_steps
+                        } else {
+                            x.light_steps
+                        },
+                    )
+                })
+                .collect();
+            pts.sort_by_key(|p| p.2);
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|p| (p.0, p.1)),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(3))
+                });
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|p| Circle::new((p.0, p.1), 4, color.filled())),
+                )
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart
+                .draw_series(pts.iter().map(|p| {
+                    Text::new(
+                        format!("{}", p.2),
+                        (p.0, p.1),
+                        ("sans-serif", 13).into_font(),
+                    )
+                }))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        let mut front: Vec<(f64, f64)> = pareto_front(&r.rows)
+            .into_iter()
+            .map(|i| (r.rows[i].ms, r.rows[i].rel_rmse.max(1e-6)))
+            .collect();
+        front.sort_by(|a, b| a.0.total_cmp(&b.0));
+        chart
+            .draw_series(LineSeries::new(front.clone(), BLACK.stroke_width(1)))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .label("Pareto front (no setting is both faster and more accurate)")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        chart
+            .draw_series(
+                front
+                    .iter()
+                    .map(|p| Circle::new(*p, 8, BLACK.stroke_width(2))),
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| anyhow::anyhow!("plot buffer has the wrong size"))?;
+    write_atomic(path, |out| {
+        img.write_to(out, image::ImageFormat::Png)?;
+        Ok(())
+    })
+}
+
+/// Writes every output of a finished study into `dir` (each file atomically).
+pub fn write_outputs(
+    dir: &Path,
+    report: &StudyReport,
+    frames: &[(String, Frame)],
+    exposure: f32,
+) -> anyhow::Result<()> {
+    save_text(&dir.join("study.csv"), &csv(report))?;
+    save_text(&dir.join("study.md"), &markdown(report))?;
+    save_text(
+        &dir.join("study.json"),
+        &(serde_json::to_string_pretty(report)? + "\n"),
+    )?;
+    plot(report, &dir.join("error_vs_time.png"))?;
+    for (name, f) in frames {
+        save_image(
+            &dir.join(format!("{name}.png")),
+            f.width,
+            f.height,
+            &f.radiance,
+            exposure,
+        )?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(integrator: &str, steps: u32, ms: f64, err: f64) -> StudyRow {
+        StudyRow {
+            integrator: integrator.into(),
+            view_steps: steps,
+            light_steps: 8,
+            ms,
+            ms_min: ms,
+            ms_max: ms,
+            rel_rmse: err,
+            cloud_rel_rmse: err,
+            max_abs: 0.0,
+            psnr: 40.0,
+            ssim: 0.99,
+            density_samples_per_pixel: 1.0,
+        }
+    }
+
+    #[test]
+    fn slope_time_to_reach_and_pareto_front() {
+        // err = steps^-2 exactly: order 2.
+        let pts: Vec<(f64, f64)> = [8.0f64, 16.0, 32.0]
+            .iter()
+            .map(|s| (s.ln(), (s.powi(-2)).ln()))
+            .collect();
+        assert!((slope(&pts) + 2.0).abs() < 1e-12);
+        let rows = [
+            row("fast", 8, 100.0, 0.04),
+            row("fast", 16, 200.0, 0.01),
+            row("seed", 20, 150.0, 0.05),
+        ];
+        let sweep: Vec<&StudyRow> = rows[..2].iter().collect();
+        // 0.02 lies halfway (in log) between 0.04 and 0.01: time √(100·200).
+        let t = time_to_reach(&sweep, 0.02).unwrap();
+        assert!((t - (100.0f64 * 200.0).sqrt()).abs() < 1e-9);
+        assert_eq!(time_to_reach(&sweep, 0.001), None);
+        assert_eq!(time_to_reach(&sweep, 0.5), Some(100.0));
+        assert_eq!(pareto_front(&rows), vec![0, 1]);
+    }
+}
