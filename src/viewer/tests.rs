@@ -324,3 +324,37 @@ fn window_resized_to_zero_and_back_keeps_working() {
             .is_some_and(|s| s.render.width == want.render.width)
     });
 }
+
+/// File > Open density grid: the chosen `.vol` becomes the cloud layer (`clouds.shape =
+/// "grid"`), and a frame of it is rendered.
+#[test]
+fn opening_a_density_grid_renders_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("box.vol");
+    let grid = cloudscape::volume::grid::VolGrid {
+        res: [4, 2, 4],
+        bounds: cloudscape::math::Aabb::new(
+            glam::Vec3::new(-3000.0, 1500.0, -3000.0),
+            glam::Vec3::new(3000.0, 2500.0, 3000.0),
+        ),
+        values: vec![0.004; 32],
+    };
+    cloudscape::volume::grid::write_vol(&path, &grid).unwrap();
+    let mut h = harness(small_scene(&[]));
+    h.step();
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenGrid, Some(&path)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    h.step();
+    let s = h.state().scene();
+    assert_eq!(s.clouds.shape, cloudscape::scene::CloudShape::Grid);
+    assert_eq!(s.clouds.grid, path.display().to_string());
+    step_until(&mut h, "a frame of the grid", |a| {
+        a.shown_scene()
+            .is_some_and(|s| s.clouds.shape == cloudscape::scene::CloudShape::Grid)
+    });
+    assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
+}
