@@ -124,10 +124,10 @@ fn kernels(c: &mut Criterion) {
 
     let mut slow = c.benchmark_group("light_pass");
     slow.sample_size(10);
-    slow.bench_function("sun_depth_grid build (97×25×97 nodes)", |b| {
+    slow.bench_function("sun_depth_grid build (sun-aligned, full)", |b| {
         b.iter(|| SunDepthGrid::build(&fx.medium, fx.to_sun).samples)
     });
-    slow.bench_function("sun_depth_grid build_preview (layer sweep)", |b| {
+    slow.bench_function("sun_depth_grid build_preview (sun-aligned, half)", |b| {
         b.iter(|| SunDepthGrid::build_preview(&fx.medium, fx.to_sun).samples)
     });
     slow.finish();

@@ -72,7 +72,7 @@ pub enum Quality {
     #[default]
     Full,
     /// Interactive preview (the viewer while the user drags or the clouds drift): the
-    /// sun-depth grid by the layer sweep and at most `PREVIEW_MAX_VIEW_STEPS` steps.
+    /// sun-depth grid at half resolution and at most `PREVIEW_MAX_VIEW_STEPS` steps.
     Preview,
 }
 

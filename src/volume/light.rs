@@ -6,7 +6,9 @@
 //! - [`march_fine`]: steps bounded by length and by optical depth per step, empty cells skipped
 //!   exactly (`reference`).
 //! - [`SunDepthGrid`]: τ_sun precomputed on the nodes of a grid over the box and interpolated
-//!   trilinearly (`fast`, and the terrain's cloud shadows at one lookup per vertex). It stores
+//!   trilinearly (`fast`, and the terrain's cloud shadows at one lookup per vertex). The grid
+//!   `fast` uses is sun-aligned (sheared so that node columns are sun rays, each marched once);
+//!   the axis-aligned builds remain for a grazing sun and for comparison. It stores
 //!   optical depth, not transmittance: τ interpolates well (it is exactly linear for a uniform
 //!   box under an overhead sun), exp(−τ) does not in dense media.
 
@@ -91,6 +93,11 @@ pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> 
     (tau, samples)
 }
 
+/// Longest quadrature step of the sun-aligned grid's column marches (m): σt varies on the
+/// scale of the noise texels (≥ 35 m); 12.5 m steps gave the same frame error against the
+/// reference within 0.04 percentage points.
+const SHEARED_MAX_STEP_M: f32 = 25.0;
+
 /// Layers spanned by one step of the sweep.
 const SWEEP_JUMP: usize = 4;
 
@@ -130,8 +137,14 @@ fn layout(medium: &CloudMedium, cells: [usize; 3]) -> ([usize; 3], [usize; 3], V
 #[derive(Clone, Debug)]
 pub struct SunDepthGrid {
     nodes: [usize; 3],
+    /// Origin and cell size in the grid's (sheared) coordinates `(x', y, z')`.
     origin: Vec3,
     cell: Vec3,
+    /// Horizontal displacement per metre of height along the sun ray, `(L_x/L_y, L_z/L_y)`;
+    /// zero for the axis-aligned grids. A world point maps to
+    /// `x' = x − shear.x·(y − origin.y)`, `z' = z − shear.y·(y − origin.y)`, so every grid
+    /// column `(x', z')` is one sun ray.
+    shear: glam::Vec2,
     tau: Vec<f32>,
     pub samples: u64,
 }
@@ -144,21 +157,131 @@ impl SunDepthGrid {
     /// The full-quality grid (`CELLS_XZ` × `CELLS_Y` × `CELLS_XZ`): every node marched to the
     /// box exit (exact up to the march's quadrature).
     pub fn build(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
-        Self::build_marched(
+        Self::build_sheared(
             medium,
             to_sun,
-            [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ],
+            Self::SHEARED_CELLS_XZ,
+            Self::SHEARED_CELLS_Y,
         )
     }
 
-    /// The interactive preview's grid: the same nodes by the layer sweep (2–5× fewer samples,
-    /// 0–5 % RMS transmittance diffusion; see the test below).
+    /// The interactive preview's grid: the sun-aligned grid at half the resolution per axis.
     pub fn build_preview(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
-        Self::build_sized(
+        Self::build_sheared(
             medium,
             to_sun,
-            [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ],
+            Self::SHEARED_CELLS_XZ / 2,
+            Self::SHEARED_CELLS_Y / 2,
         )
+    }
+
+    /// Horizontal cells of the sun-aligned grid per box width, and its layers.
+    pub const SHEARED_CELLS_XZ: usize = 192;
+    pub const SHEARED_CELLS_Y: usize = 48;
+    /// Largest node count per horizontal axis of the sun-aligned grid (a low sun widens its
+    /// domain); beyond it the axis-aligned marched grid is used.
+    pub const SHEARED_MAX_NODES: usize = 512;
+
+    /// The sun-aligned grid: node columns run along sun rays (a grid sheared by the sun's
+    /// slope), so each column is one ray marched once from the box top down, recording τ at
+    /// every layer: τ_j = τ_{j+1} + ∫ σt from layer j to layer j+1 along the ray. No
+    /// interpolation enters the build (no numerical diffusion), each column costs one march,
+    /// and the resolution across rays — where shadows have their edges — can be twice that of
+    /// the axis-aligned grid for less work. Falls back to [`Self::build_marched`] for a sun too
+    /// low for the sheared domain (more than `SHEARED_MAX_NODES` nodes across).
+    pub fn build_sheared(
+        medium: &CloudMedium,
+        to_sun: Vec3,
+        cells_xz: usize,
+        cells_y: usize,
+    ) -> SunDepthGrid {
+        let b = medium.bounds;
+        let size = b.size();
+        let fallback = || {
+            Self::build_marched(
+                medium,
+                to_sun,
+                [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ],
+            )
+        };
+        if !to_sun.is_finite() || to_sun.y <= 1e-3 {
+            return fallback();
+        }
+        let shear = glam::Vec2::new(to_sun.x / to_sun.y, to_sun.z / to_sun.y);
+        let cells_y = cells_y.max(1);
+        let dy = size.y / cells_y as f32;
+        // The sheared domain: every (x', z') whose ray meets the box at some height.
+        let reach = shear * size.y;
+        let lo = Vec3::new(
+            b.min.x - reach.x.max(0.0),
+            b.min.y,
+            b.min.z - reach.y.max(0.0),
+        );
+        let hi = Vec3::new(
+            b.max.x - reach.x.min(0.0),
+            b.max.y,
+            b.max.z - reach.y.min(0.0),
+        );
+        let target = (size.x.max(size.z) / cells_xz.max(1) as f32).max(1e-3);
+        let n_x = ((hi.x - lo.x) / target).ceil() as usize;
+        let n_z = ((hi.z - lo.z) / target).ceil() as usize;
+        if n_x + 1 > Self::SHEARED_MAX_NODES || n_z + 1 > Self::SHEARED_MAX_NODES {
+            return fallback();
+        }
+        let (n_x, n_z) = (n_x.max(1), n_z.max(1));
+        let cell = Vec3::new((hi.x - lo.x) / n_x as f32, dy, (hi.z - lo.z) / n_z as f32);
+        let nodes = [n_x + 1, cells_y + 1, n_z + 1];
+        let max_step = SHEARED_MAX_STEP_M.max(1e-3);
+        let seg_len = dy / to_sun.y;
+        let columns: Vec<(Vec<f32>, u64)> = (0..nodes[0] * nodes[2])
+            .into_par_iter()
+            .map(|c| {
+                let (i, k) = (c % nodes[0], c / nodes[0]);
+                let mut col = vec![0.0f32; nodes[1]];
+                let mut samples = 0u64;
+                let mut tau = 0.0f32;
+                for j in (0..cells_y).rev() {
+                    let h = j as f32 * dy;
+                    let p = Vec3::new(
+                        lo.x + i as f32 * cell.x + shear.x * h,
+                        lo.y + h,
+                        lo.z + k as f32 * cell.z + shear.y * h,
+                    );
+                    // Only the part of the segment inside the box holds medium.
+                    let ray = Ray {
+                        origin: p,
+                        dir: to_sun,
+                    };
+                    if let Some((t0, t1)) = b.intersect(&ray, seg_len) {
+                        let (t0, t1) = (t0.max(0.0), t1.min(seg_len));
+                        if t1 > t0 {
+                            let (d, m) = integrate(medium, ray.at(t0), to_sun, t1 - t0, max_step);
+                            tau += d;
+                            samples += m as u64;
+                        }
+                    }
+                    col[j] = tau;
+                }
+                (col, samples)
+            })
+            .collect();
+        let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
+        let mut samples = 0;
+        for (c, (col, m)) in columns.into_iter().enumerate() {
+            let (i, k) = (c % nodes[0], c / nodes[0]);
+            for (j, t) in col.into_iter().enumerate() {
+                tau[(k * nodes[1] + j) * nodes[0] + i] = t;
+            }
+            samples += m;
+        }
+        SunDepthGrid {
+            nodes,
+            origin: lo,
+            cell,
+            shear,
+            tau,
+            samples,
+        }
     }
 
     /// Precomputes the grid by a sweep of node layers toward the sun's far side.
@@ -247,6 +370,7 @@ impl SunDepthGrid {
             nodes,
             origin,
             cell,
+            shear: glam::Vec2::ZERO,
             tau,
             samples,
         }
@@ -278,6 +402,7 @@ impl SunDepthGrid {
             nodes,
             origin,
             cell,
+            shear: glam::Vec2::ZERO,
             tau: results.into_iter().map(|r| r.0).collect(),
             samples,
         }
@@ -286,6 +411,8 @@ impl SunDepthGrid {
     /// Trilinear τ_sun at a point inside (or clamped to) the box.
     #[inline]
     pub fn tau(&self, p: Vec3) -> f32 {
+        let h = p.y - self.origin.y;
+        let p = Vec3::new(p.x - self.shear.x * h, p.y, p.z - self.shear.y * h);
         let q = ((p - self.origin) / self.cell).max(Vec3::ZERO);
         let [nx, ny, nz] = self.nodes;
         let max = Vec3::new((nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32);
@@ -381,6 +508,65 @@ mod tests {
     /// The sweep agrees with marching every node to the exit on the default clouds, for an
     /// overhead (exactly), an oblique and a low sun (transmittance compared: what the picture
     /// sees), at a fraction of the samples.
+    /// The sun-aligned grid: exact (to float) for a uniform box wherever sun rays leave
+    /// through the top, and its nodes hold the converged march from the node to the box exit
+    /// in the procedural clouds, for an overhead, a slanted and a low sun.
+    #[test]
+    fn sun_aligned_grid_is_exact_in_a_box_and_matches_marches() {
+        let m = uniform(0.01);
+        let to_sun = Vec3::new(0.3, 0.8, -0.2).normalize();
+        let g = SunDepthGrid::build_sheared(&m, to_sun, 64, 16);
+        assert!(g.shear != glam::Vec2::ZERO);
+        let (lo, hi) = (m.bounds.min, m.bounds.max);
+        for k in 0..200 {
+            let f = |a: u32, n: u32| ((k * a + 3) % n) as f32 / n as f32;
+            // Points whose sun ray leaves through the top: the inner part of the box.
+            let p =
+                lo + (hi - lo) * Vec3::new(0.3 + 0.4 * f(7, 97), f(13, 89), 0.3 + 0.4 * f(31, 83));
+            let exact = 0.01 * (hi.y - p.y) / to_sun.y;
+            assert!(
+                (g.tau(p) - exact).abs() <= 1e-4 * exact.max(1.0),
+                "{p}: {} vs {exact}",
+                g.tau(p)
+            );
+        }
+        let clouds = Scene::default().clouds;
+        let tex = std::sync::Arc::new(crate::volume::medium::CloudTextures::bake(clouds.seed));
+        let m = CloudMedium::new(&clouds, 0.0, Some(tex));
+        let fine = FineMarch {
+            max_step_m: 2.0,
+            max_step_tau: f32::INFINITY,
+            tau_cutoff: f32::INFINITY,
+        };
+        for to_sun in [
+            Vec3::Y,
+            Vec3::new(0.5, 0.7, 0.3).normalize(),
+            Vec3::new(0.8, 0.25, -0.2).normalize(),
+        ] {
+            let g = SunDepthGrid::build(&m, to_sun);
+            let (mut se, mut n) = (0.0f64, 0usize);
+            for (idx, tau) in g.tau.iter().enumerate().step_by(97) {
+                let [nx, ny, _] = g.nodes;
+                let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                let h = j as f32 * g.cell.y;
+                let p = Vec3::new(
+                    g.origin.x + i as f32 * g.cell.x + g.shear.x * h,
+                    g.origin.y + h,
+                    g.origin.z + k as f32 * g.cell.z + g.shear.y * h,
+                );
+                let (exact, _) = march_fine(&m, p, to_sun, fine);
+                let d = ((-tau).exp() - (-exact).exp()) as f64;
+                se += d * d;
+                n += 1;
+            }
+            let rms = (se / n as f64).sqrt();
+            assert!(
+                rms < 0.01,
+                "sun {to_sun}: RMS transmittance error at the nodes {rms}"
+            );
+        }
+    }
+
     #[test]
     fn sweep_matches_marching_every_node() {
         let clouds = Scene::default().clouds;

@@ -139,12 +139,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cloudscape", default="target/release/cloudscape")
     ap.add_argument("--out", default="target/validation")
-    ap.add_argument("--spp", type=int, default=1024)
-    ap.add_argument("--ms-spp", type=int, default=512, help="spp of the multiple-scattering runs")
-    ap.add_argument("--width", type=int, default=160)
-    ap.add_argument("--height", type=int, default=120)
+    ap.add_argument("--spp", type=int, default=32768, help="spp of each of the two single-scattering renders")
+    ap.add_argument("--ms-spp", type=int, default=2048, help="spp of the multiple-scattering runs")
+    ap.add_argument("--reuse", action="store_true",
+                    help="reuse Mitsuba renders already in DIR (same settings), re-render only ours")
+    ap.add_argument("--width", type=int, default=48)
+    ap.add_argument("--height", type=int, default=36)
     ap.add_argument("--res", type=int, default=128, help="grid resolution per axis")
-    ap.add_argument("--ss", type=int, default=4,
+    ap.add_argument("--ss", type=int, default=8,
                     help="our renders: ss×ss pixel centres averaged per pixel (Mitsuba integrates "
                          "each pixel's footprint with a box filter)")
     args = ap.parse_args()
@@ -169,14 +171,26 @@ def main():
             run([args.cloudscape, "render", "--out", exr] + fine
                 + sets(grid + [f"render.integrator={integ}"]))
             ours[integ] = (box_down(load_exr(mi, exr), args.ss), time.time() - t)
-        t = time.time()
-        ss_a = mitsuba_render(mi, view, vol, args.spp, 2, 1)
-        ss_b = mitsuba_render(mi, view, vol, args.spp, 2, 2)
-        t_ss = (time.time() - t) / 2
-        ss = 0.5 * (ss_a + ss_b)
-        mi.Bitmap(ss.astype(np.float32)).write(os.path.join(d, "mitsuba_ss.exr"))
-        # The noise of the average of two renders: half the difference's RMSE scale.
-        noise = rel_rmse(ss_a, ss_b) / 2.0
+        side = os.path.join(d, "mitsuba.json")
+        key = {"spp": args.spp, "ms_spp": args.ms_spp, "width": args.width,
+               "height": args.height, "res": args.res}
+        cached = None
+        if args.reuse and os.path.exists(side):
+            meta = json.load(open(side))
+            if meta.get("key") == key:
+                cached = meta
+        if cached:
+            ss = load_exr(mi, os.path.join(d, "mitsuba_ss.exr"))
+            noise, t_ss = cached["noise"], cached["seconds"]
+        else:
+            t = time.time()
+            ss_a = mitsuba_render(mi, view, vol, args.spp, 2, 1)
+            ss_b = mitsuba_render(mi, view, vol, args.spp, 2, 2)
+            t_ss = (time.time() - t) / 2
+            ss = 0.5 * (ss_a + ss_b)
+            mi.Bitmap(ss.astype(np.float32)).write(os.path.join(d, "mitsuba_ss.exr"))
+            # The noise of the average of two renders: half the difference's RMSE scale.
+            noise = rel_rmse(ss_a, ss_b) / 2.0
         ref = ours["reference"][0]
         flipped = rel_rmse(ref[:, ::-1], ss)
         row = {
@@ -202,8 +216,12 @@ def main():
         run([args.cloudscape, "render", "--out", exr] + fine
             + sets(ms_grid + ["render.integrator=reference"]))
         ours_ms = box_down(load_exr(mi, exr), args.ss)
-        ms = mitsuba_render(mi, view, vol, args.ms_spp, 64, 3)
-        mi.Bitmap(ms.astype(np.float32)).write(os.path.join(d, "mitsuba_ms.exr"))
+        if cached:
+            ms = load_exr(mi, os.path.join(d, "mitsuba_ms.exr"))
+        else:
+            ms = mitsuba_render(mi, view, vol, args.ms_spp, 64, 3)
+            mi.Bitmap(ms.astype(np.float32)).write(os.path.join(d, "mitsuba_ms.exr"))
+            json.dump({"key": key, "noise": noise, "seconds": t_ss}, open(side, "w"))
         row["ms_reference_vs_mitsuba"] = rel_rmse(ours_ms, ms)
         row["ms_single_vs_mitsuba"] = rel_rmse(ref, ms)
         row["ms_mean_ratio"] = float(ours_ms.mean() / max(ms.mean(), 1e-300))
