@@ -31,6 +31,8 @@ use crate::{Frame, Quality, RenderManager};
 /// The design's method: `seed` at 240 view / 8 light steps.
 pub const SEED_VIEW_STEPS: u32 = 240;
 pub const SEED_LIGHT_STEPS: u32 = 8;
+/// Frames per measurement of the skips-and-caches section.
+const SKIP_RUNS: u32 = 5;
 /// Orbit speed of the scripted orbit (°/frame) and the animation step (s/frame, 30 fps).
 pub const ORBIT_DEG_PER_FRAME: f64 = 0.75;
 pub const ORBIT_SECONDS_PER_FRAME: f64 = 1.0 / 30.0;
@@ -442,13 +444,13 @@ fn skips(name: &str, scene: &Scene) -> SkipRow {
     // Cold manager: the setup caches are built once.
     let mut r = RenderManager::new();
     let first = r.render(scene);
-    let (on, _) = still_frames(&mut r, scene, 3);
+    let (on, _) = still_frames(&mut r, scene, SKIP_RUNS);
     let mut off_scene = scene.clone();
     off_scene.render.skip_empty = false;
-    let (off, _) = still_frames(&mut r, &off_scene, 3);
+    let (off, _) = still_frames(&mut r, &off_scene, SKIP_RUNS);
     // Camera moves and terrain recolours on a warm manager.
     let (mut moves, mut recolours) = (Vec::new(), Vec::new());
-    for k in 0..3 {
+    for k in 0..SKIP_RUNS {
         let mut s = scene.clone();
         s.camera.yaw_deg += 2.0 * (k + 1) as f64;
         r.render(&s);

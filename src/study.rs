@@ -385,6 +385,7 @@ pub fn plot(r: &StudyReport, path: &Path) -> anyhow::Result<()> {
             .x_desc("frame time (ms, median)")
             .y_desc("relative RMSE vs reference")
             .label_style(("sans-serif", 16))
+            .x_label_formatter(&|v| format!("{v:.0}"))
             .y_label_formatter(&|v| format!("{:.1} %", 100.0 * v))
             .draw()
             .map_err(|e| anyhow::anyhow!("{e}"))?;

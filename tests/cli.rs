@@ -531,3 +531,35 @@ fn study_writes_csv_markdown_plot_and_frames() {
         .collect();
     assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
 }
+
+/// Killing a study half-way leaves no output at all: every file is written at the end, each
+/// to a temporary file renamed into place.
+#[test]
+fn interrupted_study_leaves_no_half_written_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_cloudscape"))
+        .args([
+            "study",
+            "--out",
+            out.to_str().unwrap(),
+            "--width",
+            "64",
+            "--height",
+            "48",
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .map(|d| {
+            d.map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    assert!(left.is_empty(), "files left by a killed study: {left:?}");
+}

@@ -30,23 +30,26 @@ PHYSICAL = [
     "terrain.enabled=false",
 ]
 
-# name, cloudscape overrides (before export), description
+# name, cloudscape overrides (before export), description, Mitsuba spp factor (noise < 0.5 %)
 SCENES = [
     (
         "uniform box",
         ["clouds.shape=uniform", "clouds.density=0.0005", "clouds.extent=4000",
          "clouds.thickness=1000", "camera.distance=9000", "camera.pivot=[0,2000,0]"],
         "homogeneous box σt = 5e-4 /m, 4 × 1 × 4 km, sun at azimuth 120°, zenith 45°",
+        1,
     ),
     (
         "default clouds, sun behind the camera",
         ["sun.azimuth_deg=30", "sun.zenith_deg=40"],
         "the default cumulus (time 0), sun behind the camera",
+        1,
     ),
     (
         "clouds toward a low sun, g = 0.8",
         ["sun.azimuth_deg=210", "sun.zenith_deg=78", "clouds.phase_g=0.8", "camera.pitch_deg=12"],
         "the default cumulus looking toward a sun 12° above the horizon, g = 0.8",
+        2,
     ),
 ]
 
@@ -157,7 +160,8 @@ def main():
     size = ["--width", str(args.width), "--height", str(args.height)]
     fine = ["--width", str(args.width * args.ss), "--height", str(args.height * args.ss)]
     rows = []
-    for k, (name, overrides, desc) in enumerate(SCENES):
+    for k, (name, overrides, desc, spp_factor) in enumerate(SCENES):
+        spp = args.spp * spp_factor
         d = os.path.join(args.out, f"scene{k}")
         run([args.cloudscape, "export-volume", "--out", d, "--res", str(args.res)]
             + size + sets(PHYSICAL + overrides))
@@ -172,7 +176,7 @@ def main():
                 + sets(grid + [f"render.integrator={integ}"]))
             ours[integ] = (box_down(load_exr(mi, exr), args.ss), time.time() - t)
         side = os.path.join(d, "mitsuba.json")
-        key = {"spp": args.spp, "ms_spp": args.ms_spp, "width": args.width,
+        key = {"spp": spp, "ms_spp": args.ms_spp, "width": args.width,
                "height": args.height, "res": args.res}
         cached = None
         if args.reuse and os.path.exists(side):
@@ -184,8 +188,8 @@ def main():
             noise, t_ss = cached["noise"], cached["seconds"]
         else:
             t = time.time()
-            ss_a = mitsuba_render(mi, view, vol, args.spp, 2, 1)
-            ss_b = mitsuba_render(mi, view, vol, args.spp, 2, 2)
+            ss_a = mitsuba_render(mi, view, vol, spp, 2, 1)
+            ss_b = mitsuba_render(mi, view, vol, spp, 2, 2)
             t_ss = (time.time() - t) / 2
             ss = 0.5 * (ss_a + ss_b)
             mi.Bitmap(ss.astype(np.float32)).write(os.path.join(d, "mitsuba_ss.exr"))
@@ -199,7 +203,7 @@ def main():
             "grid": f"{args.res}³",
             "size": f"{args.width}×{args.height}",
             "our_samples_per_pixel": args.ss * args.ss,
-            "mitsuba_spp": 2 * args.spp,
+            "mitsuba_spp": 2 * spp,
             "mitsuba_noise": noise,
             "mitsuba_seconds": t_ss,
             "reference_vs_mitsuba": rel_rmse(ref, ss),
