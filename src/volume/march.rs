@@ -48,6 +48,12 @@ const MAX_ITERATIONS: u32 = 4_000_000;
 /// Octaves of the multiple-scattering approximation.
 const MULTISCATTER_OCTAVES: usize = 4;
 
+// The source's exp chain below assumes four octaves.
+const _: () = assert!(MULTISCATTER_OCTAVES == 4);
+
+/// Per-ray phase factors of the source (see [`MarchContext::phase_terms`]).
+struct PhaseTerms([f32; MULTISCATTER_OCTAVES]);
+
 /// Everything a view-ray march needs, for one frame.
 pub struct MarchContext<'a> {
     pub integrator: Integrator,
@@ -134,22 +140,39 @@ impl MarchContext<'_> {
         }
     }
 
+    /// The phase factors of the source along one ray, `a^i · p_HG(c^i g, cos θ)` for each
+    /// octave (one without `clouds.multiscatter`): the scattering angle is the same at every
+    /// sample of a ray, so they are evaluated once per ray, not per sample.
+    #[inline]
+    fn phase_terms(&self, cos_theta: f32) -> PhaseTerms {
+        let mut f = [0.0f32; MULTISCATTER_OCTAVES];
+        f[0] = henyey_greenstein(self.g, cos_theta);
+        if self.multiscatter {
+            let (mut a, mut c) = (0.5f32, 0.5f32);
+            for fi in f.iter_mut().skip(1) {
+                *fi = a * henyey_greenstein(self.g * c, cos_theta);
+                a *= 0.5;
+                c *= 0.5;
+            }
+        }
+        PhaseTerms(f)
+    }
+
     /// Source per unit extinction J(p) (see the module doc), given σt(p) > 0.
     #[inline]
-    fn source(&self, p: Vec3, sigma_t: f32, cos_theta: f32, samples: &mut u32) -> Vec3 {
+    fn source(&self, p: Vec3, sigma_t: f32, phase: &PhaseTerms, samples: &mut u32) -> Vec3 {
         let mut j = Vec3::ZERO;
         if self.sun_on() {
             let (tau, n) = self.sun_tau(p);
             *samples += n;
-            let mut s = henyey_greenstein(self.g, cos_theta) * (-tau).exp();
+            let f = &phase.0;
+            let mut s = f[0] * (-tau).exp();
             if self.multiscatter {
-                let (mut a, mut b, mut c) = (0.5f32, 0.5f32, 0.5f32);
-                for _ in 1..MULTISCATTER_OCTAVES {
-                    s += a * henyey_greenstein(self.g * c, cos_theta) * (-tau * b).exp();
-                    a *= 0.5;
-                    b *= 0.5;
-                    c *= 0.5;
-                }
+                // exp(−τ/2^i) for i = 3, 2, 1 from one exponential (b = ½ per octave).
+                let e3 = (-tau * 0.125).exp();
+                let e2 = e3 * e3;
+                let e1 = e2 * e2;
+                s += f[1] * e1 + f[2] * e2 + f[3] * e3;
             }
             if self.powder {
                 s *= 1.0 - (-2.0 * sigma_t * 60.0).exp() * 0.8;
@@ -194,7 +217,7 @@ impl MarchContext<'_> {
     fn march_seed(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
         let n = self.view_steps.max(1);
         let dt = (t1 - t0) / n as f32;
-        let cos_theta = ray.dir.dot(self.to_sun);
+        let phase = self.phase_terms(ray.dir.dot(self.to_sun));
         let mut out = RayResult {
             transmittance: 1.0,
             ..Default::default()
@@ -204,7 +227,7 @@ impl MarchContext<'_> {
             let sigma = self.medium.sigma_t(p);
             out.density_samples += 1;
             if sigma > 0.0 {
-                let j = self.source(p, sigma, cos_theta, &mut out.light_samples);
+                let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 out.radiance += j * sigma * dt * out.transmittance;
                 out.transmittance *= (-sigma * dt).exp();
                 if out.transmittance < SEED_MIN_TRANSMITTANCE {
@@ -218,7 +241,7 @@ impl MarchContext<'_> {
     fn march_fast(&self, ray: &Ray, t0: f32, t1: f32, jitter: f32) -> RayResult {
         let n = self.view_steps.max(1);
         let dt = (t1 - t0) / n as f32;
-        let cos_theta = ray.dir.dot(self.to_sun);
+        let phase = self.phase_terms(ray.dir.dot(self.to_sun));
         let grid = self.medium.majorants();
         let mut out = RayResult {
             transmittance: 1.0,
@@ -246,7 +269,7 @@ impl MarchContext<'_> {
             let sigma = self.medium.sigma_t(p);
             out.density_samples += 1;
             if sigma > 0.0 {
-                let j = self.source(p, sigma, cos_theta, &mut out.light_samples);
+                let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 let tau = sigma * dt;
                 out.radiance += j * (out.transmittance * -(-tau).exp_m1());
                 out.transmittance *= (-tau).exp();
@@ -262,7 +285,7 @@ impl MarchContext<'_> {
     }
 
     fn march_reference(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
-        let cos_theta = ray.dir.dot(self.to_sun);
+        let phase = self.phase_terms(ray.dir.dot(self.to_sun));
         let grid = self.medium.majorants();
         let mut out = RayResult {
             transmittance: 1.0,
@@ -291,7 +314,7 @@ impl MarchContext<'_> {
             let sigma = self.medium.sigma_t(p);
             out.density_samples += 1;
             if sigma > 0.0 {
-                let j = self.source(p, sigma, cos_theta, &mut out.light_samples);
+                let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 let tau = sigma as f64 * dt as f64;
                 radiance += j.as_dvec3() * (transmittance * -(-tau).exp_m1());
                 transmittance *= (-tau).exp();
