@@ -149,7 +149,10 @@ def main():
     ap.add_argument("--width", type=int, default=48)
     ap.add_argument("--height", type=int, default=36)
     ap.add_argument("--res", type=int, default=128, help="grid resolution per axis")
-    ap.add_argument("--ss", type=int, default=8,
+    ap.add_argument("--ms-ss", type=int, default=2,
+                    help="supersampling of our multiple-scattering renders (their difference from "
+                         "Mitsuba is tens of per cent; the footprint hardly matters)")
+    ap.add_argument("--ss", type=int, default=16,
                     help="our renders: ss×ss pixel centres averaged per pixel (Mitsuba integrates "
                          "each pixel's footprint with a box filter)")
     args = ap.parse_args()
@@ -159,6 +162,7 @@ def main():
     os.makedirs(args.out, exist_ok=True)
     size = ["--width", str(args.width), "--height", str(args.height)]
     fine = ["--width", str(args.width * args.ss), "--height", str(args.height * args.ss)]
+    ms_fine = ["--width", str(args.width * args.ms_ss), "--height", str(args.height * args.ms_ss)]
     rows = []
     for k, (name, overrides, desc, spp_factor) in enumerate(SCENES):
         spp = args.spp * spp_factor
@@ -217,9 +221,9 @@ def main():
         ms_grid = ms_over + overrides + ["clouds.multiscatter=true", "clouds.shape=grid",
                                          f'clouds.grid="{os.path.abspath(vol)}"']
         exr = os.path.join(d, "reference_ms.exr")
-        run([args.cloudscape, "render", "--out", exr] + fine
+        run([args.cloudscape, "render", "--out", exr] + ms_fine
             + sets(ms_grid + ["render.integrator=reference"]))
-        ours_ms = box_down(load_exr(mi, exr), args.ss)
+        ours_ms = box_down(load_exr(mi, exr), args.ms_ss)
         if cached:
             ms = load_exr(mi, os.path.join(d, "mitsuba_ms.exr"))
         else:
@@ -228,6 +232,7 @@ def main():
             json.dump({"key": key, "noise": noise, "seconds": t_ss}, open(side, "w"))
         row["ms_reference_vs_mitsuba"] = rel_rmse(ours_ms, ms)
         row["ms_single_vs_mitsuba"] = rel_rmse(ref, ms)
+        row["ms_mitsuba_spp"] = args.ms_spp
         row["ms_mean_ratio"] = float(ours_ms.mean() / max(ms.mean(), 1e-300))
         rows.append(row)
         print(json.dumps(row), flush=True)
