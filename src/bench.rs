@@ -389,6 +389,23 @@ fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Ve
     )
 }
 
+/// The scripted orbit (section 2) with its checks against reference frames.
+pub fn interactive(
+    cfg: &BenchConfig,
+    r: &mut RenderManager,
+    progress: &mut dyn FnMut(&str),
+) -> InteractiveResult {
+    progress("interactive orbit");
+    let (mut interactive, kept) = orbit(cfg);
+    for (i, (k, s, shown)) in kept.iter().enumerate() {
+        progress(&format!("orbit check {}/{}", i + 1, kept.len()));
+        let check = reference_frame(r, s, cfg.check_refinement);
+        let e = compare(shown, &check.radiance, 1.0);
+        interactive.checks.push((*k, e.rel_rmse, e.psnr_db));
+    }
+    interactive
+}
+
 /// Median of `runs` frames of a scene at a new moment on a pool of `threads` threads.
 fn timed_on_threads(
     r: &mut RenderManager,
@@ -514,14 +531,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         cfg.runs,
         &reference.radiance,
     );
-    progress("interactive orbit");
-    let (mut interactive, kept) = orbit(cfg);
-    for (i, (k, s, shown)) in kept.iter().enumerate() {
-        progress(&format!("orbit check {}/{}", i + 1, kept.len()));
-        let check = reference_frame(&mut r, s, cfg.check_refinement);
-        let e = compare(shown, &check.radiance, 1.0);
-        interactive.checks.push((*k, e.rel_rmse, e.psnr_db));
-    }
+    let interactive = interactive(cfg, &mut r, progress);
     let errors: Vec<f64> = interactive.checks.iter().map(|c| c.1).collect();
     let scaling = if cfg.scaling_threads.is_empty() {
         Vec::new()

@@ -103,11 +103,56 @@ const FRUSTUM: [Plane; 5] = [
     Plane(0.0, 1.0, 1.0, 0.0),
 ];
 
+/// A convex polygon of at most [`Polygon::CAPACITY`] vertices, on the stack.
+#[derive(Clone, Copy)]
+struct Polygon {
+    v: [ClipVertex; Polygon::CAPACITY],
+    len: usize,
+}
+
+impl Default for Polygon {
+    fn default() -> Self {
+        let zero = ClipVertex {
+            clip: Vec3::ZERO,
+            color: Vec3::ZERO,
+        };
+        Polygon {
+            v: [zero; Polygon::CAPACITY],
+            len: 0,
+        }
+    }
+}
+
+impl Polygon {
+    /// A triangle clipped by `n` planes has at most `3 + n` vertices; twice that leaves room
+    /// for rounding that makes a clipped polygon slightly non-convex.
+    const CAPACITY: usize = 2 * (3 + CLIP_PLANES.len());
+
+    fn from_triangle(tri: [ClipVertex; 3]) -> Polygon {
+        let mut p = Polygon::default();
+        p.v[..3].copy_from_slice(&tri);
+        p.len = 3;
+        p
+    }
+
+    fn as_slice(&self) -> &[ClipVertex] {
+        &self.v[..self.len]
+    }
+
+    /// Drops the vertex when full (only a degenerate sliver could get there).
+    fn push(&mut self, v: ClipVertex) {
+        if let Some(slot) = self.v.get_mut(self.len) {
+            *slot = v;
+            self.len += 1;
+        }
+    }
+}
+
 /// Sutherland–Hodgman clipping of a convex polygon against one plane. The intersection of an
 /// edge is computed from its endpoints in a canonical order, so an edge shared by two
 /// triangles is clipped to bit-identical points (no cracks along clipped edges).
-fn clip_polygon(input: &[ClipVertex], plane: Plane, out: &mut Vec<ClipVertex>) {
-    out.clear();
+fn clip_polygon(input: &[ClipVertex], plane: Plane, out: &mut Polygon) {
+    out.len = 0;
     for k in 0..input.len() {
         let a = input[k];
         let b = input[(k + 1) % input.len()];
@@ -127,7 +172,16 @@ fn clip_polygon(input: &[ClipVertex], plane: Plane, out: &mut Vec<ClipVertex>) {
     }
 }
 
-fn to_screen(view: &View, v: &ClipVertex) -> (i64, i64, f32, Vec3) {
+/// A vertex on screen: fixed-point x and y, 1/w, colour/w.
+type Projected = (i64, i64, f32, Vec3);
+
+/// Whether a clip-space vertex lies inside every clipping plane (its triangles need no
+/// clipping if all three do).
+fn inside_clip_planes(v: &ClipVertex) -> bool {
+    CLIP_PLANES.iter().all(|p| p.dist(v.clip) >= 0.0)
+}
+
+fn to_screen(view: &View, v: &ClipVertex) -> Projected {
     let (sx, sy) = view.screen_from_clip(v.clip);
     let inv_w = 1.0 / v.clip.z;
     (
@@ -139,28 +193,40 @@ fn to_screen(view: &View, v: &ClipVertex) -> (i64, i64, f32, Vec3) {
 }
 
 /// Clips and projects one triangle into zero or more screen triangles.
-fn setup_triangle(view: &View, tri: [ClipVertex; 3], out: &mut Vec<ScreenTriangle>) {
+fn setup_triangle(
+    view: &View,
+    tri: [ClipVertex; 3],
+    projected: Option<[Projected; 3]>,
+    out: &mut Vec<ScreenTriangle>,
+) {
     for plane in FRUSTUM {
         if tri.iter().all(|v| plane.dist(v.clip) < 0.0) {
             return;
         }
     }
-    let needs_clip = tri
-        .iter()
-        .any(|v| CLIP_PLANES.iter().any(|p| p.dist(v.clip) < 0.0));
-    let mut poly: Vec<ClipVertex> = tri.to_vec();
-    if needs_clip {
-        let mut tmp = Vec::with_capacity(8);
+    let height = view.height as i64;
+    let mut s = [(0i64, 0i64, 0.0f32, Vec3::ZERO); Polygon::CAPACITY];
+    let len = if let Some(p) = projected {
+        // Inside every clip plane: the vertices' projections, computed once per vertex.
+        s[..3].copy_from_slice(&p);
+        3
+    } else {
+        // No allocation per triangle: the polygon lives on the stack.
+        let mut poly = Polygon::from_triangle(tri);
+        let mut tmp = Polygon::default();
         for plane in CLIP_PLANES {
-            clip_polygon(&poly, plane, &mut tmp);
+            clip_polygon(poly.as_slice(), plane, &mut tmp);
             std::mem::swap(&mut poly, &mut tmp);
-            if poly.len() < 3 {
+            if poly.len < 3 {
                 return;
             }
         }
-    }
-    let height = view.height as i64;
-    let s: Vec<_> = poly.iter().map(|v| to_screen(view, v)).collect();
+        for (dst, v) in s.iter_mut().zip(poly.as_slice()) {
+            *dst = to_screen(view, v);
+        }
+        poly.len
+    };
+    let s = &s[..len];
     for k in 1..s.len() - 1 {
         let v = [s[0], s[k], s[k + 1]];
         let ys = v.map(|p| p.1);
@@ -286,6 +352,10 @@ pub fn rasterize(
             color: *c,
         })
         .collect();
+    let projected: Vec<Option<Projected>> = clip
+        .par_iter()
+        .map(|v| (v.clip.is_finite() && inside_clip_planes(v)).then(|| to_screen(view, v)))
+        .collect();
     let screen: Vec<ScreenTriangle> = indices
         .par_chunks(4096)
         .flat_map_iter(|chunk| {
@@ -293,7 +363,12 @@ pub fn rasterize(
             for tri in chunk {
                 let v = tri.map(|i| clip[i as usize]);
                 if v.iter().all(|c| c.clip.is_finite()) {
-                    setup_triangle(view, v, &mut out);
+                    let pre = tri.map(|i| projected[i as usize]);
+                    let pre = pre
+                        .iter()
+                        .all(Option::is_some)
+                        .then(|| pre.map(|p| p.unwrap_or_default()));
+                    setup_triangle(view, v, pre, &mut out);
                 }
             }
             out

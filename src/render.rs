@@ -55,6 +55,8 @@ pub struct FrameStats {
     pub height: u32,
     pub integrator: String,
     pub view_rays: u64,
+    /// Pixels of a preview taken from the last preview (temporal reuse) instead of marched.
+    pub pixels_reprojected: u64,
     pub density_samples: u64,
     pub light_samples: u64,
     pub triangles_drawn: u64,
@@ -150,6 +152,8 @@ pub struct RenderManager {
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
+    /// The last preview's cloud layer, for temporal reuse.
+    history: Option<CloudHistory>,
     grid_id: Option<usize>,
 }
 
@@ -184,6 +188,26 @@ impl MediumKey {
         }
     }
 }
+
+impl MediumKey {
+    /// The wind's displacement from the moment of `self` to that of `later`, when the two
+    /// media differ only in time (procedural clouds, same everything else), else `None`.
+    fn drift_to(&self, later: &MediumKey) -> Option<Vec3> {
+        let same = MediumKey {
+            time: self.time,
+            ..later.clone()
+        };
+        if same != *self || self.clouds.shape != CloudShape::Worley {
+            return None;
+        }
+        let d = self.clouds.wind_velocity() * (later.time - self.time);
+        d.is_finite().then(|| d.as_vec3())
+    }
+}
+
+/// How far (in sun-depth-grid cells, per horizontal axis) a preview may shift the last grid
+/// with the wind before the grid is rebuilt.
+pub const PREVIEW_MAX_DRIFT_CELLS: f32 = 1.0;
 
 /// What the sun-depth grid depends on: the medium, the sun direction and the quality.
 #[derive(Clone, PartialEq)]
@@ -407,6 +431,26 @@ impl RenderManager {
             stats.caches.push(("sun_depth_grid".into(), "hit".into()));
             return g.clone();
         }
+        // A preview at a later moment of clouds that only drift reuses the grid, shifted by
+        // the wind's displacement, while that stays under `PREVIEW_MAX_DRIFT_CELLS` cells.
+        if quality == Quality::Preview
+            && let Some((k, g)) = &self.sun_grid
+            && k.to_sun == key.to_sun
+            && let Some(drift) = k.medium.drift_to(&key.medium)
+        {
+            let cell = g.cell_size();
+            if drift.x.abs() <= PREVIEW_MAX_DRIFT_CELLS * cell.x
+                && drift.z.abs() <= PREVIEW_MAX_DRIFT_CELLS * cell.z
+            {
+                stats
+                    .caches
+                    .push(("sun_depth_grid".into(), "drifted".into()));
+                stats
+                    .passes_skipped
+                    .push("sun_depth_grid (preview: last grid shifted by the wind)".into());
+                return Arc::new(g.drifted(drift));
+            }
+        }
         let g = Arc::new(match quality {
             Quality::Full => SunDepthGrid::build(medium, to_sun),
             Quality::Preview => SunDepthGrid::build_preview(medium, to_sun),
@@ -428,6 +472,7 @@ impl RenderManager {
         self.sun_grid = None;
         self.shading = None;
         self.cloud_layer = None;
+        self.history = None;
     }
 
     /// Renders one frame of a validated scene at full quality.
@@ -659,8 +704,42 @@ impl RenderManager {
                         } else {
                             None
                         };
-                        let layer =
-                            Arc::new(march_cloud_layer(&view, ctx, &inv_depth, footprint, cancel));
+                        let temporal = quality == Quality::Preview
+                            && scene.render.integrator == Integrator::Fast
+                            && scene.render.temporal_reuse;
+                        let history_key = temporal.then(|| CloudHistory::key_of(scene));
+                        let reuse = match (&self.history, &history_key) {
+                            (Some(h), Some(k)) => h.reprojection(k, &view, scene),
+                            _ => None,
+                        };
+                        let layer = Arc::new(march_cloud_layer(
+                            &view,
+                            ctx,
+                            &inv_depth,
+                            footprint,
+                            reuse.as_ref(),
+                            cancel,
+                        ));
+                        let phase = reuse.as_ref().map_or(0, |r| r.phase_index + 1);
+                        if let Some(k) = history_key
+                            && !cancelled()
+                        {
+                            self.history = Some(CloudHistory {
+                                key: k,
+                                view,
+                                time: scene.render.time,
+                                wind: scene.clouds.wind_velocity().as_vec3(),
+                                phase: phase % INTERLEAVE.len(),
+                                layer: layer.clone(),
+                            });
+                        }
+                        stats.pixels_reprojected = layer.reprojected;
+                        if layer.reprojected > 0 {
+                            stats.passes_skipped.push(format!(
+                                "clouds: {} pixels reprojected from the last preview",
+                                layer.reprojected
+                            ));
+                        }
                         stats.view_rays = layer.view_rays;
                         stats.density_samples = layer.density_samples;
                         stats.light_samples += layer.light_samples;
@@ -720,7 +799,12 @@ pub struct CloudLayer {
     radiance: Vec<Vec3>,
     /// Per pixel; one where no ray entered the cloud box.
     transmittance: Vec<f32>,
+    /// Per pixel: distance from the eye to the cloud along the ray (see
+    /// [`crate::volume::march::RayResult::depth`]); zero where no ray entered the cloud box.
+    depth: Vec<f32>,
     view_rays: u64,
+    /// Pixels taken from the previous preview by reprojection instead of a march.
+    reprojected: u64,
     density_samples: u64,
     light_samples: u64,
 }
@@ -780,20 +864,23 @@ fn march_cloud_layer(
     ctx: &MarchContext<'_>,
     inv_depth: &[f32],
     footprint: Option<[u32; 4]>,
+    history: Option<&Reprojection<'_>>,
     cancel: &AtomicBool,
 ) -> CloudLayer {
     let (w, h) = (view.width as usize, view.height as usize);
     let [x0, x1, y0, y1] = footprint.unwrap_or([0, view.width, 0, view.height]);
     let mut radiance = vec![Vec3::ZERO; w * h];
     let mut transmittance = vec![1.0f32; w * h];
-    let counts: (u64, u64, u64) = radiance
+    let mut depth_m = vec![0.0f32; w * h];
+    let counts: [u64; 4] = radiance
         .par_chunks_mut(w)
         .zip(transmittance.par_chunks_mut(w))
+        .zip(depth_m.par_chunks_mut(w))
         .zip(inv_depth.par_chunks(w))
         .enumerate()
         .filter(|(j, _)| (y0..y1).contains(&(*j as u32)))
-        .map(|(j, ((l_row, t_row), depth))| {
-            let mut c = (0u64, 0u64, 0u64);
+        .map(|(j, (((l_row, t_row), z_row), depth))| {
+            let mut c = [0u64; 4];
             if cancel.load(Ordering::Relaxed) {
                 return c;
             }
@@ -811,23 +898,182 @@ fn march_cloud_layer(
                 if t1 <= t0 {
                     continue;
                 }
+                if let Some(hist) = history
+                    && !hist.marches(i, j)
+                    && let Some((l, t, z)) = hist.lookup(i, j, &ray, t0, t1)
+                {
+                    (l_row[i], t_row[i], z_row[i]) = (l, t, z);
+                    c[3] += 1;
+                    continue;
+                }
                 let r = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
                 l_row[i] = r.radiance;
                 t_row[i] = r.transmittance;
-                c.0 += 1;
-                c.1 += r.density_samples as u64;
-                c.2 += r.light_samples as u64;
+                z_row[i] = r.depth;
+                c[0] += 1;
+                c[1] += r.density_samples as u64;
+                c[2] += r.light_samples as u64;
             }
             c
         })
-        .reduce(|| (0, 0, 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        .reduce(|| [0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]));
     CloudLayer {
         width: w,
         radiance,
         transmittance,
-        view_rays: counts.0,
-        density_samples: counts.1,
-        light_samples: counts.2,
+        depth: depth_m,
+        view_rays: counts[0],
+        density_samples: counts[1],
+        light_samples: counts[2],
+        reprojected: counts[3],
+    }
+}
+
+/// Interleaved pixels of temporal reuse: a preview frame marches one pixel of every 2 × 2
+/// block, in this order over four frames, and reprojects the other three from the last
+/// preview.
+const INTERLEAVE: [(usize, usize); 4] = [(0, 0), (1, 1), (1, 0), (0, 1)];
+
+/// The last preview's cloud layer and where it was seen from: the source of temporal reuse.
+struct CloudHistory {
+    /// The frame's scene with the camera and the time left out.
+    key: CloudLayerKey,
+    view: View,
+    time: f64,
+    wind: Vec3,
+    /// Position in [`INTERLEAVE`] of the pixels that frame marched.
+    phase: usize,
+    layer: Arc<CloudLayer>,
+}
+
+/// How a preview frame reuses the last one: the pixels of this frame's phase are marched, the
+/// others are looked up where their cloud was in the last frame, moved by the wind.
+struct Reprojection<'a> {
+    prev: &'a View,
+    layer: &'a CloudLayer,
+    /// The wind's displacement of the clouds since the last frame (world metres).
+    drift: Vec3,
+    phase: (usize, usize),
+    /// Index of `phase` in [`INTERLEAVE`].
+    phase_index: usize,
+}
+
+impl CloudHistory {
+    fn key_of(scene: &Scene) -> CloudLayerKey {
+        let mut s = scene.clone();
+        s.camera = Scene::default().camera;
+        s.render.time = 0.0;
+        CloudLayerKey::new(&s, Quality::Preview, 0.0)
+    }
+
+    /// How the frame of `scene` seen through `view` reuses this one, if it can: the same
+    /// scene but for the camera and the time, the same image size, at most
+    /// `TEMPORAL_MAX_GAP_S` apart in time and with the eye moved by at most
+    /// `TEMPORAL_MAX_EYE_MOVE` of its distance to the pivot.
+    fn reprojection(
+        &self,
+        key: &CloudLayerKey,
+        view: &View,
+        scene: &Scene,
+    ) -> Option<Reprojection<'_>> {
+        let dt = scene.render.time - self.time;
+        let moved = (view.eye - self.view.eye).length();
+        let ok = self.key == *key
+            && (self.view.width, self.view.height) == (view.width, view.height)
+            && dt.abs() <= TEMPORAL_MAX_GAP_S
+            && moved <= TEMPORAL_MAX_EYE_MOVE * scene.camera.distance as f32;
+        if !ok {
+            return None;
+        }
+        let phase_index = self.phase;
+        Some(Reprojection {
+            prev: &self.view,
+            layer: &self.layer,
+            drift: self.wind * dt as f32,
+            phase: INTERLEAVE[phase_index],
+            phase_index,
+        })
+    }
+}
+
+/// Temporal reuse applies between previews at most this far apart in scene time (s).
+pub const TEMPORAL_MAX_GAP_S: f64 = 1.0;
+/// … and with the eye moved by at most this fraction of the camera distance.
+pub const TEMPORAL_MAX_EYE_MOVE: f32 = 0.1;
+
+impl Reprojection<'_> {
+    fn marches(&self, i: usize, j: usize) -> bool {
+        (i & 1, j & 1) == self.phase
+    }
+
+    /// The last frame's (radiance, transmittance, depth) for this frame's pixel `(i, j)`,
+    /// whose ray meets the cloud box over `[t0, t1]`; `None` when that point was outside
+    /// the last frame or its box (then the pixel is marched).
+    ///
+    /// The cloud point is the ray at the last frame's depth for this pixel, refined once with
+    /// the depth found at the reprojected position; the point moved by `drift` since the last
+    /// frame, so the last frame saw it at `p − drift`. Radiance and transmittance are
+    /// interpolated bilinearly, the depth is taken from the nearest pixel (depths of
+    /// neighbouring pixels can belong to different clouds).
+    fn lookup(
+        &self,
+        i: usize,
+        j: usize,
+        ray: &crate::math::Ray,
+        t0: f32,
+        t1: f32,
+    ) -> Option<(Vec3, f32, f32)> {
+        let (w, h) = (self.prev.width as usize, self.prev.height as usize);
+        let mut z = self.layer.depth[j * w + i];
+        if z <= 0.0 {
+            z = 0.5 * (t0 + t1);
+        }
+        let mut out = None;
+        for _ in 0..2 {
+            let p = ray.at(z.clamp(t0, t1)) - self.drift;
+            let clip = self.prev.clip_from_view(self.prev.to_view(p));
+            if clip.z.is_nan() || clip.z <= crate::raster::NEAR_M {
+                return None;
+            }
+            let (sx, sy) = self.prev.screen_from_clip(clip);
+            let (fx, fy) = (sx - 0.5, sy - 0.5);
+            if !(fx >= 0.0 && fy >= 0.0 && fx <= (w - 1) as f32 && fy <= (h - 1) as f32) {
+                return None;
+            }
+            let (xa, ya) = (
+                (fx as usize).min(w.saturating_sub(2)),
+                (fy as usize).min(h.saturating_sub(2)),
+            );
+            let (xb, yb) = ((xa + 1).min(w - 1), (ya + 1).min(h - 1));
+            let (ax, ay) = (fx - xa as f32, fy - ya as f32);
+            let near = (if ay < 0.5 { ya } else { yb }) * w + if ax < 0.5 { xa } else { xb };
+            let zn = self.layer.depth[near];
+            if zn <= 0.0 {
+                // The last frame's ray there missed the box: no cloud to bring over.
+                return None;
+            }
+            // That cloud point, now (moved by the wind), as a distance along this ray.
+            let (xn, yn) = ((near % w) as u32, (near / w) as u32);
+            let zn = (self.prev.ray(xn, yn).at(zn) + self.drift - ray.origin).length();
+            let [k00, k10, k01, k11] = [ya * w + xa, ya * w + xb, yb * w + xa, yb * w + xb];
+            let wts = [
+                (1.0 - ax) * (1.0 - ay),
+                ax * (1.0 - ay),
+                (1.0 - ax) * ay,
+                ax * ay,
+            ];
+            let l = self.layer.radiance[k00] * wts[0]
+                + self.layer.radiance[k10] * wts[1]
+                + self.layer.radiance[k01] * wts[2]
+                + self.layer.radiance[k11] * wts[3];
+            let t = self.layer.transmittance[k00] * wts[0]
+                + self.layer.transmittance[k10] * wts[1]
+                + self.layer.transmittance[k01] * wts[2]
+                + self.layer.transmittance[k11] * wts[3];
+            out = Some((l, t, zn));
+            z = zn;
+        }
+        out
     }
 }
 

@@ -71,6 +71,10 @@ pub struct Sky {
     e_sun: Vec3,
     /// Radiance of the sun disk (irradiance / solid angle), zero below the horizon.
     sun_disk_radiance: Vec3,
+    /// Azimuth of the sun, `atan2(x, z)` (rad).
+    sun_azimuth: f32,
+    /// `cos` of the sun's angular radius.
+    cos_sun_radius: f32,
 }
 
 fn density(h: f64, haze: f64) -> (f64, f64, f64) {
@@ -150,8 +154,8 @@ fn lut_elevation(v: f64) -> f64 {
     s.signum() * s * s * std::f64::consts::FRAC_PI_2
 }
 
-fn lut_v(elevation: f64) -> f64 {
-    let s = (elevation.abs() / std::f64::consts::FRAC_PI_2).sqrt() * elevation.signum();
+fn lut_v(elevation: f32) -> f32 {
+    let s = (elevation.abs() / std::f32::consts::FRAC_PI_2).sqrt() * elevation.signum();
     0.5 * (s + 1.0)
 }
 
@@ -173,6 +177,8 @@ impl Sky {
                 lut: Vec::new(),
                 e_sun,
                 sun_disk_radiance: Vec3::ZERO,
+                sun_azimuth: 0.0,
+                cos_sun_radius: 1.0,
             };
         }
         let observer = DVec3::new(0.0, EARTH_RADIUS_M + OBSERVER_ALTITUDE_M, 0.0);
@@ -228,6 +234,8 @@ impl Sky {
             lut,
             e_sun,
             sun_disk_radiance,
+            sun_azimuth: sun_dir.x.atan2(sun_dir.z),
+            cos_sun_radius: SUN_ANGULAR_RADIUS_RAD.cos() as f32,
         };
         // Ambient: integrate the upper hemisphere (midpoint rule in elevation and azimuth).
         let (ne, na) = (32, 64);
@@ -257,20 +265,21 @@ impl Sky {
         if self.model == SkyModel::Black {
             return Vec3::ZERO;
         }
-        let el = (dir.y as f64).clamp(-1.0, 1.0).asin();
-        let sun_az = (self.sun_dir.x as f64).atan2(self.sun_dir.z as f64);
-        let az = (dir.x as f64).atan2(dir.z as f64);
-        let mut rel = (az - sun_az).rem_euclid(std::f64::consts::TAU);
-        if rel > std::f64::consts::PI {
-            rel = std::f64::consts::TAU - rel;
+        // In f32: the table's resolution, not the lookup's precision, limits the result.
+        use std::f32::consts::{PI, TAU};
+        let el = dir.y.clamp(-1.0, 1.0).asin();
+        let az = dir.x.atan2(dir.z);
+        let mut rel = (az - self.sun_azimuth).rem_euclid(TAU);
+        if rel > PI {
+            rel = TAU - rel;
         }
-        let u = rel / std::f64::consts::PI * (LUT_AZIMUTH - 1) as f64;
-        let v = lut_v(el) * (LUT_ELEVATION - 1) as f64;
+        let u = rel / PI * (LUT_AZIMUTH - 1) as f32;
+        let v = lut_v(el) * (LUT_ELEVATION - 1) as f32;
         let (u0, v0) = (
-            u.floor().min((LUT_AZIMUTH - 2) as f64),
-            v.floor().min((LUT_ELEVATION - 2) as f64),
+            u.floor().min((LUT_AZIMUTH - 2) as f32),
+            v.floor().min((LUT_ELEVATION - 2) as f32),
         );
-        let (fu, fv) = ((u - u0) as f32, (v - v0) as f32);
+        let (fu, fv) = (u - u0, v - v0);
         let (u0, v0) = (u0.max(0.0) as usize, v0.max(0.0) as usize);
         let at = |a: usize, e: usize| self.lut[e * LUT_AZIMUTH + a];
         let l0 = at(u0, v0).lerp(at(u0 + 1, v0), fu);
@@ -282,7 +291,7 @@ impl Sky {
     pub fn background(&self, dir: Vec3) -> Vec3 {
         let mut l = self.sky_radiance(dir);
         if self.model != SkyModel::Black
-            && (dir.dot(self.sun_dir) as f64) > SUN_ANGULAR_RADIUS_RAD.cos()
+            && dir.dot(self.sun_dir) > self.cos_sun_radius
             && dir.y > 0.0
         {
             l += self.sun_disk_radiance;

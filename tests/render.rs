@@ -452,3 +452,98 @@ fn grid_of_a_uniform_box_renders_like_the_uniform_box() {
         assert!(e.rel_rmse < 2e-3, "{integrator}: {e:?}");
     }
 }
+
+/// Temporal reuse (interactive previews): after one orbit step with the wind on, a preview
+/// marches one pixel in four and reprojects the rest from the last preview. The result stays
+/// close to a preview marched from scratch, and much closer than the last frame's pixels as
+/// they were (so the reprojection follows the camera and the wind). Full-quality frames never
+/// reproject.
+#[test]
+fn previews_reproject_three_pixels_in_four_and_follow_camera_and_wind() {
+    use cloudscape::output::compare;
+    use cloudscape::render::Quality;
+    let s0 = scene(&[
+        "render.width=192",
+        "render.height=144",
+        "clouds.wind_speed=60",
+        "render.time=10",
+    ]);
+    let mut s1 = s0.clone();
+    s1.camera.yaw_deg += 1.5;
+    s1.render.time += 0.5;
+    let mut r = RenderManager::new();
+    let f0 = r.render_with(&s0, Quality::Preview);
+    assert_eq!(f0.stats.pixels_reprojected, 0, "no history yet");
+    let f1 = r.render_with(&s1, Quality::Preview);
+    let mut fresh = s1.clone();
+    fresh.render.temporal_reuse = false;
+    let g1 = RenderManager::new().render_with(&fresh, Quality::Preview);
+    assert_eq!(g1.stats.pixels_reprojected, 0);
+
+    let (marched, reused) = (f1.stats.view_rays, f1.stats.pixels_reprojected);
+    let share = reused as f64 / (marched + reused) as f64;
+    assert!(
+        (0.6..=0.75).contains(&share),
+        "reprojected share {share:.3} ({reused} of {})",
+        marched + reused
+    );
+    assert!(f1.stats.density_samples * 2 < g1.stats.density_samples);
+
+    let reprojected = compare(&f1.radiance, &g1.radiance, 1.0).rel_rmse;
+    let stale = compare(&f0.radiance, &g1.radiance, 1.0).rel_rmse;
+    assert!(reprojected < 0.03, "reprojected vs fresh: {reprojected}");
+    assert!(
+        reprojected < 0.5 * stale,
+        "reprojection {reprojected} is no better than the stale frame {stale}"
+    );
+    assert!(f1.radiance.iter().all(|c| c.is_finite()));
+
+    // The full-quality refinement of the same moment marches everything and equals a fresh
+    // render.
+    let full = r.render(&s1);
+    assert_eq!(full.stats.pixels_reprojected, 0);
+    assert_eq!(full.radiance, RenderManager::new().render(&s1).radiance);
+}
+
+#[test]
+fn temporal_reuse_off_or_a_changed_scene_marches_every_pixel() {
+    use cloudscape::render::Quality;
+    let s0 = scene(&["render.width=128", "render.height=96"]);
+    let step = |s: &Scene, extra: &[&str]| {
+        let mut s = s.clone();
+        s.camera.yaw_deg += 0.75;
+        s.render.time += 1.0 / 30.0;
+        for o in extra {
+            apply_override(&mut s, o).unwrap();
+        }
+        s
+    };
+    for (extra, expect_reuse) in [
+        (&[][..], true),
+        (&["render.temporal_reuse=false"][..], false),
+        (&["clouds.coverage=0.4"][..], false),
+        (&["render.width=127"][..], false),
+        (&["render.integrator=\"seed\""][..], false),
+    ] {
+        let mut r = RenderManager::new();
+        r.render_with(&s0, Quality::Preview);
+        let f = r.render_with(&step(&s0, extra), Quality::Preview);
+        assert_eq!(
+            f.stats.pixels_reprojected > 0,
+            expect_reuse,
+            "{extra:?}: {} reprojected",
+            f.stats.pixels_reprojected
+        );
+    }
+    // A long jump in time is not reprojected either.
+    let mut r = RenderManager::new();
+    r.render_with(&s0, Quality::Preview);
+    let mut far = s0.clone();
+    far.render.time += 5.0;
+    assert_eq!(
+        r.render_with(&far, Quality::Preview)
+            .stats
+            .pixels_reprojected,
+        0
+    );
+}

@@ -138,6 +138,8 @@ pub struct RenderSettings {
     /// Debug switch: `false` turns off every exact skip (empty-space skipping, pass culling)
     /// to verify that skipping does not change the picture.
     pub skip_empty: bool,
+    /// Temporal reuse between interactive previews (`render.temporal_reuse`).
+    pub temporal_reuse: bool,
 }
 
 /// `[camera]`: the orbit camera.
@@ -268,6 +270,7 @@ impl Default for Scene {
                 time: 0.0,
                 exposure: 1.0,
                 skip_empty: true,
+                temporal_reuse: true,
             },
             camera: CameraSettings {
                 pivot: [0.0, 800.0, 0.0],

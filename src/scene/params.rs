@@ -453,6 +453,11 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             render.skip_empty,
             "Debug: false turns off the exact skips (empty space, off-screen passes) to verify that they do not change the picture."
         ),
+        boolean!(
+            "render.temporal_reuse",
+            render.temporal_reuse,
+            "Interactive previews (`fast`) march one pixel of each 2 × 2 block per frame and reproject the other three from the last preview; full-quality frames never do."
+        ),
         float!(
             "render.exposure",
             render.exposure,

@@ -352,6 +352,13 @@ impl RenderPanel {
         int_slider(ui, scene, "render.view_steps", "View steps", 1..=512, out);
         int_slider(ui, scene, "render.light_steps", "Light steps", 1..=64, out);
         log_slider(ui, scene, "render.exposure", "Exposure", 0.05..=20.0, out);
+        checkbox(
+            ui,
+            scene,
+            "render.temporal_reuse",
+            "Temporal reuse while moving",
+            out,
+        );
         ui.add(
             Slider::new(&mut view.resolution_scale, 0.2..=1.0)
                 .text("Resolution scale")
@@ -416,6 +423,9 @@ impl StatsPanel {
                 row("  clouds", format!("{:.1} ms", s.clouds_ms));
                 row("setup", format!("{:.1} ms", s.setup_ms));
                 row("view rays", format!("{}", s.view_rays));
+                if s.pixels_reprojected > 0 {
+                    row("reprojected px", format!("{}", s.pixels_reprojected));
+                }
                 row("density samples", format!("{}", s.density_samples));
                 row("light samples", format!("{}", s.light_samples));
                 row("triangles", format!("{}", s.triangles_drawn));

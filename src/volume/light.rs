@@ -12,6 +12,8 @@
 //!   optical depth, not transmittance: τ interpolates well (it is exactly linear for a uniform
 //!   box under an overhead sun), exp(−τ) does not in dense media.
 
+use std::sync::Arc;
+
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -145,7 +147,11 @@ pub struct SunDepthGrid {
     /// `x' = x − shear.x·(y − origin.y)`, `z' = z − shear.y·(y − origin.y)`, so every grid
     /// column `(x', z')` is one sun ray.
     shear: glam::Vec2,
-    tau: Vec<f32>,
+    /// How far the wind has carried the medium since the grid was built (world metres, zero
+    /// for a grid of the frame's own time): lookups sample the grid at `p − drift`.
+    drift: Vec3,
+    /// Shared between a grid and its drifted copies.
+    tau: Arc<[f32]>,
     pub samples: u64,
 }
 
@@ -279,7 +285,8 @@ impl SunDepthGrid {
             origin: lo,
             cell,
             shear,
-            tau,
+            drift: Vec3::ZERO,
+            tau: tau.into(),
             samples,
         }
     }
@@ -371,7 +378,8 @@ impl SunDepthGrid {
             origin,
             cell,
             shear: glam::Vec2::ZERO,
-            tau,
+            drift: Vec3::ZERO,
+            tau: tau.into(),
             samples,
         }
     }
@@ -403,14 +411,38 @@ impl SunDepthGrid {
             origin,
             cell,
             shear: glam::Vec2::ZERO,
+            drift: Vec3::ZERO,
             tau: results.into_iter().map(|r| r.0).collect(),
             samples,
         }
     }
 
+    /// This grid serving a later moment of a medium that the wind has carried by `drift`
+    /// (world metres, horizontal) since the build: τ_sun(p, t) ≈ τ_sun(p − drift, t_build).
+    /// Exact for a field that only translates; the edge fade at the box walls does not
+    /// translate, so near the walls it is an approximation (the viewer's preview uses it,
+    /// `cloudscape bench` measures its error; full-quality frames never do).
+    pub fn drifted(&self, drift: Vec3) -> SunDepthGrid {
+        SunDepthGrid {
+            drift,
+            ..self.clone()
+        }
+    }
+
+    /// See [`Self::drifted`].
+    pub fn drift(&self) -> Vec3 {
+        self.drift
+    }
+
+    /// Node spacing in the grid's coordinates (metres).
+    pub fn cell_size(&self) -> Vec3 {
+        self.cell
+    }
+
     /// Trilinear τ_sun at a point inside (or clamped to) the box.
     #[inline]
     pub fn tau(&self, p: Vec3) -> f32 {
+        let p = p - self.drift;
         let h = p.y - self.origin.y;
         let p = Vec3::new(p.x - self.shear.x * h, p.y, p.z - self.shear.y * h);
         let q = ((p - self.origin) / self.cell).max(Vec3::ZERO);
@@ -585,7 +617,7 @@ mod tests {
             let sweep = SunDepthGrid::build_sized(&m, to_sun, cells);
             let marched = SunDepthGrid::build_marched(&m, to_sun, cells);
             let (mut se, mut n, mut worst) = (0.0f64, 0usize, 0.0f32);
-            for (a, b) in sweep.tau.iter().zip(&marched.tau) {
+            for (a, b) in sweep.tau.iter().zip(marched.tau.iter()) {
                 let d = ((-a).exp() - (-b).exp()).abs();
                 se += (d * d) as f64;
                 n += 1;
@@ -607,5 +639,47 @@ mod tests {
                 marched.samples
             );
         }
+    }
+    /// A grid shifted by the wind's displacement serves a later moment: away from the box's
+    /// walls (where the edge fade does not move with the wind) it matches a grid built at that
+    /// moment far better than the unshifted grid does.
+    #[test]
+    fn drifted_grid_follows_the_wind() {
+        use crate::volume::medium::CloudTextures;
+        let mut c = Scene::default().clouds;
+        c.wind_speed = 30.0;
+        c.wind_dir_deg = 60.0;
+        let tex = Arc::new(CloudTextures::bake(c.seed));
+        let (t0, dt) = (10.0, 4.0);
+        let to_sun = Vec3::new(0.4, 0.8, -0.3).normalize();
+        let before =
+            SunDepthGrid::build_preview(&CloudMedium::new(&c, t0, Some(tex.clone())), to_sun);
+        let m1 = CloudMedium::new(&c, t0 + dt, Some(tex));
+        let now = SunDepthGrid::build_preview(&m1, to_sun);
+        let drift = (c.wind_velocity() * dt).as_vec3();
+        let drifted = before.drifted(drift);
+        assert_eq!(drifted.drift(), drift);
+        let (mut e_drift, mut e_stale, mut mean) = (0.0f64, 0.0f64, 0.0f64);
+        let n = 4000u32;
+        for k in 0..n {
+            let f = |s: u32| crate::math::pixel_jitter(k, s, 9);
+            let b = m1.bounds;
+            // The middle 40 % of the box across, any height.
+            let p = b.min + b.size() * Vec3::new(0.3 + 0.4 * f(1), f(2), 0.3 + 0.4 * f(3));
+            let exact = now.tau(p) as f64;
+            e_drift += (drifted.tau(p) as f64 - exact).abs();
+            e_stale += (before.tau(p) as f64 - exact).abs();
+            mean += exact;
+        }
+        let (e_drift, e_stale, mean) = (e_drift / n as f64, e_stale / n as f64, mean / n as f64);
+        assert!(mean > 0.1, "the clouds cast shadows: mean τ {mean}");
+        assert!(
+            e_drift < 0.2 * e_stale,
+            "drifted {e_drift} vs stale {e_stale}"
+        );
+        assert!(
+            e_drift < 0.05 * mean,
+            "drifted error {e_drift} vs mean τ {mean}"
+        );
     }
 }

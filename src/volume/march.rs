@@ -84,6 +84,11 @@ pub struct RayResult {
     pub radiance: Vec3,
     /// Transmittance of the interval: what lies behind is seen times this.
     pub transmittance: f32,
+    /// Where along the ray the cloud is: the opacity-weighted mean ray parameter
+    /// `∫ t·dα / ∫ dα` (α = 1 − T) — the depth temporal reuse reprojects with. The middle of
+    /// the interval when the ray gathered (almost) no opacity; only `fast` computes it, the
+    /// other integrators give the middle.
+    pub depth: f32,
     pub density_samples: u32,
     pub light_samples: u32,
 }
@@ -207,11 +212,18 @@ impl MarchContext<'_> {
                 ..Default::default()
             };
         }
-        match self.integrator {
+        let mut out = match self.integrator {
             Integrator::Seed => self.march_seed(&local, 0.0, len),
             Integrator::Fast => self.march_fast(&local, 0.0, len, jitter),
             Integrator::Reference => self.march_reference(&local, 0.0, len),
-        }
+        };
+        out.depth = t0
+            + if out.depth > 0.0 {
+                out.depth
+            } else {
+                0.5 * len
+            };
+        out
     }
 
     fn march_seed(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
@@ -248,12 +260,21 @@ impl MarchContext<'_> {
             ..Default::default()
         };
         let mut k = 0u32;
+        let mut depth_sum = 0.0f32;
         // The majorant cell of the current sample, looked up only when the ray leaves it.
         let (mut maj, mut t_cell) = (0.0f32, f32::NEG_INFINITY);
         while k < n {
             let t = t0 + (k as f32 + jitter) * dt;
             if t >= t_cell {
-                (maj, t_cell) = grid.cell_at(ray, t);
+                // Where samples are sparser than cells, most samples land in a new cell: the
+                // plain lookup decides, and the exit distance is found only to skip an empty
+                // cell.
+                if grid.value_at(ray.at(t)) > 0.0 || !self.medium.skip_empty {
+                    maj = 1.0;
+                    t_cell = t;
+                } else {
+                    (maj, t_cell) = grid.cell_at(ray, t);
+                }
             }
             if maj <= 0.0 && self.medium.skip_empty {
                 // Skip every sample that lies in this empty cell.
@@ -271,15 +292,23 @@ impl MarchContext<'_> {
             if sigma > 0.0 {
                 let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 let tau = sigma * dt;
+                let t_before = out.transmittance;
                 out.radiance += j * (out.transmittance * -(-tau).exp_m1());
                 out.transmittance *= (-tau).exp();
                 if out.transmittance < FAST_MIN_TRANSMITTANCE {
                     // Treated as opaque from here: what lies behind is not seen.
                     out.transmittance = 0.0;
+                }
+                depth_sum += t * (t_before - out.transmittance);
+                if out.transmittance == 0.0 {
                     break;
                 }
             }
             k += 1;
+        }
+        let opacity = 1.0 - out.transmittance;
+        if opacity > 1e-4 {
+            out.depth = depth_sum / opacity;
         }
         out
     }

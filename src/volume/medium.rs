@@ -145,6 +145,17 @@ impl MajorantGrid {
     pub fn max(&self) -> f32 {
         self.values.iter().copied().fold(0.0, f32::max)
     }
+
+    /// The majorant of the cell that contains `p` (clamped to the grid): a cheaper lookup
+    /// than [`Self::cell_at`] when the exit distance is not needed.
+    #[inline]
+    pub fn value_at(&self, p: Vec3) -> f32 {
+        let q = ((p - self.origin) / self.cell).max(Vec3::ZERO);
+        let i = (q.x as usize).min(self.dims[0] - 1);
+        let j = (q.y as usize).min(self.dims[1] - 1);
+        let k = (q.z as usize).min(self.dims[2] - 1);
+        self.values[(k * self.dims[1] + j) * self.dims[0] + i]
+    }
 }
 
 /// Vertical profile of cumulus: a soft base, a rounded top.
@@ -283,44 +294,27 @@ impl CloudMedium {
             } => {
                 let dims = [MAJORANT_XZ, MAJORANT_Y, MAJORANT_XZ];
                 let cell = size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
-                let n = tex.base.n as i64;
+                let b_max = texel_box_max(&tex.base, dims, |a, c| {
+                    // Texels whose trilinear support touches cell `c` along axis `a` (one
+                    // texel margin).
+                    let n = tex.base.n as f32;
+                    let lo = self.bounds.min[a] + cell[a] * c as f32;
+                    let u0 = (lo * *inv_base_period + base_offset[a]) * n - 0.5;
+                    let u1 = ((lo + cell[a]) * *inv_base_period + base_offset[a]) * n - 0.5;
+                    (u0.floor() as i64 - 1, u1.floor() as i64 + 2)
+                });
                 let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
-                    .into_par_iter()
                     .map(|idx| {
-                        let i = idx % dims[0];
                         let j = (idx / dims[0]) % dims[1];
-                        let k = idx / (dims[0] * dims[1]);
-                        let lo = self.bounds.min + cell * Vec3::new(i as f32, j as f32, k as f32);
-                        let hi = lo + cell;
-                        let h0 = (lo.y - self.bounds.min.y) / size.y;
-                        let h1 = (hi.y - self.bounds.min.y) / size.y;
+                        let lo_y = self.bounds.min.y + cell.y * j as f32;
+                        let h0 = (lo_y - self.bounds.min.y) / size.y;
+                        let h1 = (lo_y + cell.y - self.bounds.min.y) / size.y;
                         let shape_max = height_profile_max(h0, h1);
                         if shape_max <= 0.0 {
                             return 0.0;
                         }
-                        // Texels whose trilinear support touches the cell (one texel margin).
-                        let u0 = (lo * *inv_base_period + *base_offset) * n as f32 - 0.5;
-                        let u1 = (hi * *inv_base_period + *base_offset) * n as f32 - 0.5;
-                        let range = |a: f32, b: f32| {
-                            let (a, b) = (a.floor() as i64 - 1, b.floor() as i64 + 2);
-                            if b - a >= n { (0, n - 1) } else { (a, b) }
-                        };
-                        let (xa, xb) = range(u0.x, u1.x);
-                        let (ya, yb) = range(u0.y, u1.y);
-                        let (za, zb) = range(u0.z, u1.z);
-                        let mut b_max = 0.0f32;
-                        for z in za..=zb {
-                            for y in ya..=yb {
-                                for x in xa..=xb {
-                                    b_max = b_max.max(tex.base.texel(
-                                        x.rem_euclid(n) as usize,
-                                        y.rem_euclid(n) as usize,
-                                        z.rem_euclid(n) as usize,
-                                    ));
-                                }
-                            }
-                        }
-                        let v = ((b_max * shape_max - (1.0 - coverage)) / coverage).clamp(0.0, 1.0);
+                        let v = ((b_max[idx] * shape_max - (1.0 - coverage)) / coverage)
+                            .clamp(0.0, 1.0);
                         // A small relative margin keeps the bound safe against f32 rounding.
                         if v > 0.0 {
                             self.density * (v * 1.0001 + 1e-6).min(1.0)
@@ -339,6 +333,87 @@ impl CloudMedium {
             values,
         }
     }
+}
+
+/// Per cell of a `dims` grid, the largest texel of the periodic texture `tex` in the texel
+/// box `range(0, i) × range(1, j) × range(2, k)` (inclusive integer bounds, any integers: the
+/// texture wraps; a range of a full period or more covers the whole axis).
+///
+/// The box is a product of per-axis ranges, so the maximum is separable: first along x for
+/// every texel row `(y, z)` that some cell needs, then along y, then along z. That reads each
+/// texel a few times instead of once per overlapping cell, and gives exactly the same values
+/// as the direct maximum (checked in a test).
+fn texel_box_max(
+    tex: &Texture3,
+    dims: [usize; 3],
+    range: impl Fn(usize, usize) -> (i64, i64),
+) -> Vec<f32> {
+    let n = tex.n as i64;
+    let nu = tex.n;
+    // Per axis and cell: texel indices (wrapped) of its range.
+    let ranges: Vec<Vec<Vec<usize>>> = (0..3)
+        .map(|a| {
+            (0..dims[a])
+                .map(|c| {
+                    let (lo, hi) = range(a, c);
+                    let (lo, hi) = if hi - lo >= n { (0, n - 1) } else { (lo, hi) };
+                    (lo..=hi).map(|t| t.rem_euclid(n) as usize).collect()
+                })
+                .collect()
+        })
+        .collect();
+    let needed = |a: usize| {
+        let mut m = vec![false; nu];
+        for r in &ranges[a] {
+            for &t in r {
+                m[t] = true;
+            }
+        }
+        m
+    };
+    let (need_y, need_z) = (needed(1), needed(2));
+    let [dx, dy, dz] = dims;
+    // Stage 1, along x: `along_x[(z·n + y)·dx + i]` for the needed texel rows.
+    let mut along_x = vec![0.0f32; nu * nu * dx];
+    along_x
+        .par_chunks_mut(nu * dx)
+        .enumerate()
+        .filter(|(z, _)| need_z[*z])
+        .for_each(|(z, plane)| {
+            for y in (0..nu).filter(|y| need_y[*y]) {
+                let row = &tex.data[(z * nu + y) * nu..(z * nu + y + 1) * nu];
+                for (i, r) in ranges[0].iter().enumerate() {
+                    plane[y * dx + i] = r.iter().fold(0.0f32, |m, &x| m.max(row[x]));
+                }
+            }
+        });
+    // Stage 2, along y: `along_y[(z·dy + j)·dx + i]`.
+    let mut along_y = vec![0.0f32; nu * dy * dx];
+    along_y
+        .par_chunks_mut(dy * dx)
+        .enumerate()
+        .filter(|(z, _)| need_z[*z])
+        .for_each(|(z, plane)| {
+            for (j, r) in ranges[1].iter().enumerate() {
+                for i in 0..dx {
+                    plane[j * dx + i] = r
+                        .iter()
+                        .fold(0.0f32, |m, &y| m.max(along_x[(z * nu + y) * dx + i]));
+                }
+            }
+        });
+    // Stage 3, along z: the cells, `(k·dy + j)·dx + i`.
+    let mut out = vec![0.0f32; dz * dy * dx];
+    out.par_chunks_mut(dy * dx)
+        .enumerate()
+        .for_each(|(k, plane)| {
+            for (ji, v) in plane.iter_mut().enumerate() {
+                *v = ranges[2][k]
+                    .iter()
+                    .fold(0.0f32, |m, &z| m.max(along_y[z * dy * dx + ji]));
+            }
+        });
+    out
 }
 
 /// Majorants of a σt grid: per majorant cell, the largest value whose trilinear support (one
@@ -430,6 +505,48 @@ mod tests {
             let p = a.bounds.min + a.bounds.size() * Vec3::new(f(1), f(2), f(3));
             assert!((a.sigma_t(p) - b.sigma_t(p)).abs() < 1e-4);
             assert!((late.sigma_t(p) - late_b.sigma_t(p)).abs() < 1e-4);
+        }
+    }
+    #[test]
+    fn separable_box_max_equals_the_direct_maximum() {
+        let tex = CloudTextures::bake(11);
+        let t = &tex.base;
+        let n = t.n as i64;
+        // Ranges that wrap, overlap, exceed a period, and start at negative texels.
+        let dims = [7, 3, 5];
+        let range = |a: usize, c: usize| -> (i64, i64) {
+            let c = c as i64;
+            match a {
+                0 => (c * 19 - 40, c * 19 - 33),
+                1 => (c * 3 + 120, c * 3 + 126),
+                _ if c == 2 => (5, 5 + n + 3),
+                _ => (c * 31 - 7, c * 31 + 2),
+            }
+        };
+        let fast = texel_box_max(t, dims, range);
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    let r = |a: usize, c: usize| {
+                        let (lo, hi) = range(a, c);
+                        if hi - lo >= n { (0, n - 1) } else { (lo, hi) }
+                    };
+                    let ((xa, xb), (ya, yb), (za, zb)) = (r(0, i), r(1, j), r(2, k));
+                    let mut m = 0.0f32;
+                    for z in za..=zb {
+                        for y in ya..=yb {
+                            for x in xa..=xb {
+                                m = m.max(t.texel(
+                                    x.rem_euclid(n) as usize,
+                                    y.rem_euclid(n) as usize,
+                                    z.rem_euclid(n) as usize,
+                                ));
+                            }
+                        }
+                    }
+                    assert_eq!(fast[(k * dims[1] + j) * dims[0] + i], m, "cell {i} {j} {k}");
+                }
+            }
         }
     }
 }
