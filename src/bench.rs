@@ -135,6 +135,11 @@ pub struct InteractiveResult {
     pub seconds_per_frame: f64,
     pub frame_ms: Stat,
     pub frame_ms_p95: f64,
+    /// Of the pixels whose ray meets the cloud box, the share taken from the last preview by
+    /// temporal reuse instead of marched (mean over the orbit).
+    pub reprojected_share: f64,
+    /// Frames whose sun-depth grid was the last one shifted by the wind, not rebuilt.
+    pub drifted_sun_grids: u32,
     /// Per checked frame: index, rel. RMSE, PSNR.
     pub checks: Vec<(u32, f64, f64)>,
 }
@@ -347,6 +352,7 @@ fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Ve
     let exposure = scene.render.exposure as f32;
     let (mut times, mut kept) = (Vec::new(), Vec::new());
     let (mut pw, mut ph) = (0, 0);
+    let (mut share_sum, mut drifted) = (0.0f64, 0u32);
     for k in 0..frames {
         // Commands cannot fail here (finite steps, clamped by the camera).
         let _ = facade.execute(Command::Orbit {
@@ -361,6 +367,14 @@ fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Ve
         times.push(ms_since(t));
         std::hint::black_box(bytes);
         (pw, ph) = (f.width, f.height);
+        let in_box = f.stats.view_rays + f.stats.pixels_reprojected;
+        share_sum += f.stats.pixels_reprojected as f64 / in_box.max(1) as f64;
+        drifted += u32::from(
+            f.stats
+                .caches
+                .iter()
+                .any(|(k, v)| k == "sun_depth_grid" && v == "drifted"),
+        );
         if check_at.contains(&k) {
             let shown = resample_bilinear(
                 f.width,
@@ -383,6 +397,8 @@ fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Ve
             seconds_per_frame: ORBIT_SECONDS_PER_FRAME,
             frame_ms: Stat::of(&times),
             frame_ms_p95: percentile_sorted(&sorted, 0.95),
+            reprojected_share: share_sum / frames as f64,
+            drifted_sun_grids: drifted,
             checks: Vec::new(),
         },
         kept,
@@ -632,17 +648,20 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| frame ms median | p95 | min–max | error mean | error max |\n|---|---|---|---|---|"
+        "| frame ms median | p95 | min–max | error mean | error max | pixels reprojected | sun grid shifted, not rebuilt |\n|---|---|---|---|---|---|---|"
     );
     let _ = writeln!(
         s,
-        "| {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % |\n",
+        "| {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % | {:.0} % | {} of {} frames |\n",
         r.frame_ms_median,
         r.frame_ms_p95,
         i.frame_ms.min,
         i.frame_ms.max,
         100.0 * r.frame_error_mean,
-        100.0 * r.frame_error_max
+        100.0 * r.frame_error_max,
+        100.0 * i.reprojected_share,
+        i.drifted_sun_grids,
+        i.frames
     );
     if !r.scaling.is_empty() {
         let _ = writeln!(

@@ -872,14 +872,16 @@ fn march_cloud_layer(
     let mut radiance = vec![Vec3::ZERO; w * h];
     let mut transmittance = vec![1.0f32; w * h];
     let mut depth_m = vec![0.0f32; w * h];
+    let mut reused = vec![false; w * h];
     let counts: [u64; 4] = radiance
         .par_chunks_mut(w)
         .zip(transmittance.par_chunks_mut(w))
         .zip(depth_m.par_chunks_mut(w))
         .zip(inv_depth.par_chunks(w))
+        .zip(reused.par_chunks_mut(w))
         .enumerate()
         .filter(|(j, _)| (y0..y1).contains(&(*j as u32)))
-        .map(|(j, (((l_row, t_row), z_row), depth))| {
+        .map(|(j, ((((l_row, t_row), z_row), depth), reused_row))| {
             let mut c = [0u64; 4];
             if cancel.load(Ordering::Relaxed) {
                 return c;
@@ -903,6 +905,7 @@ fn march_cloud_layer(
                     && let Some((l, t, z)) = hist.lookup(i, j, &ray, t0, t1)
                 {
                     (l_row[i], t_row[i], z_row[i]) = (l, t, z);
+                    reused_row[i] = true;
                     c[3] += 1;
                     continue;
                 }
@@ -917,6 +920,9 @@ fn march_cloud_layer(
             c
         })
         .reduce(|| [0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]));
+    if let Some(hist) = history {
+        clamp_to_fresh_neighbours(hist, w, h, &reused, &mut radiance, &mut transmittance);
+    }
     CloudLayer {
         width: w,
         radiance,
@@ -927,6 +933,52 @@ fn march_cloud_layer(
         light_samples: counts[2],
         reprojected: counts[3],
     }
+}
+
+/// Clamps every reprojected pixel's radiance (per channel) and transmittance to the range of
+/// the pixels marched this frame in its 3 × 3 neighbourhood (two to four of them: one pixel of
+/// each 2 × 2 block is marched). Where the reprojection brought over something the current frame
+/// does not show nearby — a cloud edge seen from a moved camera, a wrong depth — the clamp
+/// removes it; in smooth regions it changes nothing (the neighbourhood clamp of temporal
+/// antialiasing).
+fn clamp_to_fresh_neighbours(
+    hist: &Reprojection<'_>,
+    w: usize,
+    h: usize,
+    reused: &[bool],
+    radiance: &mut [Vec3],
+    transmittance: &mut [f32],
+) {
+    let (l_in, t_in) = (radiance.to_vec(), transmittance.to_vec());
+    radiance
+        .par_chunks_mut(w)
+        .zip(transmittance.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(j, (l_row, t_row))| {
+            for i in 0..w {
+                if !reused[j * w + i] {
+                    continue;
+                }
+                let (mut l_lo, mut l_hi) =
+                    (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+                let (mut t_lo, mut t_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                for y in j.saturating_sub(1)..(j + 2).min(h) {
+                    for x in i.saturating_sub(1)..(i + 2).min(w) {
+                        if hist.marches(x, y) {
+                            let k = y * w + x;
+                            l_lo = l_lo.min(l_in[k]);
+                            l_hi = l_hi.max(l_in[k]);
+                            t_lo = t_lo.min(t_in[k]);
+                            t_hi = t_hi.max(t_in[k]);
+                        }
+                    }
+                }
+                if t_lo <= t_hi {
+                    l_row[i] = l_row[i].clamp(l_lo, l_hi);
+                    t_row[i] = t_row[i].clamp(t_lo, t_hi);
+                }
+            }
+        });
 }
 
 /// Interleaved pixels of temporal reuse: a preview frame marches one pixel of every 2 × 2
