@@ -1,5 +1,5 @@
 //! Small geometric types: rays, axis-aligned boxes and a robust slab test, and the
-//! deterministic per-pixel hash used for jitter.
+//! deterministic per-pixel hash used for jitter, and fast arc tangents for table lookups.
 
 use glam::Vec3;
 
@@ -91,6 +91,45 @@ pub fn pixel_jitter(x: u32, y: u32, index: u32) -> f32 {
         x.wrapping_mul(0x9E37_79B9) ^ hash_u32(y ^ hash_u32(index.wrapping_add(0x5bd1_e995))),
     );
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
+}
+
+/// `atan(x)` for `x` in [−1, 1]: a minimax polynomial in `x²` (odd degree 11), absolute error
+/// below 3e-6 rad. For direction-to-table lookups (the sky), where libm's exact arc tangents
+/// cost more than the rest of the lookup.
+#[inline]
+fn atan_unit(x: f32) -> f32 {
+    let x2 = x * x;
+    let p = -0.011_721_2_f32;
+    let p = p * x2 + 0.052_653_32;
+    let p = p * x2 - 0.116_432_74;
+    let p = p * x2 + 0.193_543_75;
+    let p = p * x2 - 0.332_623_55;
+    let p = p * x2 + 0.999_977_2;
+    p * x
+}
+
+/// `atan2(y, x)` in (−π, π], absolute error below 3e-6 rad; 0 for (0, 0).
+#[inline]
+pub fn fast_atan2(y: f32, x: f32) -> f32 {
+    use std::f32::consts::{FRAC_PI_2, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    if ax == 0.0 && ay == 0.0 {
+        return 0.0;
+    }
+    let a = if ay <= ax {
+        atan_unit(ay / ax)
+    } else {
+        FRAC_PI_2 - atan_unit(ax / ay)
+    };
+    let a = if x < 0.0 { PI - a } else { a };
+    if y < 0.0 { -a } else { a }
+}
+
+/// `asin(s)` for `s` in [−1, 1] (clamped), absolute error below 3e-6 rad.
+#[inline]
+pub fn fast_asin(s: f32) -> f32 {
+    let s = s.clamp(-1.0, 1.0);
+    fast_atan2(s, (1.0 - s * s).max(0.0).sqrt())
 }
 
 /// Hermite smoothstep of `x` between `e0` and `e1`.
@@ -185,5 +224,30 @@ mod tests {
             sum += j;
         }
         assert!((sum / 1000.0 - 0.5).abs() < 0.05);
+    }
+    #[test]
+    fn fast_arc_tangents_match_libm() {
+        let mut worst = 0.0f32;
+        for k in 0..200_000u32 {
+            let a = (k as f32 / 200_000.0) * std::f32::consts::TAU;
+            let r = 0.001 + 3.0 * pixel_jitter(k, 1, 2);
+            let (y, x) = (r * a.sin(), r * a.cos());
+            worst = worst.max((fast_atan2(y, x) - y.atan2(x)).abs());
+            let s = 2.0 * pixel_jitter(k, 3, 4) - 1.0;
+            worst = worst.max((fast_asin(s) - s.asin()).abs());
+        }
+        for (y, x) in [
+            (0.0, 1.0),
+            (1.0, 0.0),
+            (0.0, -1.0),
+            (-1.0, 0.0),
+            (1.0, 1.0),
+            (-1.0, -1.0),
+        ] {
+            worst = worst.max((fast_atan2(y, x) - f32::atan2(y, x)).abs());
+        }
+        assert!(worst < 3e-6, "worst error {worst} rad");
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+        assert!((fast_asin(1.0) - std::f32::consts::FRAC_PI_2).abs() < 3e-6);
     }
 }

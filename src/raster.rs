@@ -204,44 +204,48 @@ fn setup_triangle(
             return;
         }
     }
-    let height = view.height as i64;
-    let mut s = [(0i64, 0i64, 0.0f32, Vec3::ZERO); Polygon::CAPACITY];
-    let len = if let Some(p) = projected {
+    let (width, height) = (view.width as i64, view.height as i64);
+    if let Some(p) = projected {
         // Inside every clip plane: the vertices' projections, computed once per vertex.
-        s[..3].copy_from_slice(&p);
-        3
-    } else {
-        // No allocation per triangle: the polygon lives on the stack.
-        let mut poly = Polygon::from_triangle(tri);
-        let mut tmp = Polygon::default();
-        for plane in CLIP_PLANES {
-            clip_polygon(poly.as_slice(), plane, &mut tmp);
-            std::mem::swap(&mut poly, &mut tmp);
-            if poly.len < 3 {
-                return;
-            }
+        emit_fan(&p, width, height, out);
+        return;
+    }
+    // No allocation per triangle: the polygon lives on the stack.
+    let mut poly = Polygon::from_triangle(tri);
+    let mut tmp = Polygon::default();
+    for plane in CLIP_PLANES {
+        clip_polygon(poly.as_slice(), plane, &mut tmp);
+        std::mem::swap(&mut poly, &mut tmp);
+        if poly.len < 3 {
+            return;
         }
-        for (dst, v) in s.iter_mut().zip(poly.as_slice()) {
-            *dst = to_screen(view, v);
-        }
-        poly.len
-    };
-    let s = &s[..len];
+    }
+    let mut s = [(0i64, 0i64, 0.0f32, Vec3::ZERO); Polygon::CAPACITY];
+    for (dst, v) in s.iter_mut().zip(poly.as_slice()) {
+        *dst = to_screen(view, v);
+    }
+    emit_fan(&s[..poly.len], width, height, out);
+}
+
+/// Splits a projected convex polygon into a fan of screen triangles, keeping those whose
+/// bounding box contains at least one pixel centre.
+fn emit_fan(s: &[Projected], width: i64, height: i64, out: &mut Vec<ScreenTriangle>) {
     for k in 1..s.len() - 1 {
         let v = [s[0], s[k], s[k + 1]];
         let ys = v.map(|p| p.1);
-        let (ymin, ymax) = (
-            *ys.iter().min().unwrap_or(&0),
-            *ys.iter().max().unwrap_or(&0),
-        );
-        // Rows whose centre (j + 0.5) lies in [ymin, ymax].
+        let xs = v.map(|p| p.0);
+        let (ymin, ymax) = (ys[0].min(ys[1]).min(ys[2]), ys[0].max(ys[1]).max(ys[2]));
+        let (xmin, xmax) = (xs[0].min(xs[1]).min(xs[2]), xs[0].max(xs[1]).max(xs[2]));
+        // Rows (columns) whose centre j + 0.5 lies in [ymin, ymax] ([xmin, xmax]).
         let row_min = ((ymin - SUB / 2 + SUB - 1).div_euclid(SUB)).max(0);
         let row_max = ((ymax - SUB / 2).div_euclid(SUB)).min(height - 1);
-        if row_min > row_max {
+        let col_min = ((xmin - SUB / 2 + SUB - 1).div_euclid(SUB)).max(0);
+        let col_max = ((xmax - SUB / 2).div_euclid(SUB)).min(width - 1);
+        if row_min > row_max || col_min > col_max {
             continue;
         }
         out.push(ScreenTriangle {
-            x: v.map(|p| p.0),
+            x: xs,
             y: ys,
             inv_w: v.map(|p| p.2),
             color_over_w: v.map(|p| p.3),

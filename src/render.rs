@@ -100,9 +100,10 @@ pub fn preview_scene(scene: &Scene, scale: f32) -> Scene {
 /// machine we target, so the rest of the system keeps running.
 pub const MEMORY_LIMIT_BYTES: u64 = 12 << 30;
 
-/// Bytes per pixel: colour and depth (16), cloud layer (16), tone-mapped image and encoder
-/// copies (≤ 32, EXR holds float RGB twice).
-const BYTES_PER_PIXEL: u64 = 64;
+/// Bytes per pixel: colour and depth (16), the cloud layer and the last preview's (2 × 20:
+/// radiance, transmittance, depth), the sky background cache (13) and per-pass masks (2), the
+/// tone-mapped image and encoder copies (≤ 32, EXR holds float RGB twice), rounded up.
+const BYTES_PER_PIXEL: u64 = 112;
 /// Bytes per terrain quad: two triangles' indices and screen setup (≈ 150) and one vertex's
 /// position, normal, colour and clip coordinates (≈ 60).
 const BYTES_PER_QUAD: u64 = 210;
@@ -154,6 +155,8 @@ pub struct RenderManager {
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
     /// The last preview's cloud layer, for temporal reuse.
     history: Option<CloudHistory>,
+    /// The last frame's sky background, for frames from the same camera.
+    sky_pass: Option<SkyPass>,
     grid_id: Option<usize>,
 }
 
@@ -246,6 +249,22 @@ impl PartialEq for ShadingKey {
             && self.light_steps == o.light_steps
             && self.reference_refinement == o.reference_refinement
     }
+}
+
+/// What the background of every pixel depends on.
+#[derive(Clone, PartialEq)]
+struct SkyPassKey {
+    camera: crate::scene::CameraSettings,
+    size: (u32, u32),
+    sky: SkyKey,
+}
+
+/// The background radiance of the pixels a frame computed it for (`computed`); the other
+/// entries hold terrain colours and are never read.
+struct SkyPass {
+    key: SkyPassKey,
+    background: Vec<Vec3>,
+    computed: Vec<bool>,
 }
 
 #[derive(Clone, PartialEq)]
@@ -660,19 +679,52 @@ impl RenderManager {
         }
         stats.terrain_ms = ms_since(t_terrain);
 
-        // 4. Sky, only where no terrain was drawn.
+        // 4. Sky, only where no terrain was drawn. The background of a pixel depends on its
+        //    ray and the sky only, so for the same camera, size and sky the last frame's values
+        //    are copied (a new moment of the clouds with a still camera).
         let t_sky = Instant::now();
+        let sky_key = SkyPassKey {
+            camera: scene.camera.clone(),
+            size: (w, h),
+            sky: SkyKey {
+                sun: scene.sun.clone(),
+                sky: scene.sky.clone(),
+            },
+        };
+        let cached = self.sky_pass.take().filter(|p| p.key == sky_key);
+        let hit = cached.is_some();
+        let mut computed = vec![false; n];
         color
             .par_chunks_mut(w as usize)
             .zip(inv_depth.par_chunks(w as usize))
+            .zip(computed.par_chunks_mut(w as usize))
             .enumerate()
-            .for_each(|(j, (row, depth))| {
+            .for_each(|(j, ((row, depth), done))| {
                 for (i, (c, d)) in row.iter_mut().zip(depth).enumerate() {
-                    if *d <= 0.0 {
-                        *c = sky.background(view.ray(i as u32, j as u32).dir);
+                    if *d > 0.0 {
+                        continue;
                     }
+                    let k = j * w as usize + i;
+                    *c = match &cached {
+                        Some(p) if p.computed[k] => p.background[k],
+                        _ => sky.background(view.ray(i as u32, j as u32).dir),
+                    };
+                    done[i] = true;
                 }
             });
+        if hit {
+            stats.caches.push(("sky_pass".into(), "hit".into()));
+            self.sky_pass = cached;
+        } else {
+            stats.caches.push(("sky_pass".into(), "rebuilt".into()));
+            if !cancelled() {
+                self.sky_pass = Some(SkyPass {
+                    key: sky_key,
+                    background: color.clone(),
+                    computed,
+                });
+            }
+        }
         stats.passes_run.push("sky".into());
         stats.sky_ms = ms_since(t_sky);
 

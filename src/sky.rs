@@ -265,11 +265,13 @@ impl Sky {
         if self.model == SkyModel::Black {
             return Vec3::ZERO;
         }
-        // In f32: the table's resolution, not the lookup's precision, limits the result.
+        // In f32 with polynomial arc tangents (error < 3e-6 rad, a ten-thousandth of a table
+        // cell): the table's resolution, not the lookup's precision, limits the result.
         use std::f32::consts::{PI, TAU};
-        let el = dir.y.clamp(-1.0, 1.0).asin();
-        let az = dir.x.atan2(dir.z);
-        let mut rel = (az - self.sun_azimuth).rem_euclid(TAU);
+        let el = crate::math::fast_asin(dir.y);
+        let az = crate::math::fast_atan2(dir.x, dir.z);
+        // Angular distance from the sun's azimuth, in [0, π] (both azimuths are in [−π, π]).
+        let mut rel = (az - self.sun_azimuth).abs();
         if rel > PI {
             rel = TAU - rel;
         }

@@ -144,14 +144,14 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     let mut r = RenderManager::new();
     let first = r.render(&scene(&[]));
     assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
-    assert_eq!(first.stats.caches.len(), 7, "{:?}", first.stats.caches);
-    // A camera move re-renders (the cloud layer is the frame itself) but rebuilds no cache
-    // and takes no light samples.
+    assert_eq!(first.stats.caches.len(), 8, "{:?}", first.stats.caches);
+    // A camera move re-renders (the sky background and the cloud layer are the frame itself)
+    // but rebuilds no other cache and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
     let second = r.render(&moved);
     assert_eq!(
         rebuilt(&second),
-        ["cloud_layer"],
+        ["sky_pass", "cloud_layer"],
         "{:?}",
         second.stats.caches
     );
@@ -165,7 +165,8 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
         RenderManager::new().render(&moved).radiance,
         second.radiance
     );
-    // A terrain colour or cloud albedo change reuses the light data; only the shading reruns.
+    // A terrain colour or cloud albedo change reuses the light data; only the shading reruns
+    // (and the sky background: this camera is not the last frame's).
     let recolour = [
         "camera.yaw_deg=80",
         "terrain.color=[0.5,0.2,0.1]",
@@ -173,11 +174,12 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     ];
     assert_eq!(
         rebuilt(&r.render(&scene(&recolour))),
-        ["terrain_shading", "cloud_layer"]
+        ["terrain_shading", "sky_pass", "cloud_layer"]
     );
     // Advancing the time rebuilds the medium, the light and the shading, not the mesh,
-    // the textures or the sky.
-    let later = r.render(&scene(&[&recolour[..], &["render.time=10"]].concat()));
+    // the textures or the sky (tables and background).
+    let later_scene = scene(&[&recolour[..], &["render.time=10"]].concat());
+    let later = r.render(&later_scene);
     assert_eq!(
         rebuilt(&later),
         [
@@ -186,6 +188,11 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             "terrain_shading",
             "cloud_layer"
         ]
+    );
+    // The reused sky background is exact too.
+    assert_eq!(
+        RenderManager::new().render(&later_scene).radiance,
+        later.radiance
     );
 }
 
@@ -361,8 +368,8 @@ fn off_screen_passes_are_skipped() {
 #[test]
 fn each_parameter_change_rebuilds_only_what_depends_on_it() {
     let table: [(&str, &[&str]); 14] = [
-        ("camera.yaw_deg=75", &["cloud_layer"]),
-        ("render.width=80", &["cloud_layer"]),
+        ("camera.yaw_deg=75", &["sky_pass", "cloud_layer"]),
+        ("render.width=80", &["sky_pass", "cloud_layer"]),
         ("render.exposure=2", &[]),
         ("terrain.color=[0.3,0.3,0.3]", &["terrain_shading"]),
         (
@@ -401,13 +408,22 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
         ),
         (
             "sun.azimuth_deg=200",
-            &["sky", "sun_depth_grid", "terrain_shading", "cloud_layer"],
+            &[
+                "sky",
+                "sun_depth_grid",
+                "terrain_shading",
+                "sky_pass",
+                "cloud_layer",
+            ],
         ),
         (
             "sun.intensity=3",
-            &["sky", "terrain_shading", "cloud_layer"],
+            &["sky", "terrain_shading", "sky_pass", "cloud_layer"],
         ),
-        ("sky.haze=2", &["sky", "terrain_shading", "cloud_layer"]),
+        (
+            "sky.haze=2",
+            &["sky", "terrain_shading", "sky_pass", "cloud_layer"],
+        ),
         ("render.view_steps=32", &["cloud_layer"]),
     ];
     for (change, expected) in table {
@@ -491,7 +507,10 @@ fn previews_reproject_three_pixels_in_four_and_follow_camera_and_wind() {
 
     let reprojected = compare(&f1.radiance, &g1.radiance, 1.0).rel_rmse;
     let stale = compare(&f0.radiance, &g1.radiance, 1.0).rel_rmse;
-    assert!(reprojected < 0.04, "reprojected vs fresh: {reprojected} (stale: {stale})");
+    assert!(
+        reprojected < 0.04,
+        "reprojected vs fresh: {reprojected} (stale: {stale})"
+    );
     assert!(
         reprojected < 0.5 * stale,
         "reprojection {reprojected} is no better than the stale frame {stale}"
