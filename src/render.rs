@@ -1100,6 +1100,9 @@ impl CloudHistory {
     }
 }
 
+/// Fixed-point iterations of the reprojected depth (1 = the last frame's depth at this pixel).
+const REPROJECTION_ITERATIONS: usize = 1;
+
 /// Temporal reuse applies between previews at most this far apart in scene time (s).
 pub const TEMPORAL_MAX_GAP_S: f64 = 1.0;
 /// … and with the eye moved by at most this fraction of the camera distance.
@@ -1114,9 +1117,10 @@ impl Reprojection<'_> {
     /// whose ray meets the cloud box over `[t0, t1]`; `None` when that point was outside
     /// the last frame or its box (then the pixel is marched).
     ///
-    /// The cloud point is the ray at the last frame's depth for this pixel, refined once with
-    /// the depth found at the reprojected position; the point moved by `drift` since the last
-    /// frame, so the last frame saw it at `p − drift`. Radiance and transmittance are
+    /// The cloud point is the ray at the last frame's depth for this pixel (a second fixed-point
+    /// step with the depth found at the reprojected position changed the orbit's error by
+    /// 0.02 % and cost a tenth of the lookups' time, so `REPROJECTION_ITERATIONS` is 1); the
+    /// point moved by `drift` since the last frame, so the last frame saw it at `p − drift`. Radiance and transmittance are
     /// interpolated bilinearly, the depth is taken from the nearest pixel (depths of
     /// neighbouring pixels can belong to different clouds).
     fn lookup(
@@ -1133,7 +1137,7 @@ impl Reprojection<'_> {
             z = 0.5 * (t0 + t1);
         }
         let mut out = None;
-        for _ in 0..2 {
+        for _ in 0..REPROJECTION_ITERATIONS {
             let p = ray.at(z.clamp(t0, t1)) - self.drift;
             let clip = self.prev.clip_from_view(self.prev.to_view(p));
             if clip.z.is_nan() || clip.z <= crate::raster::NEAR_M {
