@@ -11,6 +11,12 @@
 //! edge is traversed in opposite directions by its two triangles, so exactly one owns it: no
 //! cracks and no pixel drawn twice. Edge functions are exact `i64` arithmetic.
 //!
+//! Output: a visibility buffer — per pixel the mesh triangle drawn there and the
+//! perspective-correct weights of its three vertices — which [`resolve`] turns into Gouraud
+//! colours from per-vertex colours. The raster depends only on the camera and the mesh, so a
+//! frame whose vertex colours changed (the clouds' shadows moved) but whose camera did not
+//! reuses it and only resolves.
+//!
 //! Depth: the buffer holds `1 / w` (w = view depth in metres), which interpolates linearly in
 //! screen space; larger is nearer, 0 is empty. Ties keep the earlier triangle (deterministic).
 
@@ -30,32 +36,50 @@ const SUB: i64 = 256;
 /// Rows per band of the parallel raster.
 const BAND_ROWS: usize = 16;
 
-/// A vertex in clip space with its Gouraud colour (linear radiance).
+/// A vertex in clip space with its weights over the mesh triangle's three vertices (a unit
+/// vector for a mesh vertex; clipping makes new vertices on the triangle's edges).
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct ClipVertex {
     clip: Vec3,
-    color: Vec3,
+    bary: Vec3,
 }
 
 impl ClipVertex {
     fn lerp(self, other: ClipVertex, t: f32) -> ClipVertex {
         ClipVertex {
             clip: self.clip + (other.clip - self.clip) * t,
-            color: self.color + (other.color - self.color) * t,
+            bary: self.bary + (other.bary - self.bary) * t,
         }
     }
 }
 
-/// A triangle ready to rasterize: fixed-point screen positions, 1/w, colour / w.
+/// A triangle ready to rasterize: fixed-point screen positions, 1/w, vertex weights / w, and
+/// the mesh triangle it belongs to.
 #[derive(Clone, Copy, Debug)]
 struct ScreenTriangle {
     x: [i64; 3],
     y: [i64; 3],
     inv_w: [f32; 3],
-    color_over_w: [Vec3; 3],
+    bary_over_w: [Vec3; 3],
+    tri: u32,
     /// Pixel rows covered (inclusive), already clamped to the image.
     row_min: usize,
     row_max: usize,
+}
+
+/// Marks a pixel of the visibility buffer where no triangle was drawn.
+pub const NO_TRIANGLE: u32 = u32::MAX;
+
+/// The visibility buffer, row-major, row 0 on top.
+pub struct VisibilityTarget<'a> {
+    pub width: usize,
+    pub height: usize,
+    /// Index of the mesh triangle drawn; [`NO_TRIANGLE`] where none.
+    pub triangle: &'a mut [u32],
+    /// Perspective-correct weights of the triangle's three vertices (summing to 1).
+    pub weights: &'a mut [Vec3],
+    /// 1 / view depth; 0 where nothing was drawn.
+    pub inv_depth: &'a mut [f32],
 }
 
 /// The frame's colour and depth buffers, row-major, row 0 on top.
@@ -114,7 +138,7 @@ impl Default for Polygon {
     fn default() -> Self {
         let zero = ClipVertex {
             clip: Vec3::ZERO,
-            color: Vec3::ZERO,
+            bary: Vec3::ZERO,
         };
         Polygon {
             v: [zero; Polygon::CAPACITY],
@@ -172,7 +196,7 @@ fn clip_polygon(input: &[ClipVertex], plane: Plane, out: &mut Polygon) {
     }
 }
 
-/// A vertex on screen: fixed-point x and y, 1/w, colour/w.
+/// A vertex on screen: fixed-point x and y, 1/w, vertex weights/w.
 type Projected = (i64, i64, f32, Vec3);
 
 /// Whether a clip-space vertex lies inside every clipping plane (its triangles need no
@@ -188,7 +212,7 @@ fn to_screen(view: &View, v: &ClipVertex) -> Projected {
         (sx * SUBPIXEL).round() as i64,
         (sy * SUBPIXEL).round() as i64,
         inv_w,
-        v.color * inv_w,
+        v.bary * inv_w,
     )
 }
 
@@ -197,6 +221,7 @@ fn setup_triangle(
     view: &View,
     tri: [ClipVertex; 3],
     projected: Option<[Projected; 3]>,
+    tri_index: u32,
     out: &mut Vec<ScreenTriangle>,
 ) {
     for plane in FRUSTUM {
@@ -205,9 +230,13 @@ fn setup_triangle(
         }
     }
     let (width, height) = (view.width as i64, view.height as i64);
-    if let Some(p) = projected {
-        // Inside every clip plane: the vertices' projections, computed once per vertex.
-        emit_fan(&p, width, height, out);
+    if let Some(mut p) = projected {
+        // Inside every clip plane: the vertices' projections, computed once per vertex (their
+        // weights are the unit vectors).
+        for (k, v) in p.iter_mut().enumerate() {
+            v.3 = Vec3::AXES[k] * v.2;
+        }
+        emit_fan(&p, width, height, tri_index, out);
         return;
     }
     // No allocation per triangle: the polygon lives on the stack.
@@ -224,12 +253,12 @@ fn setup_triangle(
     for (dst, v) in s.iter_mut().zip(poly.as_slice()) {
         *dst = to_screen(view, v);
     }
-    emit_fan(&s[..poly.len], width, height, out);
+    emit_fan(&s[..poly.len], width, height, tri_index, out);
 }
 
 /// Splits a projected convex polygon into a fan of screen triangles, keeping those whose
 /// bounding box contains at least one pixel centre.
-fn emit_fan(s: &[Projected], width: i64, height: i64, out: &mut Vec<ScreenTriangle>) {
+fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<ScreenTriangle>) {
     for k in 1..s.len() - 1 {
         let v = [s[0], s[k], s[k + 1]];
         let ys = v.map(|p| p.1);
@@ -248,7 +277,8 @@ fn emit_fan(s: &[Projected], width: i64, height: i64, out: &mut Vec<ScreenTriang
             x: xs,
             y: ys,
             inv_w: v.map(|p| p.2),
-            color_over_w: v.map(|p| p.3),
+            bary_over_w: v.map(|p| p.3),
+            tri,
             row_min: row_min as usize,
             row_max: row_max as usize,
         });
@@ -265,11 +295,15 @@ fn raster_into_band(
     t: &ScreenTriangle,
     width: usize,
     band_row0: usize,
-    color: &mut [Vec3],
-    depth: &mut [f32],
+    out: BandTarget<'_>,
 ) -> u64 {
+    let BandTarget {
+        triangle,
+        weights,
+        inv_depth: depth,
+    } = out;
     let rows = depth.len() / width;
-    let (mut x, mut y, mut iw, mut cw) = (t.x, t.y, t.inv_w, t.color_over_w);
+    let (mut x, mut y, mut iw, mut cw) = (t.x, t.y, t.inv_w, t.bary_over_w);
     let edge = |x: &[i64; 3], y: &[i64; 3], a: usize, b: usize, px: i64, py: i64| {
         (x[b] - x[a]) * (py - y[a]) - (y[b] - y[a]) * (px - x[a])
     };
@@ -325,7 +359,8 @@ fn raster_into_band(
                 let idx = base + col;
                 if inv_w > depth[idx] {
                     depth[idx] = inv_w;
-                    color[idx] = (cw[0] * l0 + cw[1] * l1 + cw[2] * l2) / inv_w;
+                    triangle[idx] = t.tri;
+                    weights[idx] = (cw[0] * l0 + cw[1] * l1 + cw[2] * l2) / inv_w;
                     written += 1;
                 }
             }
@@ -340,20 +375,26 @@ fn raster_into_band(
     written
 }
 
-/// Draws an indexed triangle mesh with per-vertex colours into the target.
-pub fn rasterize(
+/// One band's rows of the visibility buffer.
+struct BandTarget<'a> {
+    triangle: &'a mut [u32],
+    weights: &'a mut [Vec3],
+    inv_depth: &'a mut [f32],
+}
+
+/// Draws an indexed triangle mesh into a visibility buffer (which triangle, which vertex
+/// weights, which depth per pixel). The target must be cleared: `NO_TRIANGLE`, zero depth.
+pub fn rasterize_visibility(
     view: &View,
     positions: &[Vec3],
-    vertex_colors: &[Vec3],
     indices: &[[u32; 3]],
-    target: RasterTarget<'_>,
+    target: VisibilityTarget<'_>,
 ) -> RasterStats {
     let clip: Vec<ClipVertex> = positions
         .par_iter()
-        .zip(vertex_colors.par_iter())
-        .map(|(p, c)| ClipVertex {
+        .map(|p| ClipVertex {
             clip: view.clip_from_view(view.to_view(*p)),
-            color: *c,
+            bary: Vec3::ZERO,
         })
         .collect();
     let projected: Vec<Option<Projected>> = clip
@@ -362,17 +403,21 @@ pub fn rasterize(
         .collect();
     let screen: Vec<ScreenTriangle> = indices
         .par_chunks(4096)
-        .flat_map_iter(|chunk| {
+        .enumerate()
+        .flat_map_iter(|(c, chunk)| {
             let mut out = Vec::new();
-            for tri in chunk {
-                let v = tri.map(|i| clip[i as usize]);
+            for (k, tri) in chunk.iter().enumerate() {
+                let mut v = tri.map(|i| clip[i as usize]);
                 if v.iter().all(|c| c.clip.is_finite()) {
+                    for (a, vert) in v.iter_mut().enumerate() {
+                        vert.bary = Vec3::AXES[a];
+                    }
                     let pre = tri.map(|i| projected[i as usize]);
                     let pre = pre
                         .iter()
                         .all(Option::is_some)
                         .then(|| pre.map(|p| p.unwrap_or_default()));
-                    setup_triangle(view, v, pre, &mut out);
+                    setup_triangle(view, v, pre, (c * 4096 + k) as u32, &mut out);
                 }
             }
             out
@@ -391,15 +436,25 @@ pub fn rasterize(
         }
     }
     let fragments: u64 = target
-        .color
+        .triangle
         .par_chunks_mut(BAND_ROWS * width)
+        .zip(target.weights.par_chunks_mut(BAND_ROWS * width))
         .zip(target.inv_depth.par_chunks_mut(BAND_ROWS * width))
         .zip(bins.par_iter())
         .enumerate()
-        .map(|(band, ((color, depth), bin))| {
+        .map(|(band, (((triangle, weights), inv_depth), bin))| {
             bin.iter()
                 .map(|&k| {
-                    raster_into_band(&screen[k as usize], width, band * BAND_ROWS, color, depth)
+                    raster_into_band(
+                        &screen[k as usize],
+                        width,
+                        band * BAND_ROWS,
+                        BandTarget {
+                            triangle: &mut *triangle,
+                            weights: &mut *weights,
+                            inv_depth: &mut *inv_depth,
+                        },
+                    )
                 })
                 .sum::<u64>()
         })
@@ -408,6 +463,57 @@ pub fn rasterize(
         triangles_drawn: screen.len() as u64,
         fragments,
     }
+}
+
+/// Gouraud colours from a visibility buffer: `Σ_k w_k · colour(vertex_k)` where a triangle was
+/// drawn; other pixels are left as they are.
+pub fn resolve(
+    indices: &[[u32; 3]],
+    vertex_colors: &[Vec3],
+    triangle: &[u32],
+    weights: &[Vec3],
+    color: &mut [Vec3],
+) {
+    color
+        .par_chunks_mut(4096)
+        .zip(triangle.par_chunks(4096))
+        .zip(weights.par_chunks(4096))
+        .for_each(|((color, triangle), weights)| {
+            for ((c, &t), w) in color.iter_mut().zip(triangle).zip(weights) {
+                if let Some(tri) = indices.get(t as usize) {
+                    let [a, b, d] = tri.map(|i| vertex_colors[i as usize]);
+                    *c = a * w.x + b * w.y + d * w.z;
+                }
+            }
+        });
+}
+
+/// Draws an indexed triangle mesh with per-vertex colours into the target: the visibility
+/// buffer, then [`resolve`].
+pub fn rasterize(
+    view: &View,
+    positions: &[Vec3],
+    vertex_colors: &[Vec3],
+    indices: &[[u32; 3]],
+    target: RasterTarget<'_>,
+) -> RasterStats {
+    let n = target.width * target.height;
+    let mut triangle = vec![NO_TRIANGLE; n];
+    let mut weights = vec![Vec3::ZERO; n];
+    let stats = rasterize_visibility(
+        view,
+        positions,
+        indices,
+        VisibilityTarget {
+            width: target.width,
+            height: target.height,
+            triangle: &mut triangle,
+            weights: &mut weights,
+            inv_depth: target.inv_depth,
+        },
+    );
+    resolve(indices, vertex_colors, &triangle, &weights, target.color);
+    stats
 }
 
 #[cfg(test)]

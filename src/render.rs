@@ -22,7 +22,7 @@ use serde::Serialize;
 
 use crate::camera::View;
 use crate::math::pixel_jitter;
-use crate::raster::{RasterTarget, rasterize};
+use crate::raster::{NO_TRIANGLE, VisibilityTarget, rasterize_visibility, resolve};
 use crate::scene::{CloudShape, Clouds, Integrator, Scene, Sun, Terrain};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
@@ -100,10 +100,11 @@ pub fn preview_scene(scene: &Scene, scale: f32) -> Scene {
 /// machine we target, so the rest of the system keeps running.
 pub const MEMORY_LIMIT_BYTES: u64 = 12 << 30;
 
-/// Bytes per pixel: colour and depth (16), the cloud layer and the last preview's (2 × 20:
-/// radiance, transmittance, depth), the sky background cache (13) and per-pass masks (2), the
-/// tone-mapped image and encoder copies (≤ 32, EXR holds float RGB twice), rounded up.
-const BYTES_PER_PIXEL: u64 = 112;
+/// Bytes per pixel: colour and depth (16), the terrain's visibility buffer (20: triangle,
+/// weights, depth), the cloud layer and the last preview's (2 × 20: radiance, transmittance,
+/// depth), the sky background cache (13) and per-pass masks (2), the tone-mapped image and
+/// encoder copies (≤ 32, EXR holds float RGB twice), rounded up.
+const BYTES_PER_PIXEL: u64 = 136;
 /// Bytes per terrain quad: two triangles' indices and screen setup (≈ 150) and one vertex's
 /// position, normal, colour and clip coordinates (≈ 60).
 const BYTES_PER_QUAD: u64 = 210;
@@ -157,6 +158,8 @@ pub struct RenderManager {
     history: Option<CloudHistory>,
     /// The last frame's sky background, for frames from the same camera.
     sky_pass: Option<SkyPass>,
+    /// The last frame's terrain visibility buffer, for frames from the same camera.
+    visibility: Option<(VisibilityKey, Arc<Visibility>)>,
     grid_id: Option<usize>,
 }
 
@@ -249,6 +252,22 @@ impl PartialEq for ShadingKey {
             && self.light_steps == o.light_steps
             && self.reference_refinement == o.reference_refinement
     }
+}
+
+/// What the terrain's raster depends on: the camera, the image size, the mesh.
+#[derive(Clone, PartialEq)]
+struct VisibilityKey {
+    camera: crate::scene::CameraSettings,
+    size: (u32, u32),
+    mesh: Terrain,
+}
+
+/// The terrain's visibility buffer (see [`crate::raster`]).
+struct Visibility {
+    triangle: Vec<u32>,
+    weights: Vec<Vec3>,
+    inv_depth: Vec<f32>,
+    triangles_drawn: u64,
 }
 
 /// What the background of every pixel depends on.
@@ -484,8 +503,9 @@ impl RenderManager {
     }
 
     /// Drops what belongs to one moment of the scene (cloud medium, sun-depth grid, terrain
-    /// shading, cloud layer) and keeps the setup caches (mesh, noise textures, sky): the next
-    /// frame costs what a frame at a new time costs. Used to time still frames.
+    /// shading, cloud layer, preview history) and keeps the setup caches (mesh, noise textures,
+    /// sky tables) and what depends on the camera only (terrain raster, sky background): the
+    /// next frame costs what a frame at a new time costs. Used to time still frames.
     pub fn forget_frame_data(&mut self) {
         self.medium = None;
         self.sun_grid = None;
@@ -609,10 +629,12 @@ impl RenderManager {
         });
         stats.light_ms = ms_since(t_light);
 
+        // The frame's radiance buffer (terrain, then sky, then clouds over them).
+        let mut color = vec![Vec3::ZERO; n];
+        let mut terrain_vis: Option<Arc<Visibility>> = None;
+
         // 3. Terrain.
         let t_terrain = Instant::now();
-        let mut color = vec![Vec3::ZERO; n];
-        let mut inv_depth = vec![0.0f32; n];
         let terrain_culled = scene.render.skip_empty
             && mesh.as_ref().is_some_and(|m| {
                 let (lo, hi) = m.bounds();
@@ -658,19 +680,56 @@ impl RenderManager {
                         c
                     }
                 };
-                let rs = rasterize(
-                    &view,
-                    &mesh.positions,
-                    &vertex_colors,
+                // The raster (which triangle, which weights, which depth per pixel) depends on
+                // the camera and the mesh only: a new moment seen from a still camera resolves
+                // the new vertex colours through the last frame's visibility buffer.
+                let vis_key = VisibilityKey {
+                    camera: scene.camera.clone(),
+                    size: (w, h),
+                    mesh: mesh_key(&scene.terrain),
+                };
+                let vis = match &self.visibility {
+                    Some((k, v)) if *k == vis_key => {
+                        stats.caches.push(("terrain_raster".into(), "hit".into()));
+                        v.clone()
+                    }
+                    _ => {
+                        let mut v = Visibility {
+                            triangle: vec![NO_TRIANGLE; n],
+                            weights: vec![Vec3::ZERO; n],
+                            inv_depth: vec![0.0; n],
+                            triangles_drawn: 0,
+                        };
+                        let rs = rasterize_visibility(
+                            &view,
+                            &mesh.positions,
+                            &mesh.indices,
+                            VisibilityTarget {
+                                width: w as usize,
+                                height: h as usize,
+                                triangle: &mut v.triangle,
+                                weights: &mut v.weights,
+                                inv_depth: &mut v.inv_depth,
+                            },
+                        );
+                        v.triangles_drawn = rs.triangles_drawn;
+                        let v = Arc::new(v);
+                        self.visibility = Some((vis_key, v.clone()));
+                        stats
+                            .caches
+                            .push(("terrain_raster".into(), "rebuilt".into()));
+                        v
+                    }
+                };
+                resolve(
                     &mesh.indices,
-                    RasterTarget {
-                        width: w as usize,
-                        height: h as usize,
-                        color: &mut color,
-                        inv_depth: &mut inv_depth,
-                    },
+                    &vertex_colors,
+                    &vis.triangle,
+                    &vis.weights,
+                    &mut color,
                 );
-                stats.triangles_drawn = rs.triangles_drawn;
+                stats.triangles_drawn = vis.triangles_drawn;
+                terrain_vis = Some(vis);
                 stats.passes_run.push("terrain".into());
             }
             None => stats
@@ -678,6 +737,15 @@ impl RenderManager {
                 .push("terrain (terrain.enabled = false)".into()),
         }
         stats.terrain_ms = ms_since(t_terrain);
+        // 1 / view depth of the terrain per pixel (0: none), which bounds the view rays.
+        let no_terrain;
+        let inv_depth: &[f32] = match &terrain_vis {
+            Some(v) => &v.inv_depth,
+            None => {
+                no_terrain = vec![0.0f32; n];
+                &no_terrain
+            }
+        };
 
         // 4. Sky, only where no terrain was drawn. The background of a pixel depends on its
         //    ray and the sky only, so for the same camera, size and sky the last frame's values
@@ -767,7 +835,7 @@ impl RenderManager {
                         let layer = Arc::new(march_cloud_layer(
                             &view,
                             ctx,
-                            &inv_depth,
+                            inv_depth,
                             footprint,
                             reuse.as_ref(),
                             cancel,

@@ -144,14 +144,14 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     let mut r = RenderManager::new();
     let first = r.render(&scene(&[]));
     assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
-    assert_eq!(first.stats.caches.len(), 8, "{:?}", first.stats.caches);
-    // A camera move re-renders (the sky background and the cloud layer are the frame itself)
-    // but rebuilds no other cache and takes no light samples.
+    assert_eq!(first.stats.caches.len(), 9, "{:?}", first.stats.caches);
+    // A camera move re-renders (the terrain raster, the sky background and the cloud layer are
+    // the frame itself) but rebuilds no other cache and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
     let second = r.render(&moved);
     assert_eq!(
         rebuilt(&second),
-        ["sky_pass", "cloud_layer"],
+        ["terrain_raster", "sky_pass", "cloud_layer"],
         "{:?}",
         second.stats.caches
     );
@@ -174,7 +174,12 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     ];
     assert_eq!(
         rebuilt(&r.render(&scene(&recolour))),
-        ["terrain_shading", "sky_pass", "cloud_layer"]
+        [
+            "terrain_shading",
+            "terrain_raster",
+            "sky_pass",
+            "cloud_layer"
+        ]
     );
     // Advancing the time rebuilds the medium, the light and the shading, not the mesh,
     // the textures or the sky (tables and background).
@@ -189,7 +194,7 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             "cloud_layer"
         ]
     );
-    // The reused sky background is exact too.
+    // The reused terrain raster and sky background are exact too.
     assert_eq!(
         RenderManager::new().render(&later_scene).radiance,
         later.radiance
@@ -368,13 +373,24 @@ fn off_screen_passes_are_skipped() {
 #[test]
 fn each_parameter_change_rebuilds_only_what_depends_on_it() {
     let table: [(&str, &[&str]); 14] = [
-        ("camera.yaw_deg=75", &["sky_pass", "cloud_layer"]),
-        ("render.width=80", &["sky_pass", "cloud_layer"]),
+        (
+            "camera.yaw_deg=75",
+            &["terrain_raster", "sky_pass", "cloud_layer"],
+        ),
+        (
+            "render.width=80",
+            &["terrain_raster", "sky_pass", "cloud_layer"],
+        ),
         ("render.exposure=2", &[]),
         ("terrain.color=[0.3,0.3,0.3]", &["terrain_shading"]),
         (
             "terrain.relief=500",
-            &["terrain_mesh", "terrain_shading", "cloud_layer"],
+            &[
+                "terrain_mesh",
+                "terrain_shading",
+                "terrain_raster",
+                "cloud_layer",
+            ],
         ),
         ("clouds.albedo=0.8", &["cloud_layer"]),
         ("clouds.phase_g=0.2", &["cloud_layer"]),
