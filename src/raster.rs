@@ -216,7 +216,8 @@ fn to_screen(view: &View, v: &ClipVertex) -> Projected {
     )
 }
 
-/// Clips and projects one triangle into zero or more screen triangles.
+/// Clips and projects one triangle (not trivially outside the frustum) into zero or more
+/// screen triangles.
 fn setup_triangle(
     view: &View,
     tri: [ClipVertex; 3],
@@ -224,11 +225,6 @@ fn setup_triangle(
     tri_index: u32,
     out: &mut Vec<ScreenTriangle>,
 ) {
-    for plane in FRUSTUM {
-        if tri.iter().all(|v| plane.dist(v.clip) < 0.0) {
-            return;
-        }
-    }
     let (width, height) = (view.width as i64, view.height as i64);
     if let Some(mut p) = projected {
         // Inside every clip plane: the vertices' projections, computed once per vertex (their
@@ -375,6 +371,16 @@ fn raster_into_band(
     written
 }
 
+/// What triangle setup needs of a vertex, computed once per vertex.
+struct VertexSetup {
+    clip: Vec3,
+    finite: bool,
+    /// Bit k set: outside plane k of `FRUSTUM`.
+    outside: u8,
+    /// Its projection, when inside every clipping plane.
+    projected: Option<Projected>,
+}
+
 /// One band's rows of the visibility buffer.
 struct BandTarget<'a> {
     triangle: &'a mut [u32],
@@ -390,16 +396,28 @@ pub fn rasterize_visibility(
     indices: &[[u32; 3]],
     target: VisibilityTarget<'_>,
 ) -> RasterStats {
-    let clip: Vec<ClipVertex> = positions
+    // Per vertex, once: clip coordinates, the frustum planes it is outside of (bit k: plane
+    // k of `FRUSTUM`), and its projection when it is inside every clipping plane.
+    let vertices: Vec<VertexSetup> = positions
         .par_iter()
-        .map(|p| ClipVertex {
-            clip: view.clip_from_view(view.to_view(*p)),
-            bary: Vec3::ZERO,
+        .map(|p| {
+            let clip = view.clip_from_view(view.to_view(*p));
+            let v = ClipVertex {
+                clip,
+                bary: Vec3::ZERO,
+            };
+            let finite = clip.is_finite();
+            let outside = FRUSTUM
+                .iter()
+                .enumerate()
+                .fold(0u8, |m, (k, pl)| m | (u8::from(pl.dist(clip) < 0.0) << k));
+            VertexSetup {
+                clip,
+                finite,
+                outside,
+                projected: (finite && inside_clip_planes(&v)).then(|| to_screen(view, &v)),
+            }
         })
-        .collect();
-    let projected: Vec<Option<Projected>> = clip
-        .par_iter()
-        .map(|v| (v.clip.is_finite() && inside_clip_planes(v)).then(|| to_screen(view, v)))
         .collect();
     let screen: Vec<ScreenTriangle> = indices
         .par_chunks(4096)
@@ -407,18 +425,22 @@ pub fn rasterize_visibility(
         .flat_map_iter(|(c, chunk)| {
             let mut out = Vec::new();
             for (k, tri) in chunk.iter().enumerate() {
-                let mut v = tri.map(|i| clip[i as usize]);
-                if v.iter().all(|c| c.clip.is_finite()) {
-                    for (a, vert) in v.iter_mut().enumerate() {
-                        vert.bary = Vec3::AXES[a];
-                    }
-                    let pre = tri.map(|i| projected[i as usize]);
-                    let pre = pre
-                        .iter()
-                        .all(Option::is_some)
-                        .then(|| pre.map(|p| p.unwrap_or_default()));
-                    setup_triangle(view, v, pre, (c * 4096 + k) as u32, &mut out);
+                let v = tri.map(|i| &vertices[i as usize]);
+                // Skipped: a non-finite vertex, or all three outside one frustum plane.
+                if !(v[0].finite && v[1].finite && v[2].finite)
+                    || v[0].outside & v[1].outside & v[2].outside != 0
+                {
+                    continue;
                 }
+                let pre = match (v[0].projected, v[1].projected, v[2].projected) {
+                    (Some(a), Some(b), Some(d)) => Some([a, b, d]),
+                    _ => None,
+                };
+                let clip = [0, 1, 2].map(|a| ClipVertex {
+                    clip: v[a].clip,
+                    bary: Vec3::AXES[a],
+                });
+                setup_triangle(view, clip, pre, (c * 4096 + k) as u32, &mut out);
             }
             out
         })

@@ -78,6 +78,9 @@ pub enum Quality {
     Preview,
 }
 
+/// Columns between exact sky evaluations in a preview (linear in between).
+pub const PREVIEW_SKY_STRIDE: usize = 4;
+
 /// Step cap of the preview.
 pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
 
@@ -276,6 +279,8 @@ struct SkyPassKey {
     camera: crate::scene::CameraSettings,
     size: (u32, u32),
     sky: SkyKey,
+    /// Previews interpolate the sky along rows; a full-quality frame never reuses theirs.
+    quality: Quality,
 }
 
 /// The background radiance of the pixels a frame computed it for (`computed`); the other
@@ -758,6 +763,7 @@ impl RenderManager {
                 sun: scene.sun.clone(),
                 sky: scene.sky.clone(),
             },
+            quality,
         };
         let cached = self.sky_pass.take().filter(|p| p.key == sky_key);
         let hit = cached.is_some();
@@ -768,6 +774,25 @@ impl RenderManager {
             .zip(computed.par_chunks_mut(w as usize))
             .enumerate()
             .for_each(|(j, ((row, depth), done))| {
+                let dir = |i: usize| view.ray(i as u32, j as u32).dir;
+                // Preview: the sky's radiance every `PREVIEW_SKY_STRIDE` columns, linear in
+                // between (the orbit camera has no roll, so rows run along the horizon and the
+                // sky varies slowly along them); the sun disk stays exact per pixel.
+                let mut span = (usize::MAX, Vec3::ZERO, Vec3::ZERO, 1.0f32);
+                let mut interpolated = |i: usize| {
+                    let i0 = i / PREVIEW_SKY_STRIDE * PREVIEW_SKY_STRIDE;
+                    if span.0 != i0 {
+                        let i1 = (i0 + PREVIEW_SKY_STRIDE).min(w as usize - 1);
+                        let a = sky.sky_radiance(dir(i0));
+                        let b = if i1 > i0 {
+                            sky.sky_radiance(dir(i1))
+                        } else {
+                            a
+                        };
+                        span = (i0, a, b, (i1 - i0).max(1) as f32);
+                    }
+                    span.1.lerp(span.2, (i - i0) as f32 / span.3)
+                };
                 for (i, (c, d)) in row.iter_mut().zip(depth).enumerate() {
                     if *d > 0.0 {
                         continue;
@@ -775,7 +800,8 @@ impl RenderManager {
                     let k = j * w as usize + i;
                     *c = match &cached {
                         Some(p) if p.computed[k] => p.background[k],
-                        _ => sky.background(view.ray(i as u32, j as u32).dir),
+                        _ if quality == Quality::Preview => interpolated(i) + sky.sun_disk(dir(i)),
+                        _ => sky.background(dir(i)),
                     };
                     done[i] = true;
                 }

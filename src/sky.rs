@@ -291,14 +291,20 @@ impl Sky {
 
     /// Background radiance: the sky plus the sun disk.
     pub fn background(&self, dir: Vec3) -> Vec3 {
-        let mut l = self.sky_radiance(dir);
+        self.sky_radiance(dir) + self.sun_disk(dir)
+    }
+
+    /// The sun disk's radiance along `dir` (zero off the disk).
+    #[inline]
+    pub fn sun_disk(&self, dir: Vec3) -> Vec3 {
         if self.model != SkyModel::Black
             && dir.dot(self.sun_dir) > self.cos_sun_radius
             && dir.y > 0.0
         {
-            l += self.sun_disk_radiance;
+            self.sun_disk_radiance
+        } else {
+            Vec3::ZERO
         }
-        l
     }
 }
 

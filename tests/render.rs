@@ -582,3 +582,30 @@ fn temporal_reuse_off_or_a_changed_scene_marches_every_pixel() {
         0
     );
 }
+
+/// A full-quality frame never depends on the previews before it (temporal reuse, the drifted
+/// sun-depth grid, the previews' interpolated sky): after a run of previews, the refinement of
+/// the same moment equals a render from scratch, bit for bit.
+#[test]
+fn full_frames_after_previews_equal_a_fresh_render() {
+    use cloudscape::render::Quality;
+    let mut s = scene(&[
+        "render.width=160",
+        "render.height=120",
+        "clouds.wind_speed=40",
+    ]);
+    let mut r = RenderManager::new();
+    for _ in 0..6 {
+        s.camera.yaw_deg += 0.75;
+        s.render.time += 1.0 / 30.0;
+        r.render_with(&s, Quality::Preview);
+    }
+    let after_previews = r.render(&s);
+    assert_eq!(
+        after_previews.radiance,
+        RenderManager::new().render(&s).radiance
+    );
+    // And a preview after the refinement does not use the refinement's caches wrongly either.
+    let p = r.render_with(&s, Quality::Preview);
+    assert!(p.radiance.iter().all(|c| c.is_finite()));
+}
