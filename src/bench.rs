@@ -205,6 +205,8 @@ pub struct BenchReport {
     pub frame_error_mean: f64,
     pub frame_error_max: f64,
     pub interactive: InteractiveResult,
+    /// The same orbit with `render.temporal_reuse = false` (what the reuse buys).
+    pub interactive_without_temporal_reuse: InteractiveResult,
     pub scaling: Vec<ScalingRow>,
     pub skips: Vec<SkipRow>,
     /// Peak resident memory after the default still frames (MiB; Linux).
@@ -338,8 +340,13 @@ fn still_result(
 
 /// The scripted orbit through the viewer's path. Returns the result and, per checked frame,
 /// the scene and the displayed frame stretched to the full size.
-fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Vec3>)>) {
-    let scene = &cfg.scene;
+fn orbit(
+    cfg: &BenchConfig,
+    temporal_reuse: bool,
+) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Vec3>)>) {
+    let mut scene = cfg.scene.clone();
+    scene.render.temporal_reuse &= temporal_reuse;
+    let scene = &scene;
     let mut facade = Facade::new(scene.clone());
     let mut renderer = RenderManager::new();
     // The viewer has shown the scene before the orbit starts.
@@ -405,21 +412,27 @@ fn orbit(cfg: &BenchConfig) -> (InteractiveResult, Vec<(u32, Scene, Vec<glam::Ve
     )
 }
 
-/// The scripted orbit (section 2) with its checks against reference frames.
+/// The scripted orbit (section 2) with its checks against reference frames, as the viewer
+/// runs it and, for comparison in the same run, with temporal reuse off (the same cameras,
+/// times and reference frames).
 pub fn interactive(
     cfg: &BenchConfig,
     r: &mut RenderManager,
     progress: &mut dyn FnMut(&str),
-) -> InteractiveResult {
+) -> (InteractiveResult, InteractiveResult) {
     progress("interactive orbit");
-    let (mut interactive, kept) = orbit(cfg);
-    for (i, (k, s, shown)) in kept.iter().enumerate() {
+    let (mut with, kept) = orbit(cfg, true);
+    progress("interactive orbit without temporal reuse");
+    let (mut without, kept_without) = orbit(cfg, false);
+    for (i, ((k, s, shown), (_, _, shown_without))) in kept.iter().zip(&kept_without).enumerate() {
         progress(&format!("orbit check {}/{}", i + 1, kept.len()));
         let check = reference_frame(r, s, cfg.check_refinement);
         let e = compare(shown, &check.radiance, 1.0);
-        interactive.checks.push((*k, e.rel_rmse, e.psnr_db));
+        with.checks.push((*k, e.rel_rmse, e.psnr_db));
+        let e = compare(shown_without, &check.radiance, 1.0);
+        without.checks.push((*k, e.rel_rmse, e.psnr_db));
     }
-    interactive
+    (with, without)
 }
 
 /// Median of `runs` frames of a scene at a new moment on a pool of `threads` threads.
@@ -547,7 +560,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         cfg.runs,
         &reference.radiance,
     );
-    let interactive = interactive(cfg, &mut r, progress);
+    let (interactive, interactive_without_temporal_reuse) = interactive(cfg, &mut r, progress);
     let errors: Vec<f64> = interactive.checks.iter().map(|c| c.1).collect();
     let scaling = if cfg.scaling_threads.is_empty() {
         Vec::new()
@@ -584,6 +597,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         },
         frame_error_max: errors.iter().copied().fold(0.0, f64::max),
         interactive,
+        interactive_without_temporal_reuse,
         scaling,
         skips: skip_rows,
         default_render_peak_rss_mib,
@@ -648,20 +662,35 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| frame ms median | p95 | min–max | error mean | error max | pixels reprojected | sun grid shifted, not rebuilt |\n|---|---|---|---|---|---|---|"
+        "| path | frame ms median | p95 | min–max | error mean | error max | pixels reprojected | sun grid shifted, not rebuilt |\n|---|---|---|---|---|---|---|---|"
     );
+    for (name, i) in [
+        ("viewer (temporal reuse on)", &r.interactive),
+        ("temporal reuse off", &r.interactive_without_temporal_reuse),
+    ] {
+        let errors: Vec<f64> = i.checks.iter().map(|c| c.1).collect();
+        let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        let max = errors.iter().copied().fold(0.0, f64::max);
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % | {:.0} % | {} of {} frames |",
+            name,
+            i.frame_ms.median,
+            i.frame_ms_p95,
+            i.frame_ms.min,
+            i.frame_ms.max,
+            100.0 * mean,
+            100.0 * max,
+            100.0 * i.reprojected_share,
+            i.drifted_sun_grids,
+            i.frames
+        );
+    }
     let _ = writeln!(
         s,
-        "| {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % | {:.0} % | {} of {} frames |\n",
-        r.frame_ms_median,
-        r.frame_ms_p95,
-        i.frame_ms.min,
-        i.frame_ms.max,
-        100.0 * r.frame_error_mean,
-        100.0 * r.frame_error_max,
-        100.0 * i.reprojected_share,
-        i.drifted_sun_grids,
-        i.frames
+        "\ntemporal reuse: {:.2}× faster median frame\n",
+        r.interactive_without_temporal_reuse.frame_ms.median
+            / r.interactive.frame_ms.median.max(1e-9)
     );
     if !r.scaling.is_empty() {
         let _ = writeln!(
