@@ -78,6 +78,9 @@ pub enum Quality {
     Preview,
 }
 
+/// Whether previews draw the terrain on every second vertex.
+pub const PREVIEW_COARSE_MESH: bool = true;
+
 /// Columns between exact sky evaluations in a preview (linear in between).
 pub const PREVIEW_SKY_STRIDE: usize = 4;
 
@@ -151,6 +154,8 @@ pub struct RenderManager {
     /// fine, used to measure the reference's own convergence; 0.5 = twice as coarse).
     pub reference_refinement: f32,
     mesh: Option<(Terrain, Arc<Mesh>)>,
+    /// The preview's terrain mesh (every second vertex), built with the mesh.
+    preview_mesh: Option<Arc<Mesh>>,
     textures: Option<Arc<CloudTextures>>,
     sky: Option<(SkyKey, Arc<Sky>)>,
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
@@ -238,6 +243,8 @@ struct ShadingKey {
     reference_refinement: u32,
     /// The grid actually used (held, so pointer identity is meaningful).
     sun_grid: Option<Arc<SunDepthGrid>>,
+    /// Vertices of the mesh shaded (the preview's coarse mesh has fewer).
+    vertices: usize,
 }
 
 impl PartialEq for ShadingKey {
@@ -254,6 +261,7 @@ impl PartialEq for ShadingKey {
             && self.integrator == o.integrator
             && self.light_steps == o.light_steps
             && self.reference_refinement == o.reference_refinement
+            && self.vertices == o.vertices
     }
 }
 
@@ -263,6 +271,8 @@ struct VisibilityKey {
     camera: crate::scene::CameraSettings,
     size: (u32, u32),
     mesh: Terrain,
+    /// Vertices of the mesh drawn (the preview's coarse mesh has fewer).
+    vertices: usize,
 }
 
 /// The terrain's visibility buffer (see [`crate::raster`]).
@@ -387,6 +397,7 @@ impl RenderManager {
             return m.clone();
         }
         let m = Arc::new(Mesh::terrain(t));
+        self.preview_mesh = m.coarsened(t.resolution as usize).map(Arc::new);
         self.mesh = Some((key, m.clone()));
         stats.caches.push(("terrain_mesh".into(), "rebuilt".into()));
         m
@@ -572,10 +583,14 @@ impl RenderManager {
             self.forget_frame_data();
         }
         self.grid_id = grid_id;
-        let mesh = scene
-            .terrain
-            .enabled
-            .then(|| self.mesh(&scene.terrain, &mut stats));
+        let mesh = scene.terrain.enabled.then(|| {
+            let full = self.mesh(&scene.terrain, &mut stats);
+            match (&self.preview_mesh, quality) {
+                // A preview draws the mesh on every second vertex (a quarter of the triangles).
+                (Some(coarse), Quality::Preview) if PREVIEW_COARSE_MESH => coarse.clone(),
+                _ => full,
+            }
+        });
         let textures = match (&clouds_on, scene.clouds.shape) {
             (Ok(_), CloudShape::Worley) => Some(self.textures(scene.clouds.seed, &mut stats)),
             _ => None,
@@ -665,6 +680,7 @@ impl RenderManager {
                     light_steps: scene.render.light_steps,
                     reference_refinement: self.reference_refinement.to_bits(),
                     sun_grid: sun_grid.clone(),
+                    vertices: mesh.positions.len(),
                 };
                 let vertex_colors = match &self.shading {
                     Some((k, c)) if *k == key => {
@@ -692,6 +708,7 @@ impl RenderManager {
                     camera: scene.camera.clone(),
                     size: (w, h),
                     mesh: mesh_key(&scene.terrain),
+                    vertices: mesh.positions.len(),
                 };
                 let vis = match &self.visibility {
                     Some((k, v)) if *k == vis_key => {

@@ -73,6 +73,43 @@ impl Mesh {
         Mesh::from_heightmap(n, extent as f32, &heights)
     }
 
+    /// The same terrain on every second vertex of an `(n + 1)²` lattice (`n` even): positions
+    /// and normals taken from this mesh (so the shading keeps the fine mesh's normals), a
+    /// quarter of the triangles. `None` when `n` is odd or below 64.
+    pub fn coarsened(&self, n: usize) -> Option<Mesh> {
+        if !n.is_multiple_of(2) || n < 64 || self.positions.len() != (n + 1) * (n + 1) {
+            return None;
+        }
+        let (verts, m) = (n + 1, n / 2);
+        let coarse = m + 1;
+        let pick = |k: usize| {
+            let (i, j) = (k % coarse, k / coarse);
+            2 * j * verts + 2 * i
+        };
+        let positions: Vec<Vec3> = (0..coarse * coarse)
+            .map(|k| self.positions[pick(k)])
+            .collect();
+        let normals: Vec<Vec3> = (0..coarse * coarse)
+            .map(|k| self.normals[pick(k)])
+            .collect();
+        let mut indices = Vec::with_capacity(m * m * 2);
+        for j in 0..m {
+            for i in 0..m {
+                let a = (j * coarse + i) as u32;
+                let b = a + 1;
+                let c = a + coarse as u32;
+                let d = c + 1;
+                indices.push([a, c, b]);
+                indices.push([b, c, d]);
+            }
+        }
+        Some(Mesh {
+            positions,
+            normals,
+            indices,
+        })
+    }
+
     /// Axis-aligned bounds of the vertices.
     pub fn bounds(&self) -> (Vec3, Vec3) {
         self.positions.iter().fold(
@@ -157,5 +194,33 @@ mod tests {
         assert_eq!(a.positions, b.positions);
         let (lo, hi) = a.bounds();
         assert!(lo.y >= 0.0 && hi.y <= small.relief as f32 && hi.y > lo.y);
+    }
+    #[test]
+    fn coarsened_mesh_keeps_every_second_vertex() {
+        let t = crate::scene::Scene::default().terrain;
+        let n = t.resolution as usize;
+        let full = Mesh::terrain(&t);
+        let coarse = full.coarsened(n).expect("even resolution");
+        let c = n / 2 + 1;
+        assert_eq!(coarse.positions.len(), c * c);
+        assert_eq!(coarse.indices.len(), full.indices.len() / 4);
+        // Corners and an interior vertex are the fine mesh's vertices, normals included.
+        for (ci, cj) in [(0, 0), (c - 1, 0), (0, c - 1), (c - 1, c - 1), (7, 11)] {
+            let (fk, ck) = (2 * cj * (n + 1) + 2 * ci, cj * c + ci);
+            assert_eq!(coarse.positions[ck], full.positions[fk]);
+            assert_eq!(coarse.normals[ck], full.normals[fk]);
+        }
+        // Same footprint, and the relief within the fine mesh's.
+        let ((lo, hi), (flo, fhi)) = (coarse.bounds(), full.bounds());
+        assert_eq!((lo.x, lo.z, hi.x, hi.z), (flo.x, flo.z, fhi.x, fhi.z));
+        assert!(lo.y >= flo.y && hi.y <= fhi.y);
+        assert!(
+            coarse
+                .indices
+                .iter()
+                .flatten()
+                .all(|&i| (i as usize) < c * c)
+        );
+        assert!(full.coarsened(n - 1).is_none());
     }
 }
