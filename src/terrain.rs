@@ -30,18 +30,7 @@ impl Mesh {
                 Vec3::new(-half + i as f32 * step, heights[k], -half + j as f32 * step)
             })
             .collect();
-        let mut indices = Vec::with_capacity(n * n * 2);
-        for j in 0..n {
-            for i in 0..n {
-                let a = (j * verts + i) as u32;
-                let b = a + 1;
-                let c = a + verts as u32;
-                let d = c + 1;
-                // Counter-clockwise seen from +Y (x right, z toward the viewer below).
-                indices.push([a, c, b]);
-                indices.push([b, c, d]);
-            }
-        }
+        let indices = lattice_triangles(n);
         let normals = vertex_normals(&positions, &indices);
         Mesh {
             positions,
@@ -92,21 +81,10 @@ impl Mesh {
         let normals: Vec<Vec3> = (0..coarse * coarse)
             .map(|k| self.normals[pick(k)])
             .collect();
-        let mut indices = Vec::with_capacity(m * m * 2);
-        for j in 0..m {
-            for i in 0..m {
-                let a = (j * coarse + i) as u32;
-                let b = a + 1;
-                let c = a + coarse as u32;
-                let d = c + 1;
-                indices.push([a, c, b]);
-                indices.push([b, c, d]);
-            }
-        }
         Some(Mesh {
             positions,
             normals,
-            indices,
+            indices: lattice_triangles(m),
         })
     }
 
@@ -117,6 +95,24 @@ impl Mesh {
             |(lo, hi), p| (lo.min(*p), hi.max(*p)),
         )
     }
+}
+
+/// The two triangles of every quad of an `(n + 1)²` vertex lattice (row-major vertices),
+/// counter-clockwise seen from +Y (x right, z toward the viewer below).
+fn lattice_triangles(n: usize) -> Vec<[u32; 3]> {
+    let verts = n + 1;
+    let mut indices = Vec::with_capacity(n * n * 2);
+    for j in 0..n {
+        for i in 0..n {
+            let a = (j * verts + i) as u32;
+            let b = a + 1;
+            let c = a + verts as u32;
+            let d = c + 1;
+            indices.push([a, c, b]);
+            indices.push([b, c, d]);
+        }
+    }
+    indices
 }
 
 /// Vertex normals: the normalised average of the unit normals of the adjacent faces.
