@@ -133,8 +133,10 @@ pub fn fast_asin(s: f32) -> f32 {
 }
 
 /// Hermite smoothstep of `x` between `e0` and `e1`.
+#[inline]
 pub fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
-    let t = ((x - e0) / (e1 - e0)).clamp(0.0, 1.0);
+    // A product with the reciprocal: constant edges fold into one multiplication.
+    let t = ((x - e0) * (1.0 / (e1 - e0))).clamp(0.0, 1.0);
     t * t * (3.0 - 2.0 * t)
 }
 

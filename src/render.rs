@@ -12,6 +12,8 @@
 //! The output is linear HDR radiance; every per-pixel value depends only on its pixel, so the
 //! image is identical on any thread count.
 
+mod adaptive;
+
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -57,6 +59,9 @@ pub struct FrameStats {
     pub view_rays: u64,
     /// Pixels of a preview taken from the last preview (temporal reuse) instead of marched.
     pub pixels_reprojected: u64,
+    /// Pixels of the cloud layer interpolated from marched neighbours by adaptive sampling
+    /// (`render.adaptive_tolerance`).
+    pub pixels_interpolated: u64,
     pub density_samples: u64,
     pub light_samples: u64,
     pub triangles_drawn: u64,
@@ -875,14 +880,26 @@ impl RenderManager {
                             (Some(h), Some(k)) => h.reprojection(k, &view, scene),
                             _ => None,
                         };
-                        let layer = Arc::new(march_cloud_layer(
-                            &view,
-                            ctx,
-                            inv_depth,
-                            footprint,
-                            reuse.as_ref(),
-                            cancel,
-                        ));
+                        let tolerance = scene.render.adaptive_tolerance as f32;
+                        let stride = adaptive::adaptive_stride(h as usize);
+                        let adaptive = scene.render.integrator == Integrator::Fast
+                            && tolerance > 0.0
+                            && stride > 1
+                            && reuse.is_none();
+                        let layer = Arc::new(if adaptive {
+                            adaptive::march_adaptive(
+                                &view, ctx, inv_depth, footprint, stride, tolerance, cancel,
+                            )
+                        } else {
+                            march_cloud_layer(
+                                &view,
+                                ctx,
+                                inv_depth,
+                                footprint,
+                                reuse.as_ref(),
+                                cancel,
+                            )
+                        });
                         let phase = reuse.as_ref().map_or(0, |r| r.phase_index + 1);
                         if let Some(k) = history_key
                             && !cancelled()
@@ -897,6 +914,7 @@ impl RenderManager {
                             });
                         }
                         stats.pixels_reprojected = layer.reprojected;
+                        stats.pixels_interpolated = layer.interpolated;
                         if layer.reprojected > 0 {
                             stats.passes_skipped.push(format!(
                                 "clouds: {} pixels reprojected from the last preview",
@@ -968,6 +986,8 @@ pub struct CloudLayer {
     view_rays: u64,
     /// Pixels taken from the previous preview by reprojection instead of a march.
     reprojected: u64,
+    /// Pixels interpolated from their neighbours by adaptive sampling instead of a march.
+    interpolated: u64,
     density_samples: u64,
     light_samples: u64,
 }
@@ -1020,6 +1040,26 @@ pub fn screen_footprint(view: &View, lo: Vec3, hi: Vec3) -> Option<[u32; 4]> {
     ])
 }
 
+/// The view ray of pixel `(i, j)` and the part of it inside the cloud box, `[t0, t1]`,
+/// bounded by the terrain (`inv_depth` = 1 / its view depth at the pixel, 0 where there is
+/// none); `None` when the ray does not meet the box in front of the terrain.
+fn pixel_segment(
+    view: &View,
+    ctx: &MarchContext<'_>,
+    inv_depth: f32,
+    i: usize,
+    j: usize,
+) -> Option<(crate::math::Ray, f32, f32)> {
+    let ray = view.ray(i as u32, j as u32);
+    let t_max = if inv_depth > 0.0 {
+        (1.0 / inv_depth) / ray.dir.dot(view.forward).max(1e-6)
+    } else {
+        f32::INFINITY
+    };
+    let (t0, t1) = ctx.medium.bounds.intersect(&ray, t_max)?;
+    (t1 > t0).then_some((ray, t0, t1))
+}
+
 /// Marches every pixel's view ray through the cloud box, bounded by the terrain's depth
 /// (`inv_depth` = 1/view depth, 0 where no terrain); only inside `footprint` when given.
 fn march_cloud_layer(
@@ -1050,19 +1090,9 @@ fn march_cloud_layer(
                 return c;
             }
             for i in x0 as usize..x1 as usize {
-                let ray = view.ray(i as u32, j as u32);
-                let d = depth[i];
-                let t_max = if d > 0.0 {
-                    (1.0 / d) / ray.dir.dot(view.forward).max(1e-6)
-                } else {
-                    f32::INFINITY
-                };
-                let Some((t0, t1)) = ctx.medium.bounds.intersect(&ray, t_max) else {
+                let Some((ray, t0, t1)) = pixel_segment(view, ctx, depth[i], i, j) else {
                     continue;
                 };
-                if t1 <= t0 {
-                    continue;
-                }
                 if let Some(hist) = history
                     && !hist.marches(i, j)
                     && let Some((l, t, z)) = hist.lookup(i, j, &ray, t0, t1)
@@ -1095,6 +1125,7 @@ fn march_cloud_layer(
         density_samples: counts[1],
         light_samples: counts[2],
         reprojected: counts[3],
+        interpolated: 0,
     }
 }
 

@@ -372,7 +372,7 @@ fn off_screen_passes_are_skipped() {
 /// frame of the default scene, each change rebuilds exactly these caches.
 #[test]
 fn each_parameter_change_rebuilds_only_what_depends_on_it() {
-    let table: [(&str, &[&str]); 14] = [
+    let table: [(&str, &[&str]); 15] = [
         (
             "camera.yaw_deg=75",
             &["terrain_raster", "sky_pass", "cloud_layer"],
@@ -441,6 +441,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             &["sky", "terrain_shading", "sky_pass", "cloud_layer"],
         ),
         ("render.view_steps=32", &["cloud_layer"]),
+        ("render.adaptive_tolerance=0.05", &["cloud_layer"]),
     ];
     for (change, expected) in table {
         let mut r = RenderManager::new();
@@ -608,4 +609,59 @@ fn full_frames_after_previews_equal_a_fresh_render() {
     // And a preview after the refinement does not use the refinement's caches wrongly either.
     let p = r.render_with(&s, Quality::Preview);
     assert!(p.radiance.iter().all(|c| c.is_finite()));
+}
+
+/// Adaptive sampling (`render.adaptive_tolerance`): every pixel whose ray meets the cloud box
+/// is either marched or interpolated; with tolerance 0 all are marched; a tiny tolerance
+/// interpolates only where the neighbours are identical (clear sky through the box), which
+/// changes the picture by less than 0.15 % (wisps narrower than two pixels between clear
+/// neighbours at the finer levels; measured 0.055 %); the error against the every-pixel march
+/// shrinks and the rays grow as the tolerance falls.
+#[test]
+fn adaptive_sampling_interpolates_where_neighbours_agree() {
+    let at = |tolerance: f64| {
+        let mut s = scene(&["render.width=528", "render.height=450"]);
+        s.render.adaptive_tolerance = tolerance;
+        RenderManager::new().render(&s)
+    };
+    let exact = at(0.0);
+    assert_eq!(exact.stats.pixels_interpolated, 0);
+    let in_box = exact.stats.view_rays;
+    let tiny = at(1e-6);
+    assert_eq!(
+        tiny.stats.view_rays + tiny.stats.pixels_interpolated,
+        in_box
+    );
+    assert!(tiny.stats.pixels_interpolated > 0);
+    let e = cloudscape::output::compare(&tiny.radiance, &exact.radiance, 1.0);
+    assert!(e.rel_rmse < 1.5e-3, "tiny tolerance: {e:?}");
+    let mut last = (0.0f64, 0u64);
+    for tolerance in [0.4, 0.15, 0.05] {
+        let f = at(tolerance);
+        assert_eq!(f.stats.view_rays + f.stats.pixels_interpolated, in_box);
+        let e = cloudscape::output::compare(&f.radiance, &exact.radiance, 1.0).rel_rmse;
+        eprintln!(
+            "tolerance {tolerance}: {} of {in_box} rays marched, {:.3} % from the exact march",
+            f.stats.view_rays,
+            e * 100.0
+        );
+        assert!(e < 0.02, "tolerance {tolerance}: {e}");
+        if last.1 > 0 {
+            assert!(f.stats.view_rays > last.1, "tolerance {tolerance}");
+            assert!(
+                e <= last.0 * 1.05,
+                "tolerance {tolerance}: {e} after {}",
+                last.0
+            );
+        }
+        last = (e, f.stats.view_rays);
+    }
+    // The default saves at least 40 % of the view rays here (48 % measured at this size,
+    // 70 % at 1056 × 900).
+    let default = at(cloudscape::scene::DEFAULT_ADAPTIVE_TOLERANCE);
+    assert!(
+        default.stats.view_rays * 10 < in_box * 6,
+        "{}",
+        default.stats.view_rays
+    );
 }

@@ -23,6 +23,9 @@ pub use parse::{SceneError, parse_scene, scene_to_toml};
 /// The bundled default scene, embedded in the binary (also at `assets/scenes/default.toml`).
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/scenes/default.toml");
 
+/// Default of `render.adaptive_tolerance`.
+pub const DEFAULT_ADAPTIVE_TOLERANCE: f64 = 0.15;
+
 /// The presets shipped in `assets/scenes/` (embedded): display name and TOML.
 pub const PRESETS: &[(&str, &str)] = &[
     ("Fair-weather cumulus (default)", DEFAULT_SCENE_TOML),
@@ -140,6 +143,10 @@ pub struct RenderSettings {
     pub skip_empty: bool,
     /// Temporal reuse between interactive previews (`render.temporal_reuse`).
     pub temporal_reuse: bool,
+    /// Adaptive pixel sampling of the clouds (`render.adaptive_tolerance`): the largest
+    /// relative difference between marched neighbours across which a pixel is interpolated
+    /// instead of marched; 0 marches every pixel.
+    pub adaptive_tolerance: f64,
 }
 
 /// `[camera]`: the orbit camera.
@@ -265,12 +272,13 @@ impl Default for Scene {
                 width: 1056,
                 height: 900,
                 integrator: Integrator::Fast,
-                view_steps: 64,
+                view_steps: 48,
                 light_steps: 8,
                 time: 0.0,
                 exposure: 1.0,
                 skip_empty: true,
                 temporal_reuse: true,
+                adaptive_tolerance: DEFAULT_ADAPTIVE_TOLERANCE,
             },
             camera: CameraSettings {
                 pivot: [0.0, 800.0, 0.0],

@@ -459,6 +459,13 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "Interactive previews (`fast`) march one pixel of each 2 × 2 block per frame and reproject the other three from the last preview; full-quality frames never do."
         ),
         float!(
+            "render.adaptive_tolerance",
+            render.adaptive_tolerance,
+            Range::closed(0.0, 1.0),
+            "",
+            "`fast`: march the clouds on a lattice of every 8th pixel of every 8th row (at 900 rows; every 4th at 450; every pixel below 224 rows), then fill in the rest level by level, interpolating a pixel from its neighbours where they agree within this relative tolerance and its ray spans the same depth, and marching it where they do not; 0 marches every pixel. The viewer refines to 0 once the camera stops."
+        ),
+        float!(
             "render.exposure",
             render.exposure,
             Range::left_open(0.0, 1.0e4),

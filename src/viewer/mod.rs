@@ -105,6 +105,9 @@ impl Rate {
 struct FrameKey {
     scene: Scene,
     quality: Quality,
+    /// The progressive refinement of a full frame: the same scene with every cloud pixel
+    /// marched (`render.adaptive_tolerance = 0`).
+    refined: bool,
 }
 
 pub struct ViewerApp {
@@ -705,10 +708,27 @@ impl ViewerApp {
         } else {
             Quality::Full
         };
-        let key = FrameKey {
+        let mut key = FrameKey {
             scene: self.facade.scene(),
             quality,
+            refined: false,
         };
+        // Progressive refinement: once the full frame of this scene is on screen, if it
+        // interpolated pixels (adaptive sampling), the same frame with every cloud pixel
+        // marched follows.
+        if quality == Quality::Full
+            && self.shown.as_ref().is_some_and(|s| {
+                s.quality == Quality::Full
+                    && s.scene == key.scene
+                    && (s.refined || {
+                        self.latest
+                            .as_ref()
+                            .is_some_and(|f| f.stats.pixels_interpolated > 0)
+                    })
+            })
+        {
+            key.refined = true;
+        }
         let already = self.shown.as_ref() == Some(&key)
             || self.in_flight.back().map(|(_, k)| k) == Some(&key);
         // A full frame also satisfies a preview request of the same scene.
@@ -720,6 +740,7 @@ impl ViewerApp {
         if !already && !full_shown {
             let scene = match quality {
                 Quality::Preview => preview_scene(&key.scene, self.view.preview_scale),
+                Quality::Full if key.refined => refined_scene(&key.scene),
                 Quality::Full => key.scene.clone(),
             };
             self.next_id += 1;
@@ -736,11 +757,22 @@ impl ViewerApp {
     }
 }
 
-/// Whether two scenes give the same picture apart from the image size.
+/// The last stage of progressive refinement: every cloud pixel marched.
+fn refined_scene(scene: &Scene) -> Scene {
+    let mut s = scene.clone();
+    s.render.adaptive_tolerance = 0.0;
+    s
+}
+
+/// Whether two scenes give the same picture apart from the image size (and apart from
+/// adaptive sampling when `a` is the refined frame, which is `b`'s picture at its best).
 fn same_picture(a: &Scene, b: &Scene) -> bool {
     let mut a = a.clone();
     a.render.width = b.render.width;
     a.render.height = b.render.height;
+    if a.render.adaptive_tolerance == 0.0 {
+        a.render.adaptive_tolerance = b.render.adaptive_tolerance;
+    }
     a == *b
 }
 

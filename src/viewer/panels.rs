@@ -308,7 +308,7 @@ impl TerrainPanel {
 /// Named quality presets: (label, view steps, light steps).
 pub const QUALITY_PRESETS: &[(&str, u32, u32)] = &[
     ("Low", 32, 6),
-    ("Medium", 64, 8),
+    ("Medium", 48, 8),
     ("High", 128, 12),
     ("Ultra", 256, 16),
 ];
@@ -357,6 +357,14 @@ impl RenderPanel {
             scene,
             "render.temporal_reuse",
             "Temporal reuse while moving",
+            out,
+        );
+        float_slider(
+            ui,
+            scene,
+            "render.adaptive_tolerance",
+            "Adaptive tolerance",
+            0.0..=0.5,
             out,
         );
         ui.add(
@@ -425,6 +433,9 @@ impl StatsPanel {
                 row("view rays", format!("{}", s.view_rays));
                 if s.pixels_reprojected > 0 {
                     row("reprojected px", format!("{}", s.pixels_reprojected));
+                }
+                if s.pixels_interpolated > 0 {
+                    row("interpolated px", format!("{}", s.pixels_interpolated));
                 }
                 row("density samples", format!("{}", s.density_samples));
                 row("light samples", format!("{}", s.light_samples));

@@ -358,3 +358,51 @@ fn opening_a_density_grid_renders_it() {
     });
     assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
 }
+
+/// Progressive refinement: with the camera still, the full frame (adaptive sampling,
+/// interpolated pixels) is followed by the same frame with every cloud pixel marched, and then
+/// nothing more is rendered.
+#[test]
+fn a_still_camera_refines_to_every_pixel_marched() {
+    let view = ViewSettings {
+        resolution_scale: 0.6,
+        paused: true,
+        ..ViewSettings::default()
+    };
+    let app = ViewerApp::new(small_scene(&[]), None, view);
+    let mut h = Harness::builder()
+        .with_size([900.0, 600.0])
+        .build_ui_state(|ui, app: &mut ViewerApp| app.ui_contents(ui), app);
+    let full = |a: &ViewerApp| {
+        a.latest
+            .as_ref()
+            .filter(|f| f.quality == cloudscape::Quality::Full)
+            .map(|f| (f.stats.pixels_interpolated, f.stats.view_rays))
+    };
+    step_until(&mut h, "the adaptive full frame", |a| {
+        full(a).is_some_and(|(interpolated, _)| interpolated > 0)
+    });
+    let (interpolated, rays) = full(h.state()).unwrap_or_default();
+    assert!(
+        h.state().scene().render.height >= 224,
+        "the canvas is too small for adaptive sampling"
+    );
+    step_until(&mut h, "the refined frame", |a| {
+        full(a).is_some_and(|(i, _)| i == 0)
+    });
+    let (_, refined_rays) = full(h.state()).unwrap_or_default();
+    assert_eq!(
+        refined_rays,
+        rays + interpolated,
+        "every in-box pixel marched"
+    );
+    assert!(h.state().shown.as_ref().is_some_and(|k| k.refined));
+    for _ in 0..20 {
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(
+        !h.state().render_in_flight(),
+        "rendering after the refinement"
+    );
+}

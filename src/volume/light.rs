@@ -96,35 +96,30 @@ pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> 
 }
 
 /// Longest quadrature step of the sun-aligned grid's column marches (m): σt varies on the
-/// scale of the noise texels (≥ 35 m); 12.5 m steps gave the same frame error against the
-/// reference within 0.04 percentage points.
-const SHEARED_MAX_STEP_M: f32 = 25.0;
+/// scale of the noise texels (≥ 35 m); 25 m steps gave the same frame error against the
+/// reference within 0.01 percentage points (1.138 % against 1.141 %), 12.5 m within 0.04.
+const SHEARED_MAX_STEP_M: f32 = 50.0;
 
 /// Layers spanned by one step of the sweep.
 const SWEEP_JUMP: usize = 4;
 
-/// ∫σt over `[0, len]` along `p + dir · t`: midpoint samples at most `max_step` apart within
-/// each majorant cell, cells with a zero majorant skipped exactly.
+/// ∫σt over `[0, len]` along `p + dir · t`: equal midpoint steps at most `max_step` long,
+/// samples in cells with a zero majorant skipped exactly.
 fn integrate(medium: &CloudMedium, p: Vec3, dir: Vec3, len: f32, max_step: f32) -> (f32, u32) {
-    let ray = Ray { origin: p, dir };
+    // Equal midpoint steps; a sample whose majorant cell is empty has σt = 0 exactly, so one
+    // cell lookup replaces the density sample there (no walk of the cell boundaries).
     let grid = medium.majorants();
-    let (mut t, mut tau, mut samples) = (0.0f32, 0.0f32, 0u32);
-    while t < len {
-        let (maj, t_cell) = grid.cell_at(&ray, t);
-        let t_end = t_cell.min(len);
-        if maj > 0.0 || !medium.skip_empty {
-            let n = (((t_end - t) / max_step).ceil() as u32).clamp(1, 4096);
-            let dt = (t_end - t) / n as f32;
-            let mut sum = 0.0;
-            for k in 0..n {
-                sum += medium.sigma_t(ray.at(t + (k as f32 + 0.5) * dt));
-            }
-            tau += sum * dt;
-            samples += n;
+    let n = ((len / max_step).ceil() as u32).clamp(1, 4096);
+    let dt = len / n as f32;
+    let (mut sum, mut samples) = (0.0f32, 0u32);
+    for k in 0..n {
+        let q = p + dir * ((k as f32 + 0.5) * dt);
+        if !medium.skip_empty || grid.value_at(q) > 0.0 {
+            sum += medium.sigma_t(q);
+            samples += 1;
         }
-        t = t_end;
     }
-    (tau, samples)
+    (sum * dt, samples)
 }
 
 /// Node layout of a grid of `cells` over the medium's box: (cells, nodes, cell size, origin).
@@ -142,6 +137,8 @@ pub struct SunDepthGrid {
     /// Origin and cell size in the grid's (sheared) coordinates `(x', y, z')`.
     origin: Vec3,
     cell: Vec3,
+    /// `1 / cell` (lookups multiply instead of dividing).
+    inv_cell: Vec3,
     /// Horizontal displacement per metre of height along the sun ray, `(L_x/L_y, L_z/L_y)`;
     /// zero for the axis-aligned grids. A world point maps to
     /// `x' = x − shear.x·(y − origin.y)`, `z' = z − shear.y·(y − origin.y)`, so every grid
@@ -171,19 +168,25 @@ impl SunDepthGrid {
         )
     }
 
-    /// The interactive preview's grid: the sun-aligned grid at half the resolution per axis.
+    /// The interactive preview's grid: the sun-aligned grid at `PREVIEW_CELLS_XZ` columns.
     pub fn build_preview(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
         Self::build_sheared(
             medium,
             to_sun,
-            Self::SHEARED_CELLS_XZ / 2,
-            Self::SHEARED_CELLS_Y / 2,
+            Self::PREVIEW_CELLS_XZ,
+            Self::SHEARED_CELLS_Y,
         )
     }
 
-    /// Horizontal cells of the sun-aligned grid per box width, and its layers.
-    pub const SHEARED_CELLS_XZ: usize = 192;
-    pub const SHEARED_CELLS_Y: usize = 48;
+    /// Horizontal cells of the sun-aligned grid per box width, and its layers. Measured on the
+    /// default scene (48 view steps, adaptive sampling; error against the reference): 192
+    /// columns 1.18 %, 160 columns 1.29 %, 128 columns 1.57 % at less than half the build time
+    /// of 192 (25 against 58 ms); 48 layers instead of 24 changed the error by 0.07 points.
+    pub const SHEARED_CELLS_XZ: usize = 128;
+    pub const SHEARED_CELLS_Y: usize = 24;
+    /// Columns of the preview's grid (half of the former 192-column grid: the orbit's error
+    /// budget was measured with it).
+    pub const PREVIEW_CELLS_XZ: usize = 96;
     /// Largest node count per horizontal axis of the sun-aligned grid (a low sun widens its
     /// domain); beyond it the axis-aligned marched grid is used.
     pub const SHEARED_MAX_NODES: usize = 512;
@@ -284,6 +287,7 @@ impl SunDepthGrid {
             nodes,
             origin: lo,
             cell,
+            inv_cell: cell.recip(),
             shear,
             drift: Vec3::ZERO,
             tau: tau.into(),
@@ -377,6 +381,7 @@ impl SunDepthGrid {
             nodes,
             origin,
             cell,
+            inv_cell: cell.recip(),
             shear: glam::Vec2::ZERO,
             drift: Vec3::ZERO,
             tau: tau.into(),
@@ -410,6 +415,7 @@ impl SunDepthGrid {
             nodes,
             origin,
             cell,
+            inv_cell: cell.recip(),
             shear: glam::Vec2::ZERO,
             drift: Vec3::ZERO,
             tau: results.into_iter().map(|r| r.0).collect(),
@@ -445,7 +451,7 @@ impl SunDepthGrid {
         let p = p - self.drift;
         let h = p.y - self.origin.y;
         let p = Vec3::new(p.x - self.shear.x * h, p.y, p.z - self.shear.y * h);
-        let q = ((p - self.origin) / self.cell).max(Vec3::ZERO);
+        let q = ((p - self.origin) * self.inv_cell).max(Vec3::ZERO);
         let [nx, ny, nz] = self.nodes;
         let max = Vec3::new((nx - 1) as f32, (ny - 1) as f32, (nz - 1) as f32);
         let q = q.min(max);

@@ -75,6 +75,7 @@ enum Field {
         base_offset: Vec3,
         detail_offset: Vec3,
         coverage: f32,
+        inv_coverage: f32,
         detail: f32,
     },
 }
@@ -87,6 +88,8 @@ pub struct CloudMedium {
     pub density: f32,
     /// Whether marches may skip cells whose majorant is zero (`render.skip_empty`).
     pub skip_empty: bool,
+    /// `1 / bounds.size()`.
+    inv_size: Vec3,
     field: Field,
     majorant: MajorantGrid,
 }
@@ -96,6 +99,8 @@ pub struct CloudMedium {
 pub struct MajorantGrid {
     pub dims: [usize; 3],
     pub cell: Vec3,
+    /// `1 / cell`, per axis (lookups multiply instead of dividing).
+    pub inv_cell: Vec3,
     pub origin: Vec3,
     pub values: Vec<f32>,
 }
@@ -111,7 +116,7 @@ impl MajorantGrid {
     pub fn cell_at(&self, ray: &Ray, t: f32) -> (f32, f32) {
         const FACE_EPS: f32 = 1e-4;
         let p = ray.at(t);
-        let q = (p - self.origin) / self.cell;
+        let q = (p - self.origin) * self.inv_cell;
         let mut idx = [0usize; 3];
         for a in 0..3 {
             let f = q[a].floor();
@@ -150,7 +155,7 @@ impl MajorantGrid {
     /// than [`Self::cell_at`] when the exit distance is not needed.
     #[inline]
     pub fn value_at(&self, p: Vec3) -> f32 {
-        let q = ((p - self.origin) / self.cell).max(Vec3::ZERO);
+        let q = ((p - self.origin) * self.inv_cell).max(Vec3::ZERO);
         let i = (q.x as usize).min(self.dims[0] - 1);
         let j = (q.y as usize).min(self.dims[1] - 1);
         let k = (q.z as usize).min(self.dims[2] - 1);
@@ -191,6 +196,7 @@ impl CloudMedium {
                     base_offset: wrap_offset(offset, clouds.noise_scale),
                     detail_offset: wrap_offset(offset, detail_period),
                     coverage: clouds.coverage as f32,
+                    inv_coverage: (1.0 / clouds.coverage) as f32,
                     detail: clouds.detail as f32,
                 }
             }
@@ -200,10 +206,12 @@ impl CloudMedium {
             bounds,
             density,
             skip_empty: true,
+            inv_size: bounds.size().recip(),
             field,
             majorant: MajorantGrid {
                 dims: [1, 1, 1],
                 cell: bounds.size(),
+                inv_cell: bounds.size().recip(),
                 origin: bounds.min,
                 values: vec![density],
             },
@@ -218,10 +226,12 @@ impl CloudMedium {
             bounds: grid.bounds,
             density: grid.max(),
             skip_empty: true,
+            inv_size: grid.bounds.size().recip(),
             field: Field::Grid(grid),
             majorant: MajorantGrid {
                 dims: [1, 1, 1],
                 cell: Vec3::ONE,
+                inv_cell: Vec3::ONE,
                 origin: Vec3::ZERO,
                 values: vec![0.0],
             },
@@ -253,21 +263,20 @@ impl CloudMedium {
                 base_offset,
                 detail_offset,
                 coverage,
+                inv_coverage,
                 detail,
             } => {
-                let size = self.bounds.size();
-                let h = ((p.y - self.bounds.min.y) / size.y).clamp(0.0, 1.0);
-                let ex =
-                    ((p.x - self.bounds.min.x) / size.x).min((self.bounds.max.x - p.x) / size.x);
-                let ez =
-                    ((p.z - self.bounds.min.z) / size.z).min((self.bounds.max.z - p.z) / size.z);
+                let (lo, hi, inv) = (self.bounds.min, self.bounds.max, self.inv_size);
+                let h = ((p.y - lo.y) * inv.y).clamp(0.0, 1.0);
+                let ex = ((p.x - lo.x) * inv.x).min((hi.x - p.x) * inv.x);
+                let ez = ((p.z - lo.z) * inv.z).min((hi.z - p.z) * inv.z);
                 let edge = smoothstep(0.0, EDGE_FADE, ex.min(ez));
                 let shape = height_profile(h) * edge;
                 if shape <= 0.0 {
                     return 0.0;
                 }
                 let b = tex.base.sample(p * *inv_base_period + *base_offset);
-                let v = (b * shape - (1.0 - coverage)) / coverage;
+                let v = (b * shape - (1.0 - coverage)) * inv_coverage;
                 if v <= 0.0 {
                     return 0.0;
                 }
@@ -290,6 +299,7 @@ impl CloudMedium {
                 inv_base_period,
                 base_offset,
                 coverage,
+                inv_coverage,
                 ..
             } => {
                 let dims = [MAJORANT_XZ, MAJORANT_Y, MAJORANT_XZ];
@@ -313,7 +323,10 @@ impl CloudMedium {
                         if shape_max <= 0.0 {
                             return 0.0;
                         }
-                        let v = ((b_max[idx] * shape_max - (1.0 - coverage)) / coverage)
+                        // (The factor 1 + 1e-5 covers the samples' own rounding of the
+                        // height and edge terms.)
+                        let v = ((b_max[idx] * shape_max * (1.0 + 1e-5) - (1.0 - coverage))
+                            * inv_coverage)
                             .clamp(0.0, 1.0);
                         // A small relative margin keeps the bound safe against f32 rounding.
                         if v > 0.0 {
@@ -326,9 +339,11 @@ impl CloudMedium {
                 (dims, values)
             }
         };
+        let cell = size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
         MajorantGrid {
             dims,
-            cell: size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32),
+            cell,
+            inv_cell: cell.recip(),
             origin: self.bounds.min,
             values,
         }

@@ -1,0 +1,444 @@
+//! Adaptive pixel sampling of the cloud layer (`render.adaptive_tolerance`, `fast` only).
+//!
+//! Most of a cloud picture is smooth at the scale of a few pixels — clear sky through the box,
+//! the inside of a cloud — and its detail sits at edges. So the view rays are marched on a
+//! lattice of every 8th pixel of every 8th row first (at 900 rows; see [`adaptive_stride`]), and
+//! the lattice is refined level by level, halving the spacing each time (the classic
+//! subdivision of adaptive ray tracing): at each level a new pixel sits midway between two
+//! (edge midpoints) or four (block centres) pixels of the coarser levels. It is interpolated
+//! from them — their mean radiance, transmittance and cloud depth — when
+//!
+//! - its own ray meets the cloud box (a ray that misses it is known to be clear, exactly),
+//! - every neighbour's ray does too, over a span (box entry to exit, bounded by the terrain)
+//!   within [`SPAN_TOLERANCE`] of its own — so a terrain silhouette or the box's rim is marched,
+//! - the neighbours agree: transmittances within `tolerance`, and radiances within
+//!   `tolerance` of the brighter one (per channel; with a floor of [`RADIANCE_FLOOR`] times the
+//!   lattice's mean radiance, so faint differences in dark clouds do not count as edges);
+//! - and, at the first level (neighbours a lattice spacing apart), where the neighbours are all
+//!   clear, none of their rays crossed a cell of non-zero majorant (a cloud fringe, where a
+//!   wisp narrower than the spacing may sit between them);
+//!
+//! and marched otherwise. Interpolated pixels never feed a decision at the finer levels alone:
+//! each level compares the pixels of the levels before it, marched or interpolated.
+//!
+//! With `tolerance` = 0 every pixel whose ray meets the box is marched (bit for bit the plain
+//! march). The error this costs is measured against the reference (`cloudscape bench`,
+//! `cloudscape study`, `tests/render.rs`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::{CloudLayer, pixel_segment};
+use crate::camera::View;
+use crate::math::pixel_jitter;
+use crate::volume::march::MarchContext;
+
+/// Spacing (pixels) of the first marched lattice at 900 rows and more; a power of two.
+pub const ADAPTIVE_STRIDE: usize = 8;
+/// Image rows per pixel of lattice spacing: the spacing is the largest power of two up to
+/// `rows / ROWS_PER_STRIDE` (at most [`ADAPTIVE_STRIDE`]), so the lattice spans the same angle
+/// of the view at any image size (8 pixels at 900 rows, 4 at 450, 1 — every pixel marched —
+/// below 224).
+pub const ROWS_PER_STRIDE: usize = 112;
+
+/// The lattice spacing for an image of `rows` rows (see [`ROWS_PER_STRIDE`]).
+pub fn adaptive_stride(rows: usize) -> usize {
+    let k = (rows / ROWS_PER_STRIDE).clamp(1, ADAPTIVE_STRIDE);
+    1 << k.ilog2()
+}
+/// Largest relative difference between a pixel's ray span inside the box and a neighbour's
+/// for the pixel to be interpolated from it.
+pub const SPAN_TOLERANCE: f32 = 0.05;
+/// Radiance differences below this fraction of the lattice's mean radiance (per channel, times
+/// the tolerance) never count as an edge.
+pub const RADIANCE_FLOOR: f32 = 0.25;
+
+/// One pixel of the layer under construction.
+#[derive(Clone, Copy, Debug)]
+struct Px {
+    radiance: Vec3,
+    transmittance: f32,
+    depth: f32,
+    /// Length of the ray inside the box (bounded by the terrain); 0 when it misses the box.
+    span: f32,
+    /// Whether the ray (or, interpolated, one of its neighbours) took density samples: passed
+    /// through a cell of non-zero majorant.
+    sampled: bool,
+}
+
+const CLEAR: Px = Px {
+    radiance: Vec3::ZERO,
+    transmittance: 1.0,
+    depth: 0.0,
+    span: 0.0,
+    sampled: false,
+};
+
+/// What one level computed for one pixel: `(index, value, how)`.
+#[derive(Clone, Copy, PartialEq)]
+enum How {
+    Clear,
+    Marched { density: u32, light: u32 },
+    Interpolated,
+}
+
+struct Frame<'a> {
+    view: &'a View,
+    ctx: &'a MarchContext<'a>,
+    inv_depth: &'a [f32],
+    footprint: [u32; 4],
+    w: usize,
+}
+
+impl Frame<'_> {
+    fn inside(&self, i: usize, j: usize) -> bool {
+        let [x0, x1, y0, y1] = self.footprint;
+        (x0 as usize..x1 as usize).contains(&i) && (y0 as usize..y1 as usize).contains(&j)
+    }
+
+    /// The ray segment of a pixel, if it meets the box.
+    fn segment(&self, i: usize, j: usize) -> Option<(crate::math::Ray, f32, f32)> {
+        if !self.inside(i, j) {
+            return None;
+        }
+        pixel_segment(self.view, self.ctx, self.inv_depth[j * self.w + i], i, j)
+    }
+
+    fn march(&self, i: usize, j: usize, seg: (crate::math::Ray, f32, f32)) -> (Px, How) {
+        let (ray, t0, t1) = seg;
+        let r = self
+            .ctx
+            .march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
+        (
+            Px {
+                radiance: r.radiance,
+                transmittance: r.transmittance,
+                depth: r.depth,
+                span: t1 - t0,
+                sampled: r.density_samples > 0,
+            },
+            How::Marched {
+                density: r.density_samples,
+                light: r.light_samples,
+            },
+        )
+    }
+
+    fn trace(&self, i: usize, j: usize) -> (Px, How) {
+        match self.segment(i, j) {
+            Some(seg) => self.march(i, j, seg),
+            None => (CLEAR, How::Clear),
+        }
+    }
+}
+
+/// Whether a pixel whose ray spans `span` in the box may be interpolated from `n`.
+fn agree(n: &[Px], span: f32, tolerance: f32, radiance_floor: f32, fringe_guard: bool) -> bool {
+    let (mut l_lo, mut l_hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    let (mut t_lo, mut t_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    for p in n {
+        if p.span <= 0.0 || (p.span - span).abs() > SPAN_TOLERANCE * span {
+            return false;
+        }
+        l_lo = l_lo.min(p.radiance);
+        l_hi = l_hi.max(p.radiance);
+        t_lo = t_lo.min(p.transmittance);
+        t_hi = t_hi.max(p.transmittance);
+    }
+    // Clear neighbours whose rays crossed cells that may hold cloud: a cloud fringe, where a
+    // wisp narrower than the spacing can sit between them.
+    if fringe_guard && t_lo == 1.0 && l_hi == Vec3::ZERO && n.iter().any(|p| p.sampled) {
+        return false;
+    }
+    let allowed = (l_hi.max(Vec3::splat(radiance_floor))) * tolerance;
+    t_hi - t_lo <= tolerance && (l_hi - l_lo).cmple(allowed).all()
+}
+
+fn mean(n: &[Px], span: f32) -> Px {
+    let k = 1.0 / n.len() as f32;
+    let mut out = Px {
+        radiance: Vec3::ZERO,
+        transmittance: 0.0,
+        depth: 0.0,
+        span,
+        sampled: n.iter().any(|p| p.sampled),
+    };
+    for p in n {
+        out.radiance += p.radiance * k;
+        out.transmittance += p.transmittance * k;
+        out.depth += p.depth * k;
+    }
+    out
+}
+
+/// The cloud layer by adaptive sampling (see the module doc) with a lattice of spacing
+/// `stride` (a power of two, > 1) and `tolerance` > 0.
+pub(super) fn march_adaptive(
+    view: &View,
+    ctx: &MarchContext<'_>,
+    inv_depth: &[f32],
+    footprint: Option<[u32; 4]>,
+    stride: usize,
+    tolerance: f32,
+    cancel: &AtomicBool,
+) -> CloudLayer {
+    let (w, h) = (view.width as usize, view.height as usize);
+    let frame = Frame {
+        view,
+        ctx,
+        inv_depth,
+        footprint: footprint.unwrap_or([0, view.width, 0, view.height]),
+        w,
+    };
+    let mut px = vec![CLEAR; w * h];
+    let s0 = stride;
+    // The lattice.
+    let mut counts = pass(
+        &mut px,
+        w,
+        s0,
+        cancel,
+        |i, _| i % s0 == 0,
+        |_, i, j| frame.trace(i, j),
+    );
+    let (sum, hits) = px
+        .par_chunks(w)
+        .step_by(s0)
+        .map(|row| {
+            row.iter()
+                .step_by(s0)
+                .filter(|p| p.span > 0.0)
+                .fold((0.0f32, 0u32), |(s, n), p| {
+                    (s + p.radiance.max_element(), n + 1)
+                })
+        })
+        .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    let radiance_floor = RADIANCE_FLOOR * sum / hits.max(1) as f32;
+
+    // Refinement, halving the spacing each level.
+    let mut s = s0 / 2;
+    while s >= 1 {
+        let c = pass(
+            &mut px,
+            w,
+            s,
+            cancel,
+            |i, j| i % (2 * s) != 0 || j % (2 * s) != 0,
+            |coarse, i, j| refine(&frame, coarse, i, j, s, s0, tolerance, radiance_floor),
+        );
+        counts = std::array::from_fn(|k| counts[k] + c[k]);
+        s /= 2;
+    }
+
+    let mut layer = CloudLayer {
+        width: w,
+        radiance: Vec::with_capacity(w * h),
+        transmittance: Vec::with_capacity(w * h),
+        depth: Vec::with_capacity(w * h),
+        view_rays: counts[0],
+        reprojected: 0,
+        interpolated: counts[3],
+        density_samples: counts[1],
+        light_samples: counts[2],
+    };
+    for p in px {
+        layer.radiance.push(p.radiance);
+        layer.transmittance.push(p.transmittance);
+        layer.depth.push(p.depth);
+    }
+
+    layer
+}
+
+/// One pass over the pixels `(i, j)` with `i` and `j` multiples of `s` that `pick` selects:
+/// `f` computes each from the frame as it was before the pass (rows in parallel), then the
+/// results are stored. Returns the pass's (view rays, density samples, light samples,
+/// interpolated pixels).
+fn pass(
+    px: &mut [Px],
+    w: usize,
+    s: usize,
+    cancel: &AtomicBool,
+    pick: impl Fn(usize, usize) -> bool + Sync,
+    f: impl Fn(&[Px], usize, usize) -> (Px, How) + Sync,
+) -> [u64; 4] {
+    let h = px.len() / w;
+    let rows: Vec<Vec<(u32, Px, How)>> = {
+        let before = &*px;
+        (0..h.div_ceil(s))
+            .into_par_iter()
+            .map(|r| {
+                let j = r * s;
+                if cancel.load(Ordering::Relaxed) {
+                    return Vec::new();
+                }
+                (0..w)
+                    .step_by(s)
+                    .filter(|&i| pick(i, j))
+                    .map(|i| {
+                        let (p, how) = f(before, i, j);
+                        (i as u32, p, how)
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    px.par_chunks_mut(w)
+        .step_by(s)
+        .zip(rows.par_iter())
+        .map(|(row, results)| {
+            let mut c = [0u64; 4];
+            for &(i, p, how) in results {
+                row[i as usize] = p;
+                match how {
+                    How::Clear => {}
+                    How::Marched { density, light } => {
+                        c[0] += 1;
+                        c[1] += density as u64;
+                        c[2] += light as u64;
+                    }
+                    How::Interpolated => c[3] += 1,
+                }
+            }
+            c
+        })
+        .reduce(|| [0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]))
+}
+
+/// One pixel of the level of spacing `s`: interpolated from the coarser pixels around it, or
+/// marched.
+#[allow(clippy::too_many_arguments)]
+fn refine(
+    frame: &Frame<'_>,
+    coarse: &[Px],
+    i: usize,
+    j: usize,
+    s: usize,
+    stride: usize,
+    tolerance: f32,
+    radiance_floor: f32,
+) -> (Px, How) {
+    let (w, h) = (frame.w, coarse.len() / frame.w);
+    let (odd_i, odd_j) = (!i.is_multiple_of(2 * s), !j.is_multiple_of(2 * s));
+    // The last rows and columns have no coarse pixel beyond them: marched.
+    if (odd_i && i + s >= w) || (odd_j && j + s >= h) {
+        return frame.trace(i, j);
+    }
+    let Some(seg) = frame.segment(i, j) else {
+        return (CLEAR, How::Clear);
+    };
+    let at = |x: usize, y: usize| coarse[y * w + x];
+    let mut n = [CLEAR; 4];
+    let neighbours: &[Px] = match (odd_i, odd_j) {
+        (true, false) => {
+            n[0] = at(i - s, j);
+            n[1] = at(i + s, j);
+            &n[..2]
+        }
+        (false, true) => {
+            n[0] = at(i, j - s);
+            n[1] = at(i, j + s);
+            &n[..2]
+        }
+        _ => {
+            n = [
+                at(i - s, j - s),
+                at(i + s, j - s),
+                at(i - s, j + s),
+                at(i + s, j + s),
+            ];
+            &n[..]
+        }
+    };
+    let span = seg.2 - seg.1;
+    // The fringe guard applies to the first level only: its neighbours are a lattice
+    // spacing apart, where a wisp can hide between them (finer levels left about 0.05 % of
+    // error in wisps; guarding them too cost 30 % more rays).
+    if agree(neighbours, span, tolerance, radiance_floor, 2 * s == stride) {
+        (mean(neighbours, span), How::Interpolated)
+    } else {
+        frame.march(i, j, seg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn px(l: f32, t: f32, span: f32) -> Px {
+        Px {
+            radiance: Vec3::splat(l),
+            transmittance: t,
+            depth: 1000.0,
+            span,
+            sampled: true,
+        }
+    }
+
+    #[test]
+    fn the_lattice_spans_the_same_angle_at_any_size() {
+        for (rows, stride) in [
+            (1, 1),
+            (223, 1),
+            (224, 2),
+            (450, 4),
+            (895, 4),
+            (896, 8),
+            (16384, 8),
+        ] {
+            assert_eq!(adaptive_stride(rows), stride, "{rows} rows");
+        }
+    }
+
+    #[test]
+    fn neighbours_agree_only_within_the_tolerances() {
+        let tol = 0.1;
+        let same = [px(1.0, 0.5, 100.0), px(1.05, 0.55, 100.0)];
+        assert!(agree(&same, 100.0, tol, 0.0, true));
+        // Radiance apart by more than 10 % of the brighter one.
+        assert!(!agree(
+            &[px(1.0, 0.5, 100.0), px(1.2, 0.5, 100.0)],
+            100.0,
+            tol,
+            0.0,
+            true
+        ));
+        // … unless both are faint against the floor.
+        assert!(agree(
+            &[px(0.01, 0.5, 100.0), px(0.02, 0.5, 100.0)],
+            100.0,
+            tol,
+            1.0,
+            true
+        ));
+        // Transmittance apart by more than 0.1.
+        assert!(!agree(
+            &[px(1.0, 0.3, 100.0), px(1.0, 0.5, 100.0)],
+            100.0,
+            tol,
+            0.0,
+            true
+        ));
+        // A neighbour whose ray misses the box, or spans another depth (a terrain edge).
+        assert!(!agree(
+            &[px(0.0, 1.0, 0.0), px(0.0, 1.0, 100.0)],
+            100.0,
+            tol,
+            0.0,
+            true
+        ));
+        assert!(!agree(&same, 150.0, tol, 0.0, true));
+        // Clear neighbours agree only if their rays crossed no cell that may hold cloud.
+        let clear = |sampled| Px {
+            sampled,
+            ..px(0.0, 1.0, 100.0)
+        };
+        assert!(agree(&[clear(false), clear(false)], 100.0, tol, 0.0, true));
+        assert!(!agree(&[clear(false), clear(true)], 100.0, tol, 0.0, true));
+        assert!(agree(&[clear(false), clear(true)], 100.0, tol, 0.0, false));
+        let m = mean(&same, 100.0);
+        assert!((m.radiance.x - 1.025).abs() < 1e-6 && (m.transmittance - 0.525).abs() < 1e-6);
+    }
+}
