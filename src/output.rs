@@ -49,12 +49,72 @@ pub fn srgb_encode(c: f32) -> f32 {
     }
 }
 
+/// The 8-bit sRGB code of a tone-mapped value `a` ∈ [0, 1], by the formula:
+/// `round(255 · srgb_encode(a))`.
+#[inline]
+pub fn srgb_byte_exact(a: f32) -> u8 {
+    (srgb_encode(a) * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+}
+
+/// Buckets of the quantisation table over [0, 1]: narrow enough that no bucket holds two code
+/// boundaries (the sRGB curve's steepest part, near 0, rises 3 295 codes per unit; a bucket
+/// is 1/4096 wide).
+const SRGB_BUCKETS: usize = 4096;
+
+/// Per bucket of [0, 1]: the code at its start and the smallest value in it that takes the
+/// next code (∞ if none). Built from [`srgb_byte_exact`] itself, by bisection over the f32
+/// values, so [`srgb_byte`] returns exactly its codes without a `powf` per channel.
+struct SrgbTable {
+    base: Vec<u8>,
+    next: Vec<f32>,
+}
+
+static SRGB_TABLE: std::sync::LazyLock<SrgbTable> = std::sync::LazyLock::new(|| {
+    // The smallest value in [0, 1] whose code is at least `k` (the code is non-decreasing).
+    let first_with = |k: u8| -> f32 {
+        let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+        if srgb_byte_exact(1.0) < k {
+            return f32::INFINITY;
+        }
+        while lo < hi {
+            let mid = lo + (hi - lo) / 2;
+            if srgb_byte_exact(f32::from_bits(mid)) >= k {
+                hi = mid;
+            } else {
+                lo = mid + 1;
+            }
+        }
+        f32::from_bits(lo)
+    };
+    let mut thresholds = vec![0.0f32; 257];
+    for k in 1..=255u8 {
+        thresholds[k as usize] = first_with(k);
+    }
+    thresholds[256] = f32::INFINITY;
+    let mut base = Vec::with_capacity(SRGB_BUCKETS);
+    let mut next = Vec::with_capacity(SRGB_BUCKETS);
+    for b in 0..SRGB_BUCKETS {
+        let code = srgb_byte_exact(b as f32 / SRGB_BUCKETS as f32);
+        base.push(code);
+        next.push(thresholds[code as usize + 1]);
+    }
+    SrgbTable { base, next }
+});
+
+/// [`srgb_byte_exact`] by table: the same code for every value in [0, 1].
+#[inline]
+pub fn srgb_byte(a: f32) -> u8 {
+    let t = &*SRGB_TABLE;
+    let b = ((a * SRGB_BUCKETS as f32) as usize).min(SRGB_BUCKETS - 1);
+    t.base[b] + u8::from(a >= t.next[b])
+}
+
 /// Tone-maps one linear radiance value to 8-bit sRGB.
 #[inline]
 pub fn tonemap_pixel(l: Vec3, exposure: f32) -> [u8; 3] {
     let f = |c: f32| {
         let c = if c.is_finite() { c } else { 0.0 };
-        (srgb_encode(aces_filmic(c * exposure)) * 255.0 + 0.5).clamp(0.0, 255.0) as u8
+        srgb_byte(aces_filmic(c * exposure))
     };
     [f(l.x), f(l.y), f(l.z)]
 }
@@ -228,6 +288,34 @@ pub fn save_text(path: &Path, text: &str) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The table gives the formula's code: around every bucket start and every code boundary
+    /// (±64 ulps, where a table could be off), and on 4 M values spread over [0, 1].
+    #[test]
+    fn srgb_table_gives_the_exact_codes() {
+        let check = |a: f32| {
+            if (0.0..=1.0).contains(&a) {
+                assert_eq!(srgb_byte(a), srgb_byte_exact(a), "a = {a:e}");
+            }
+        };
+        let near = |a: f32| {
+            let bits = a.to_bits() as i64;
+            for d in -64..=64i64 {
+                check(f32::from_bits((bits + d).max(0) as u32));
+            }
+        };
+        let t = &*SRGB_TABLE;
+        for b in 0..SRGB_BUCKETS {
+            near(b as f32 / SRGB_BUCKETS as f32);
+            if t.next[b].is_finite() {
+                near(t.next[b]);
+            }
+        }
+        near(1.0);
+        for k in 0..4_000_000u32 {
+            check(k as f32 / 4_000_000.0);
+        }
+    }
 
     #[test]
     fn tonemap_is_monotone_and_bounded() {

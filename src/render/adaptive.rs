@@ -192,106 +192,134 @@ pub(super) fn march_adaptive(
         footprint: footprint.unwrap_or([0, view.width, 0, view.height]),
         w,
     };
-    let mut px = vec![CLEAR; w * h];
+    let mut planes = Planes::new(w * h);
     let s0 = stride;
     // The lattice.
     let mut counts = pass(
-        &mut px,
+        &mut planes,
         w,
         s0,
         cancel,
-        |i, _| i % s0 == 0,
-        |_, i, j| frame.trace(i, j),
+        |i, _| i.is_multiple_of(s0),
+        |i, j| frame.trace(i, j),
     );
-    let (sum, hits) = px
-        .par_chunks(w)
-        .step_by(s0)
-        .map(|row| {
-            row.iter()
-                .step_by(s0)
-                .filter(|p| p.span > 0.0)
-                .fold((0.0f32, 0u32), |(s, n), p| {
-                    (s + p.radiance.max_element(), n + 1)
-                })
-        })
-        .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    let (lattice, _) = planes.coarse(w, s0);
+    let (sum, hits) = lattice
+        .iter()
+        .filter(|p| p.span > 0.0)
+        .fold((0.0f32, 0u32), |(s, n), p| {
+            (s + p.radiance.max_element(), n + 1)
+        });
     let radiance_floor = RADIANCE_FLOOR * sum / hits.max(1) as f32;
 
     // Refinement, halving the spacing each level.
     let mut s = s0 / 2;
     while s >= 1 {
+        let coarse = planes.coarse(w, 2 * s);
         let c = pass(
-            &mut px,
+            &mut planes,
             w,
             s,
             cancel,
-            |i, j| i % (2 * s) != 0 || j % (2 * s) != 0,
-            |coarse, i, j| refine(&frame, coarse, i, j, s, s0, tolerance, radiance_floor),
+            |i, j| !i.is_multiple_of(2 * s) || !j.is_multiple_of(2 * s),
+            |i, j| refine(&frame, &coarse, i, j, s, s0, tolerance, radiance_floor),
         );
         counts = std::array::from_fn(|k| counts[k] + c[k]);
         s /= 2;
     }
 
-    let mut layer = CloudLayer {
+    CloudLayer {
         width: w,
-        radiance: Vec::with_capacity(w * h),
-        transmittance: Vec::with_capacity(w * h),
-        depth: Vec::with_capacity(w * h),
+        radiance: planes.radiance,
+        transmittance: planes.transmittance,
+        depth: planes.depth,
         view_rays: counts[0],
         reprojected: 0,
         interpolated: counts[3],
         density_samples: counts[1],
         light_samples: counts[2],
-    };
-    for p in px {
-        layer.radiance.push(p.radiance);
-        layer.transmittance.push(p.transmittance);
-        layer.depth.push(p.depth);
+    }
+}
+
+/// The layer under construction, one array per quantity (the first three become the
+/// [`CloudLayer`]'s, without a copy).
+struct Planes {
+    radiance: Vec<Vec3>,
+    transmittance: Vec<f32>,
+    depth: Vec<f32>,
+    span: Vec<f32>,
+    sampled: Vec<bool>,
+}
+
+impl Planes {
+    fn new(n: usize) -> Planes {
+        Planes {
+            radiance: vec![CLEAR.radiance; n],
+            transmittance: vec![CLEAR.transmittance; n],
+            depth: vec![CLEAR.depth; n],
+            span: vec![CLEAR.span; n],
+            sampled: vec![CLEAR.sampled; n],
+        }
     }
 
-    layer
+    fn get(&self, k: usize) -> Px {
+        Px {
+            radiance: self.radiance[k],
+            transmittance: self.transmittance[k],
+            depth: self.depth[k],
+            span: self.span[k],
+            sampled: self.sampled[k],
+        }
+    }
+
+    /// The pixels at multiples of `step` in both axes, row by row, and how many there are per
+    /// row: what a level reads while it writes the pixels between them.
+    fn coarse(&self, w: usize, step: usize) -> (Vec<Px>, usize) {
+        let (cw, h) = (w.div_ceil(step), self.span.len() / w);
+        let rows: Vec<usize> = (0..h).step_by(step).collect();
+        let mut out = vec![CLEAR; cw * rows.len()];
+        out.par_chunks_mut(cw)
+            .zip(rows.par_iter())
+            .for_each(|(row, &j)| {
+                for (c, p) in row.iter_mut().enumerate() {
+                    *p = self.get(j * w + c * step);
+                }
+            });
+        (out, cw)
+    }
 }
 
 /// One pass over the pixels `(i, j)` with `i` and `j` multiples of `s` that `pick` selects:
-/// `f` computes each from the frame as it was before the pass (rows in parallel), then the
-/// results are stored. Returns the pass's (view rays, density samples, light samples,
+/// `f` computes each (rows in parallel; `f` reads only what earlier passes wrote) and it is
+/// stored in place. Returns the pass's (view rays, density samples, light samples,
 /// interpolated pixels).
 fn pass(
-    px: &mut [Px],
+    planes: &mut Planes,
     w: usize,
     s: usize,
     cancel: &AtomicBool,
     pick: impl Fn(usize, usize) -> bool + Sync,
-    f: impl Fn(&[Px], usize, usize) -> (Px, How) + Sync,
+    f: impl Fn(usize, usize) -> (Px, How) + Sync,
 ) -> [u64; 4] {
-    let h = px.len() / w;
-    let rows: Vec<Vec<(u32, Px, How)>> = {
-        let before = &*px;
-        (0..h.div_ceil(s))
-            .into_par_iter()
-            .map(|r| {
-                let j = r * s;
-                if cancel.load(Ordering::Relaxed) {
-                    return Vec::new();
-                }
-                (0..w)
-                    .step_by(s)
-                    .filter(|&i| pick(i, j))
-                    .map(|i| {
-                        let (p, how) = f(before, i, j);
-                        (i as u32, p, how)
-                    })
-                    .collect()
-            })
-            .collect()
-    };
-    px.par_chunks_mut(w)
+    planes
+        .radiance
+        .par_chunks_mut(w)
+        .zip(planes.transmittance.par_chunks_mut(w))
+        .zip(planes.depth.par_chunks_mut(w))
+        .zip(planes.span.par_chunks_mut(w))
+        .zip(planes.sampled.par_chunks_mut(w))
         .step_by(s)
-        .zip(rows.par_iter())
-        .map(|(row, results)| {
+        .enumerate()
+        .map(|(r, ((((l, t), z), span), sampled))| {
+            let j = r * s;
             let mut c = [0u64; 4];
-            for &(i, p, how) in results {
-                row[i as usize] = p;
+            if cancel.load(Ordering::Relaxed) {
+                return c;
+            }
+            for i in (0..w).step_by(s).filter(|&i| pick(i, j)) {
+                let (p, how) = f(i, j);
+                (l[i], t[i], z[i], span[i], sampled[i]) =
+                    (p.radiance, p.transmittance, p.depth, p.span, p.sampled);
                 match how {
                     How::Clear => {}
                     How::Marched { density, light } => {
@@ -312,7 +340,7 @@ fn pass(
 #[allow(clippy::too_many_arguments)]
 fn refine(
     frame: &Frame<'_>,
-    coarse: &[Px],
+    (coarse, cw): &(Vec<Px>, usize),
     i: usize,
     j: usize,
     s: usize,
@@ -320,7 +348,7 @@ fn refine(
     tolerance: f32,
     radiance_floor: f32,
 ) -> (Px, How) {
-    let (w, h) = (frame.w, coarse.len() / frame.w);
+    let (w, h) = (frame.w, frame.inv_depth.len() / frame.w);
     let (odd_i, odd_j) = (!i.is_multiple_of(2 * s), !j.is_multiple_of(2 * s));
     // The last rows and columns have no coarse pixel beyond them: marched.
     if (odd_i && i + s >= w) || (odd_j && j + s >= h) {
@@ -329,7 +357,7 @@ fn refine(
     let Some(seg) = frame.segment(i, j) else {
         return (CLEAR, How::Clear);
     };
-    let at = |x: usize, y: usize| coarse[y * w + x];
+    let at = |x: usize, y: usize| coarse[(y / (2 * s)) * cw + x / (2 * s)];
     let mut n = [CLEAR; 4];
     let neighbours: &[Px] = match (odd_i, odd_j) {
         (true, false) => {
