@@ -496,7 +496,7 @@ fn study_writes_csv_markdown_plot_and_frames() {
     let header = lines.next().unwrap();
     assert!(header.starts_with("integrator,view_steps,light_steps,ms,rel_rmse,psnr"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 25, "{csv}");
+    assert_eq!(rows.len(), 26, "{csv}");
     assert!(
         rows.iter()
             .any(|r| r[0] == "seed" && r[1] == "240" && r[2] == "8")
