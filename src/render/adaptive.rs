@@ -18,11 +18,12 @@
 //!   clear, none of their rays crossed a cell of non-zero majorant (a cloud fringe, where a
 //!   wisp narrower than the spacing may sit between them);
 //!
-//! and marched otherwise. Interpolated pixels never feed a decision at the finer levels alone:
-//! each level compares the pixels of the levels before it, marched or interpolated.
+//! and marched otherwise. Each level compares the pixels of the levels before it, marched or
+//! interpolated, so a smooth region is filled in from its lattice pixels alone.
 //!
-//! With `tolerance` = 0 every pixel whose ray meets the box is marched (bit for bit the plain
-//! march). The error this costs is measured against the reference (`cloudscape bench`,
+//! With `tolerance` = 0, or below 224 image rows (a lattice spacing of 1), the render manager
+//! runs the plain march instead: every pixel whose ray meets the box is marched. The error
+//! adaptive sampling costs is measured against the reference (`cloudscape bench`,
 //! `cloudscape study`, `tests/render.rs`).
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -48,6 +49,7 @@ pub fn adaptive_stride(rows: usize) -> usize {
     let k = (rows / ROWS_PER_STRIDE).clamp(1, ADAPTIVE_STRIDE);
     1 << k.ilog2()
 }
+
 /// Largest relative difference between a pixel's ray span inside the box and a neighbour's
 /// for the pixel to be interpolated from it.
 pub const SPAN_TOLERANCE: f32 = 0.05;
@@ -76,7 +78,7 @@ const CLEAR: Px = Px {
     sampled: false,
 };
 
-/// What one level computed for one pixel: `(index, value, how)`.
+/// How a pass obtained a pixel.
 #[derive(Clone, Copy, PartialEq)]
 enum How {
     Clear,
