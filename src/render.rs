@@ -229,12 +229,15 @@ impl MediumKey {
 /// with the wind before the grid is rebuilt.
 pub const PREVIEW_MAX_DRIFT_CELLS: f32 = 1.0;
 
-/// What the sun-depth grid depends on: the medium, the sun direction and the quality.
+/// What the sun-depth grid depends on: the medium, the sun direction, the quality and the
+/// resolution (`render.light_steps`).
 #[derive(Clone, PartialEq)]
 struct SunGridKey {
     medium: MediumKey,
     to_sun: [u32; 3],
     quality: Quality,
+    /// Columns per box width of the full-quality grid (from `render.light_steps`).
+    columns: usize,
 }
 
 /// What the terrain's vertex colours depend on (not the camera): the terrain, the sky, the
@@ -477,15 +480,18 @@ impl RenderManager {
         quality: Quality,
         stats: &mut FrameStats,
     ) -> Arc<SunDepthGrid> {
+        let columns = SunDepthGrid::columns_for(scene.render.light_steps);
         let key = SunGridKey {
             medium: MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty),
             to_sun: to_sun.to_array().map(f32::to_bits),
             quality,
+            columns,
         };
-        // A full-quality grid of the same medium and sun also serves a preview.
+        // A full-quality grid of the same medium, sun and resolution also serves a preview.
         if let Some((k, g)) = &self.sun_grid
             && k.medium == key.medium
             && k.to_sun == key.to_sun
+            && k.columns == key.columns
             && (k.quality == quality || k.quality == Quality::Full)
         {
             stats.caches.push(("sun_depth_grid".into(), "hit".into()));
@@ -496,6 +502,7 @@ impl RenderManager {
         if quality == Quality::Preview
             && let Some((k, g)) = &self.sun_grid
             && k.to_sun == key.to_sun
+            && k.columns == key.columns
             && let Some(drift) = k.medium.drift_to(&key.medium)
         {
             let cell = g.cell_size();
@@ -511,10 +518,16 @@ impl RenderManager {
                 return Arc::new(g.drifted(drift));
             }
         }
-        let g = Arc::new(match quality {
-            Quality::Full => SunDepthGrid::build(medium, to_sun),
-            Quality::Preview => SunDepthGrid::build_preview(medium, to_sun),
-        });
+        let columns = match quality {
+            Quality::Full => columns,
+            Quality::Preview => columns.min(SunDepthGrid::PREVIEW_CELLS_XZ),
+        };
+        let g = Arc::new(SunDepthGrid::build_sheared(
+            medium,
+            to_sun,
+            columns,
+            SunDepthGrid::SHEARED_CELLS_Y,
+        ));
         stats.light_samples += g.samples;
         stats.passes_run.push("sun_depth_grid".into());
         stats

@@ -372,7 +372,7 @@ fn off_screen_passes_are_skipped() {
 /// frame of the default scene, each change rebuilds exactly these caches.
 #[test]
 fn each_parameter_change_rebuilds_only_what_depends_on_it() {
-    let table: [(&str, &[&str]); 15] = [
+    let table: [(&str, &[&str]); 16] = [
         (
             "camera.yaw_deg=75",
             &["terrain_raster", "sky_pass", "cloud_layer"],
@@ -442,6 +442,10 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
         ),
         ("render.view_steps=32", &["cloud_layer"]),
         ("render.adaptive_tolerance=0.05", &["cloud_layer"]),
+        (
+            "render.light_steps=12",
+            &["sun_depth_grid", "terrain_shading", "cloud_layer"],
+        ),
     ];
     for (change, expected) in table {
         let mut r = RenderManager::new();
@@ -664,4 +668,33 @@ fn adaptive_sampling_interpolates_where_neighbours_agree() {
         "{}",
         default.stats.view_rays
     );
+}
+
+/// `render.light_steps` sets the resolution of `fast`'s sun-depth grid (16 columns per step):
+/// more steps take more light samples in the grid and move the frame toward the reference.
+#[test]
+fn light_steps_set_the_fast_sun_grid_resolution() {
+    let small = ["render.width=64", "render.height=54"];
+    let reference = RenderManager::new().render(&scene(
+        &[&small[..], &["render.integrator=reference"]].concat(),
+    ));
+    let at = |steps: u32| {
+        let mut s = scene(&small);
+        s.render.light_steps = steps;
+        RenderManager::new().render(&s)
+    };
+    let (coarse, fine) = (at(2), at(16));
+    assert!(
+        fine.stats.light_samples > coarse.stats.light_samples * 4,
+        "{} vs {}",
+        fine.stats.light_samples,
+        coarse.stats.light_samples
+    );
+    let e = |f: &Frame| cloudscape::output::compare(&f.radiance, &reference.radiance, 1.0).rel_rmse;
+    eprintln!(
+        "light_steps 2: {:.3} %, 16: {:.3} %",
+        e(&coarse) * 100.0,
+        e(&fine) * 100.0
+    );
+    assert!(e(&fine) < e(&coarse), "{} vs {}", e(&fine), e(&coarse));
 }

@@ -439,7 +439,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             u32,
             Range::closed(1.0, MAX_LIGHT_STEPS),
             "",
-            "Steps of the light march toward the sun (`seed`; `fast` uses it for its sun optical-depth grid)."
+            "Steps of the light march toward the sun (`seed`); `fast`: its sun optical-depth grid has 16 columns per box width per step (8 steps: 128 columns; 16 to 256)."
         ),
         float!(
             "render.time",

@@ -178,6 +178,19 @@ impl SunDepthGrid {
         )
     }
 
+    /// Columns per box width of the `fast` integrator's grid for `render.light_steps`:
+    /// [`Self::COLUMNS_PER_LIGHT_STEP`] per step (the default 8 steps give
+    /// [`Self::SHEARED_CELLS_XZ`]), between 16 and [`Self::MAX_COLUMNS`].
+    pub fn columns_for(light_steps: u32) -> usize {
+        (Self::COLUMNS_PER_LIGHT_STEP * light_steps as usize).clamp(16, Self::MAX_COLUMNS)
+    }
+
+    /// See [`Self::columns_for`].
+    pub const COLUMNS_PER_LIGHT_STEP: usize = 16;
+    /// At most this many columns per box width (16 light steps): leaves the sheared domain room
+    /// for a sun 80° from the zenith within [`Self::SHEARED_MAX_NODES`].
+    pub const MAX_COLUMNS: usize = 256;
+
     /// Horizontal cells of the sun-aligned grid per box width, and its layers. Measured on the
     /// default scene (48 view steps, adaptive sampling; error against the reference): 192
     /// columns 1.18 %, 160 columns 1.29 %, 128 columns 1.57 % at less than half the build time
@@ -483,6 +496,14 @@ impl SunDepthGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn light_steps_map_to_grid_columns() {
+        assert_eq!(SunDepthGrid::columns_for(8), SunDepthGrid::SHEARED_CELLS_XZ);
+        assert_eq!(SunDepthGrid::columns_for(1), 16);
+        assert_eq!(SunDepthGrid::columns_for(12), 192);
+        assert_eq!(SunDepthGrid::columns_for(1000), SunDepthGrid::MAX_COLUMNS);
+    }
     use crate::scene::{CloudShape, Scene};
 
     fn uniform(sigma: f64) -> CloudMedium {
