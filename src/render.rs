@@ -86,8 +86,11 @@ pub enum Quality {
 /// Whether previews draw the terrain on every second vertex.
 pub const PREVIEW_COARSE_MESH: bool = true;
 
-/// Columns between exact sky evaluations in a preview (linear in between).
-pub const PREVIEW_SKY_STRIDE: usize = 4;
+/// Columns between exact sky evaluations in a preview (linear in between). Measured along
+/// rows of 0.11° pixels (a 528-pixel preview): 16 columns are at most 0.5 % from the exact sky
+/// for the default sun and 2 % in the glow of a sun 2° above the horizon (mean 1e-4); 4
+/// columns were 0.1 % and 0.4 % at twice the orbit's sky time (4.0 against 2.1 ms).
+pub const PREVIEW_SKY_STRIDE: usize = 16;
 
 /// Step cap of the preview.
 pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;

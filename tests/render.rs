@@ -698,3 +698,31 @@ fn light_steps_set_the_fast_sun_grid_resolution() {
     );
     assert!(e(&fine) < e(&coarse), "{} vs {}", e(&fine), e(&coarse));
 }
+
+/// A preview evaluates the sky every `PREVIEW_SKY_STRIDE` columns and interpolates along rows:
+/// with clouds and terrain off, its pixels stay within 1 % of the full frame's exact sky (worst
+/// pixel; the sun disk is exact in both), looking toward the sun and away from it.
+#[test]
+fn preview_sky_interpolation_stays_close_to_the_exact_sky() {
+    for (yaw, zenith) in [("30", "45"), ("120", "60"), ("300", "30")] {
+        let s = scene(&[
+            "clouds.enabled=false",
+            "terrain.enabled=false",
+            "render.width=528",
+            "render.height=450",
+            "camera.pitch_deg=-10",
+            &format!("camera.yaw_deg={yaw}"),
+            &format!("sun.zenith_deg={zenith}"),
+        ]);
+        let exact = RenderManager::new().render(&s);
+        let preview = RenderManager::new().render_with(&s, cloudscape::Quality::Preview);
+        let worst = exact
+            .radiance
+            .iter()
+            .zip(&preview.radiance)
+            .map(|(a, b)| (*a - *b).abs().max_element() / a.max_element().max(1e-6))
+            .fold(0.0f32, f32::max);
+        assert!(worst < 0.01, "yaw {yaw}, zenith {zenith}: worst {worst}");
+        assert!(worst > 0.0, "the preview interpolates");
+    }
+}

@@ -194,18 +194,19 @@ pub(super) fn march_adaptive(
         footprint: footprint.unwrap_or([0, view.width, 0, view.height]),
         w,
     };
-    let mut planes = Planes::new(w * h);
+    let mut pixels = Vec::with_capacity(w * h);
+    pixels.par_extend(rayon::iter::repeat_n(CLEAR, w * h));
     let s0 = stride;
     // The lattice.
     let mut counts = pass(
-        &mut planes,
+        &mut pixels,
         w,
         s0,
         cancel,
         |i, _| i.is_multiple_of(s0),
         |i, j| frame.trace(i, j),
     );
-    let (lattice, _) = planes.coarse(w, s0);
+    let (lattice, _) = coarse(&pixels, w, s0);
     let (sum, hits) = lattice
         .iter()
         .filter(|p| p.span > 0.0)
@@ -217,9 +218,9 @@ pub(super) fn march_adaptive(
     // Refinement, halving the spacing each level.
     let mut s = s0 / 2;
     while s >= 1 {
-        let coarse = planes.coarse(w, 2 * s);
+        let coarse = coarse(&pixels, w, 2 * s);
         let c = pass(
-            &mut planes,
+            &mut pixels,
             w,
             s,
             cancel,
@@ -232,9 +233,9 @@ pub(super) fn march_adaptive(
 
     CloudLayer {
         width: w,
-        radiance: planes.radiance,
-        transmittance: planes.transmittance,
-        depth: planes.depth,
+        radiance: pixels.par_iter().map(|p| p.radiance).collect(),
+        transmittance: pixels.par_iter().map(|p| p.transmittance).collect(),
+        depth: pixels.par_iter().map(|p| p.depth).collect(),
         view_rays: counts[0],
         reprojected: 0,
         interpolated: counts[3],
@@ -243,52 +244,20 @@ pub(super) fn march_adaptive(
     }
 }
 
-/// The layer under construction, one array per quantity (the first three become the
-/// [`CloudLayer`]'s, without a copy).
-struct Planes {
-    radiance: Vec<Vec3>,
-    transmittance: Vec<f32>,
-    depth: Vec<f32>,
-    span: Vec<f32>,
-    sampled: Vec<bool>,
-}
-
-impl Planes {
-    fn new(n: usize) -> Planes {
-        Planes {
-            radiance: vec![CLEAR.radiance; n],
-            transmittance: vec![CLEAR.transmittance; n],
-            depth: vec![CLEAR.depth; n],
-            span: vec![CLEAR.span; n],
-            sampled: vec![CLEAR.sampled; n],
-        }
-    }
-
-    fn get(&self, k: usize) -> Px {
-        Px {
-            radiance: self.radiance[k],
-            transmittance: self.transmittance[k],
-            depth: self.depth[k],
-            span: self.span[k],
-            sampled: self.sampled[k],
-        }
-    }
-
-    /// The pixels at multiples of `step` in both axes, row by row, and how many there are per
-    /// row: what a level reads while it writes the pixels between them.
-    fn coarse(&self, w: usize, step: usize) -> (Vec<Px>, usize) {
-        let (cw, h) = (w.div_ceil(step), self.span.len() / w);
-        let rows: Vec<usize> = (0..h).step_by(step).collect();
-        let mut out = vec![CLEAR; cw * rows.len()];
-        out.par_chunks_mut(cw)
-            .zip(rows.par_iter())
-            .for_each(|(row, &j)| {
-                for (c, p) in row.iter_mut().enumerate() {
-                    *p = self.get(j * w + c * step);
-                }
-            });
-        (out, cw)
-    }
+/// The pixels at multiples of `step` in both axes of the layer under construction, row by
+/// row, and how many there are per row: what a level reads while it writes the pixels between
+/// them.
+fn coarse(pixels: &[Px], w: usize, step: usize) -> (Vec<Px>, usize) {
+    let cw = w.div_ceil(step);
+    let mut out = vec![CLEAR; cw * (pixels.len() / w).div_ceil(step)];
+    out.par_chunks_mut(cw)
+        .zip(pixels.par_chunks(w).step_by(step))
+        .for_each(|(out, row)| {
+            for (o, p) in out.iter_mut().zip(row.iter().step_by(step)) {
+                *o = *p;
+            }
+        });
+    (out, cw)
 }
 
 /// One pass over the pixels `(i, j)` with `i` and `j` multiples of `s` that `pick` selects:
@@ -296,23 +265,18 @@ impl Planes {
 /// stored in place. Returns the pass's (view rays, density samples, light samples,
 /// interpolated pixels).
 fn pass(
-    planes: &mut Planes,
+    pixels: &mut [Px],
     w: usize,
     s: usize,
     cancel: &AtomicBool,
     pick: impl Fn(usize, usize) -> bool + Sync,
     f: impl Fn(usize, usize) -> (Px, How) + Sync,
 ) -> [u64; 4] {
-    planes
-        .radiance
+    pixels
         .par_chunks_mut(w)
-        .zip(planes.transmittance.par_chunks_mut(w))
-        .zip(planes.depth.par_chunks_mut(w))
-        .zip(planes.span.par_chunks_mut(w))
-        .zip(planes.sampled.par_chunks_mut(w))
         .step_by(s)
         .enumerate()
-        .map(|(r, ((((l, t), z), span), sampled))| {
+        .map(|(r, row)| {
             let j = r * s;
             let mut c = [0u64; 4];
             if cancel.load(Ordering::Relaxed) {
@@ -320,8 +284,7 @@ fn pass(
             }
             for i in (0..w).step_by(s).filter(|&i| pick(i, j)) {
                 let (p, how) = f(i, j);
-                (l[i], t[i], z[i], span[i], sampled[i]) =
-                    (p.radiance, p.transmittance, p.depth, p.span, p.sampled);
+                row[i] = p;
                 match how {
                     How::Clear => {}
                     How::Marched { density, light } => {
