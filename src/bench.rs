@@ -19,11 +19,10 @@
 
 use std::time::Instant;
 
-use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::command::{Command, Facade};
-use crate::output::{ImageError, compare, resample_bilinear, tonemap_pixel};
+use crate::output::{ImageError, compare, resample_bilinear, tonemap_bytes};
 use crate::render::{PREVIEW_SCALE, preview_scene};
 use crate::scene::{Integrator, Scene};
 use crate::{Frame, Quality, RenderManager};
@@ -244,12 +243,8 @@ fn ms_since(t: Instant) -> f64 {
 }
 
 /// Tone-maps like the viewer's worker; returns the bytes (kept so the work is not elided).
-fn tonemap_bytes(frame: &Frame, exposure: f32) -> Vec<u8> {
-    frame
-        .radiance
-        .par_iter()
-        .flat_map_iter(|l| tonemap_pixel(*l, exposure))
-        .collect()
+fn tonemap_frame(frame: &Frame, exposure: f32) -> Vec<u8> {
+    tonemap_bytes(&frame.radiance, exposure)
 }
 
 /// The `seed` 240/8 variant of a scene.
@@ -291,7 +286,7 @@ pub fn still_frames(r: &mut RenderManager, scene: &Scene, runs: u32) -> (Vec<Fra
         r.forget_frame_data();
         let f = r.render(scene);
         let t = Instant::now();
-        let bytes = tonemap_bytes(&f, exposure);
+        let bytes = tonemap_frame(&f, exposure);
         composite.push(ms_since(t));
         std::hint::black_box(bytes);
         frames.push(f);
@@ -370,7 +365,7 @@ fn orbit(
         let s = facade.scene();
         let t = Instant::now();
         let f = renderer.render_with(&preview_scene(&s, PREVIEW_SCALE), Quality::Preview);
-        let bytes = tonemap_bytes(&f, exposure);
+        let bytes = tonemap_frame(&f, exposure);
         times.push(ms_since(t));
         std::hint::black_box(bytes);
         (pw, ph) = (f.width, f.height);

@@ -9,8 +9,9 @@
 use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 use image::{ImageFormat, Rgb, Rgb32FImage, RgbImage};
+use rayon::prelude::*;
 
 /// An 8-bit sRGB-encoded, tone-mapped image (not linear).
 pub struct SrgbImage(pub RgbImage);
@@ -109,14 +110,37 @@ pub fn srgb_byte(a: f32) -> u8 {
     t.base[b] + u8::from(a >= t.next[b])
 }
 
-/// Tone-maps one linear radiance value to 8-bit sRGB.
+/// Tone-maps one linear radiance value to 8-bit sRGB: [`aces_filmic`] of each channel times
+/// the exposure (a non-finite channel counts as 0), then [`srgb_byte`]. The three channels go
+/// through the curve together in SIMD lanes (the same operations per lane, so the same bits
+/// as the scalar curve).
 #[inline]
 pub fn tonemap_pixel(l: Vec3, exposure: f32) -> [u8; 3] {
-    let f = |c: f32| {
-        let c = if c.is_finite() { c } else { 0.0 };
-        srgb_byte(aces_filmic(c * exposure))
-    };
-    [f(l.x), f(l.y), f(l.z)]
+    let c = Vec3A::from(l);
+    let c = Vec3A::select(c.is_finite_mask(), c, Vec3A::ZERO) * exposure;
+    let x = c.max(Vec3A::ZERO);
+    let mapped =
+        ((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14)).clamp(Vec3A::ZERO, Vec3A::ONE);
+    [
+        srgb_byte(mapped.x),
+        srgb_byte(mapped.y),
+        srgb_byte(mapped.z),
+    ]
+}
+
+/// Tone-maps radiance to packed 8-bit sRGB (RGB per pixel, in the order given), in parallel
+/// blocks written in place: what the viewer uploads and what the bench times with each frame.
+pub fn tonemap_bytes(radiance: &[Vec3], exposure: f32) -> Vec<u8> {
+    const BLOCK: usize = 4096;
+    let mut out = vec![0u8; 3 * radiance.len()];
+    out.par_chunks_mut(3 * BLOCK)
+        .zip(radiance.par_chunks(BLOCK))
+        .for_each(|(bytes, block)| {
+            for (b, l) in bytes.chunks_exact_mut(3).zip(block) {
+                b.copy_from_slice(&tonemap_pixel(*l, exposure));
+            }
+        });
+    out
 }
 
 /// Tone-maps a frame.
@@ -314,6 +338,42 @@ mod tests {
         near(1.0);
         for k in 0..4_000_000u32 {
             check(k as f32 / 4_000_000.0);
+        }
+    }
+
+    #[test]
+    fn tonemap_pixel_is_the_scalar_curve_per_channel() {
+        for k in 0..200_000u32 {
+            let x = f32::from_bits(0x3000_0000 + k * 7919) * 0.37;
+            let l = Vec3::new(x, x * 3.1, f32::from_bits(k.wrapping_mul(2_654_435_761)));
+            let scalar = |c: f32| {
+                let c = if c.is_finite() { c } else { 0.0 };
+                srgb_byte(aces_filmic(c * 1.7))
+            };
+            assert_eq!(
+                tonemap_pixel(l, 1.7),
+                [scalar(l.x), scalar(l.y), scalar(l.z)],
+                "{l}"
+            );
+        }
+    }
+
+    #[test]
+    fn tonemap_bytes_are_the_pixels_in_order() {
+        // Not a multiple of the parallel block: the last block is partial.
+        let radiance: Vec<Vec3> = (0..10_007)
+            .map(|k| {
+                Vec3::new(
+                    k as f32 * 1e-4,
+                    (k % 97) as f32 * 0.03,
+                    1.0 / (1 + k) as f32,
+                )
+            })
+            .collect();
+        let bytes = tonemap_bytes(&radiance, 1.3);
+        assert_eq!(bytes.len(), 3 * radiance.len());
+        for (b, l) in bytes.chunks_exact(3).zip(&radiance) {
+            assert_eq!(b, tonemap_pixel(*l, 1.3));
         }
     }
 

@@ -17,10 +17,9 @@ use std::time::{Duration, Instant};
 /// A preview that has run this long is cancelled by a newer request.
 pub const STALE_AFTER: Duration = Duration::from_millis(500);
 
-use cloudscape::output::tonemap_pixel;
+use cloudscape::output::tonemap_bytes;
 use cloudscape::{FrameStats, Quality, RenderManager, Scene};
 use glam::Vec3;
-use rayon::prelude::*;
 
 /// What the UI asks for.
 #[derive(Clone, Debug)]
@@ -204,11 +203,7 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
         let mut work = || {
             let frame = renderer.render_cancellable(&req.scene, req.quality, &shared.cancel)?;
             let exposure = req.scene.render.exposure as f32;
-            let rgb: Vec<u8> = frame
-                .radiance
-                .par_iter()
-                .flat_map_iter(|l| tonemap_pixel(*l, exposure))
-                .collect();
+            let rgb = tonemap_bytes(&frame.radiance, exposure);
             Some((frame, rgb))
         };
         let done = match &pool {
