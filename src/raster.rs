@@ -35,6 +35,9 @@ const SUBPIXEL: f32 = 256.0;
 const SUB: i64 = 256;
 /// Rows per band of the parallel raster.
 const BAND_ROWS: usize = 16;
+/// Mesh triangles per parallel task of triangle setup (clipped into fewer than 2^16 screen
+/// triangles: a bin stores a chunk and an index in 32 bits).
+const SETUP_CHUNK: usize = 4096;
 
 /// A vertex in clip space with its weights over the mesh triangle's three vertices (a unit
 /// vector for a mesh vertex; clipping makes new vertices on the triangle's edges).
@@ -419,11 +422,14 @@ pub fn rasterize_visibility(
             }
         })
         .collect();
-    let screen: Vec<ScreenTriangle> = indices
-        .par_chunks(4096)
+    // Screen triangles per chunk of mesh triangles, kept per chunk (no concatenation); a bin
+    // names one as `chunk << 16 | index in the chunk` (a chunk of 4096 triangles clips into
+    // fewer than 2^16).
+    let screen: Vec<Vec<ScreenTriangle>> = indices
+        .par_chunks(SETUP_CHUNK)
         .enumerate()
-        .flat_map_iter(|(c, chunk)| {
-            let mut out = Vec::new();
+        .map(|(c, chunk)| {
+            let mut out = Vec::with_capacity(chunk.len() + chunk.len() / 8);
             for (k, tri) in chunk.iter().enumerate() {
                 let v = tri.map(|i| &vertices[i as usize]);
                 // Skipped: a non-finite vertex, or all three outside one frustum plane.
@@ -440,7 +446,7 @@ pub fn rasterize_visibility(
                     clip: v[a].clip,
                     bary: Vec3::AXES[a],
                 });
-                setup_triangle(view, clip, pre, (c * 4096 + k) as u32, &mut out);
+                setup_triangle(view, clip, pre, (c * SETUP_CHUNK + k) as u32, &mut out);
             }
             out
         })
@@ -448,15 +454,18 @@ pub fn rasterize_visibility(
     let width = target.width;
     let bands = target.height.div_ceil(BAND_ROWS);
     let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
-    for (k, t) in screen.iter().enumerate() {
-        for bin in bins
-            .iter_mut()
-            .take(t.row_max / BAND_ROWS + 1)
-            .skip(t.row_min / BAND_ROWS)
-        {
-            bin.push(k as u32);
+    for (c, chunk) in screen.iter().enumerate() {
+        for (k, t) in chunk.iter().enumerate() {
+            for bin in bins
+                .iter_mut()
+                .take(t.row_max / BAND_ROWS + 1)
+                .skip(t.row_min / BAND_ROWS)
+            {
+                bin.push(((c as u32) << 16) | k as u32);
+            }
         }
     }
+    let screen_triangle = |id: u32| &screen[(id >> 16) as usize][(id & 0xffff) as usize];
     let fragments: u64 = target
         .triangle
         .par_chunks_mut(BAND_ROWS * width)
@@ -468,7 +477,7 @@ pub fn rasterize_visibility(
             bin.iter()
                 .map(|&k| {
                     raster_into_band(
-                        &screen[k as usize],
+                        screen_triangle(k),
                         width,
                         band * BAND_ROWS,
                         BandTarget {
@@ -482,7 +491,7 @@ pub fn rasterize_visibility(
         })
         .sum();
     RasterStats {
-        triangles_drawn: screen.len() as u64,
+        triangles_drawn: screen.iter().map(|c| c.len() as u64).sum(),
         fragments,
     }
 }

@@ -732,17 +732,31 @@ impl RenderManager {
                     mesh: mesh_key(&scene.terrain),
                     vertices: mesh.positions.len(),
                 };
-                let vis = match &self.visibility {
-                    Some((k, v)) if *k == vis_key => {
+                let vis = match self.visibility.take() {
+                    Some((k, v)) if k == vis_key => {
                         stats.caches.push(("terrain_raster".into(), "hit".into()));
-                        v.clone()
+                        self.visibility = Some((k, v.clone()));
+                        v
                     }
-                    _ => {
-                        let mut v = Visibility {
-                            triangle: vec![NO_TRIANGLE; n],
-                            weights: vec![Vec3::ZERO; n],
-                            inv_depth: vec![0.0; n],
-                            triangles_drawn: 0,
+                    old => {
+                        // The last frame's buffers, cleared, when nothing else holds them (a
+                        // moving camera rebuilds the raster every frame: no fresh pages).
+                        let recycled = old
+                            .and_then(|(_, v)| Arc::try_unwrap(v).ok())
+                            .filter(|v| v.triangle.len() == n);
+                        let mut v = match recycled {
+                            Some(mut v) => {
+                                v.triangle.par_iter_mut().for_each(|t| *t = NO_TRIANGLE);
+                                v.weights.par_iter_mut().for_each(|w| *w = Vec3::ZERO);
+                                v.inv_depth.par_iter_mut().for_each(|d| *d = 0.0);
+                                v
+                            }
+                            None => Visibility {
+                                triangle: vec![NO_TRIANGLE; n],
+                                weights: vec![Vec3::ZERO; n],
+                                inv_depth: vec![0.0; n],
+                                triangles_drawn: 0,
+                            },
                         };
                         let rs = rasterize_visibility(
                             &view,
