@@ -261,26 +261,24 @@ impl SunDepthGrid {
                 let (i, k) = (c % nodes[0], c / nodes[0]);
                 let mut col = vec![0.0f32; nodes[1]];
                 let mut samples = 0u64;
+                // The column's sun ray from its bottom node; layer j spans
+                // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box (one
+                // intersection per column) holds medium.
+                let ray = Ray {
+                    origin: Vec3::new(lo.x + i as f32 * cell.x, lo.y, lo.z + k as f32 * cell.z),
+                    dir: to_sun,
+                };
+                let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
+                    return (col, 0);
+                };
                 let mut tau = 0.0f32;
                 for j in (0..cells_y).rev() {
-                    let h = j as f32 * dy;
-                    let p = Vec3::new(
-                        lo.x + i as f32 * cell.x + shear.x * h,
-                        lo.y + h,
-                        lo.z + k as f32 * cell.z + shear.y * h,
-                    );
-                    // Only the part of the segment inside the box holds medium.
-                    let ray = Ray {
-                        origin: p,
-                        dir: to_sun,
-                    };
-                    if let Some((t0, t1)) = b.intersect(&ray, seg_len) {
-                        let (t0, t1) = (t0.max(0.0), t1.min(seg_len));
-                        if t1 > t0 {
-                            let (d, m) = integrate(medium, ray.at(t0), to_sun, t1 - t0, max_step);
-                            tau += d;
-                            samples += m as u64;
-                        }
+                    let t0 = t_in.max(j as f32 * seg_len);
+                    let t1 = t_out.min((j + 1) as f32 * seg_len);
+                    if t1 > t0 {
+                        let (d, m) = integrate(medium, ray.at(t0), to_sun, t1 - t0, max_step);
+                        tau += d;
+                        samples += m as u64;
                     }
                     col[j] = tau;
                 }
