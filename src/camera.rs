@@ -5,7 +5,7 @@
 //! raises the eye and looks down. Up is world +Y; image right = forward × up; pixel (i, j) is
 //! sampled at its centre (i + 0.5, j + 0.5) and row 0 is the top of the image.
 
-use glam::{DVec3, Vec3};
+use glam::{DVec3, Vec2, Vec3, Vec3A};
 
 use crate::math::Ray;
 use crate::scene::CameraSettings;
@@ -25,6 +25,11 @@ pub struct View {
     pub aspect: f32,
     pub width: u32,
     pub height: u32,
+    /// Image plane position (at unit forward distance, in `right` and `up` units) of image
+    /// position `(px, py)`: `px · pixel_scale.x + pixel_origin.x`, `py · pixel_scale.y +
+    /// pixel_origin.y` (multiplications per ray instead of divisions; see [`View::ray_at`]).
+    pixel_scale: Vec2,
+    pixel_origin: Vec2,
 }
 
 impl View {
@@ -45,31 +50,44 @@ impl View {
         let forward = -offset;
         let right = forward.cross(DVec3::Y).normalize();
         let up = right.cross(forward);
+        let tan_half_fov_y = (cam.fov_y_deg.to_radians() * 0.5).tan() as f32;
+        let aspect = width.max(1) as f32 / height.max(1) as f32;
         View {
             eye: eye.as_vec3(),
             forward: forward.as_vec3(),
             right: right.as_vec3(),
             up: up.as_vec3(),
-            tan_half_fov_y: (cam.fov_y_deg.to_radians() * 0.5).tan() as f32,
-            aspect: width.max(1) as f32 / height.max(1) as f32,
+            tan_half_fov_y,
+            aspect,
             width: width.max(1),
             height: height.max(1),
+            // sx = (2 px / width − 1) · tan · aspect, sy = (1 − 2 py / height) · tan.
+            pixel_scale: Vec2::new(
+                2.0 * tan_half_fov_y * aspect / width.max(1) as f32,
+                -2.0 * tan_half_fov_y / height.max(1) as f32,
+            ),
+            pixel_origin: Vec2::new(-tan_half_fov_y * aspect, tan_half_fov_y),
         }
     }
 
     /// The primary ray through the centre of pixel (i, j).
+    #[inline]
     pub fn ray(&self, i: u32, j: u32) -> Ray {
         self.ray_at(i as f32 + 0.5, j as f32 + 0.5)
     }
 
     /// The ray through a continuous image position (pixels, row 0 on top).
+    #[inline]
     pub fn ray_at(&self, px: f32, py: f32) -> Ray {
-        let sx = (2.0 * px / self.width as f32 - 1.0) * self.tan_half_fov_y * self.aspect;
-        let sy = (1.0 - 2.0 * py / self.height as f32) * self.tan_half_fov_y;
-        let dir = (self.forward + self.right * sx + self.up * sy).normalize();
+        let sx = px * self.pixel_scale.x + self.pixel_origin.x;
+        let sy = py * self.pixel_scale.y + self.pixel_origin.y;
+        // In SIMD lanes: this runs once per pixel of every frame.
+        let dir =
+            (Vec3A::from(self.forward) + Vec3A::from(self.right) * sx + Vec3A::from(self.up) * sy)
+                .normalize();
         Ray {
             origin: self.eye,
-            dir,
+            dir: dir.into(),
         }
     }
 

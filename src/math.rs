@@ -1,7 +1,7 @@
 //! Small geometric types: rays, axis-aligned boxes and a robust slab test, and the
 //! deterministic per-pixel hash used for jitter, and fast arc tangents for table lookups.
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 
 /// A ray `origin + t · dir` in world space; `dir` is unit length.
 #[derive(Clone, Copy, Debug)]
@@ -42,7 +42,28 @@ impl Aabb {
     /// Robust slab test: an axis with `dir == 0` is handled explicitly (the ray is inside that
     /// slab or not) instead of through `0 · ∞ = NaN`, which `f32::min/max` would silently drop;
     /// an origin inside the box gives `t_enter = 0`; a box behind the origin misses.
+    ///
+    /// The three slabs are intersected together in SIMD lanes (one reciprocal for all three
+    /// axes: the test runs once per pixel of every frame); a ray with a zero direction
+    /// component takes the per-axis path.
+    #[inline]
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<(f32, f32)> {
+        let inv = Vec3A::from(ray.dir).recip();
+        if !inv.is_finite() {
+            return self.intersect_per_axis(ray, t_max);
+        }
+        let o = Vec3A::from(ray.origin);
+        let ta = (Vec3A::from(self.min) - o) * inv;
+        let tb = (Vec3A::from(self.max) - o) * inv;
+        let t0 = ta.min(tb).max_element().max(0.0);
+        let t1 = ta.max(tb).min_element().min(t_max);
+        (t0 <= t1).then_some((t0, t1))
+    }
+
+    /// [`Aabb::intersect`] one axis at a time.
+    #[cold]
+    #[inline(never)]
+    pub fn intersect_per_axis(&self, ray: &Ray, t_max: f32) -> Option<(f32, f32)> {
         let mut t0 = 0.0f32;
         let mut t1 = t_max;
         for axis in 0..3 {
@@ -215,6 +236,30 @@ mod tests {
         };
         let (t0, t1) = unit_box().intersect(&r, f32::INFINITY).unwrap();
         assert!((t0 - 3f32.sqrt()).abs() < 1e-5 && (t1 - 2.0 * 3f32.sqrt()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn simd_slab_test_agrees_with_the_per_axis_one() {
+        let b = Aabb::new(Vec3::new(-3.0, 1.0, -2.0), Vec3::new(4.0, 2.5, 5.0));
+        let u = |k: u32| hash_u32(k) as f32 / u32::MAX as f32 * 2.0 - 1.0;
+        let (mut hits, mut misses) = (0, 0);
+        for k in 0..20_000u32 {
+            let origin = Vec3::new(u(6 * k), u(6 * k + 1), u(6 * k + 2)) * 10.0;
+            let dir = Vec3::new(u(6 * k + 3), u(6 * k + 4), u(6 * k + 5)).normalize();
+            let r = Ray { origin, dir };
+            let t_max = if k % 3 == 0 { 8.0 } else { f32::INFINITY };
+            match (b.intersect(&r, t_max), b.intersect_per_axis(&r, t_max)) {
+                (Some((a0, a1)), Some((b0, b1))) => {
+                    assert!((a0 - b0).abs() < 1e-4 && (a1 - b1).abs() < 1e-4, "{r:?}");
+                    hits += 1;
+                }
+                (None, None) => misses += 1,
+                // Grazing a corner: both agree the segment is empty or a point.
+                (Some((a0, a1)), None) => assert!(a1 - a0 < 1e-4, "{r:?}"),
+                (None, Some((b0, b1))) => assert!(b1 - b0 < 1e-4, "{r:?}"),
+            }
+        }
+        assert!(hits > 1000 && misses > 1000, "{hits} hits, {misses} misses");
     }
 
     #[test]
