@@ -66,8 +66,17 @@ const SRGB_BUCKETS: usize = 4096;
 /// next code (∞ if none). Built from [`srgb_byte_exact`] itself, by bisection over the f32
 /// values, so [`srgb_byte`] returns exactly its codes without a `powf` per channel.
 struct SrgbTable {
-    base: Vec<u8>,
-    next: Vec<f32>,
+    base: Box<[u8; SRGB_BUCKETS]>,
+    next: Box<[f32; SRGB_BUCKETS]>,
+}
+
+impl SrgbTable {
+    /// The code of `a` ∈ [0, 1] (fixed-size arrays: the clamped index needs no bounds check).
+    #[inline(always)]
+    fn code(&self, a: f32) -> u8 {
+        let b = ((a * SRGB_BUCKETS as f32) as usize).min(SRGB_BUCKETS - 1);
+        self.base[b] + u8::from(a >= self.next[b])
+    }
 }
 
 static SRGB_TABLE: std::sync::LazyLock<SrgbTable> = std::sync::LazyLock::new(|| {
@@ -92,12 +101,12 @@ static SRGB_TABLE: std::sync::LazyLock<SrgbTable> = std::sync::LazyLock::new(|| 
         thresholds[k as usize] = first_with(k);
     }
     thresholds[256] = f32::INFINITY;
-    let mut base = Vec::with_capacity(SRGB_BUCKETS);
-    let mut next = Vec::with_capacity(SRGB_BUCKETS);
+    let mut base = Box::new([0u8; SRGB_BUCKETS]);
+    let mut next = Box::new([0.0f32; SRGB_BUCKETS]);
     for b in 0..SRGB_BUCKETS {
         let code = srgb_byte_exact(b as f32 / SRGB_BUCKETS as f32);
-        base.push(code);
-        next.push(thresholds[code as usize + 1]);
+        base[b] = code;
+        next[b] = thresholds[code as usize + 1];
     }
     SrgbTable { base, next }
 });
@@ -105,9 +114,7 @@ static SRGB_TABLE: std::sync::LazyLock<SrgbTable> = std::sync::LazyLock::new(|| 
 /// [`srgb_byte_exact`] by table: the same code for every value in [0, 1].
 #[inline]
 pub fn srgb_byte(a: f32) -> u8 {
-    let t = &*SRGB_TABLE;
-    let b = ((a * SRGB_BUCKETS as f32) as usize).min(SRGB_BUCKETS - 1);
-    t.base[b] + u8::from(a >= t.next[b])
+    SRGB_TABLE.code(a)
 }
 
 /// Tone-maps one linear radiance value to 8-bit sRGB: [`aces_filmic`] of each channel times
@@ -116,16 +123,18 @@ pub fn srgb_byte(a: f32) -> u8 {
 /// as the scalar curve).
 #[inline]
 pub fn tonemap_pixel(l: Vec3, exposure: f32) -> [u8; 3] {
+    tonemap_with(&SRGB_TABLE, l, exposure)
+}
+
+/// [`tonemap_pixel`] with the table at hand (looked up once per block, not per pixel).
+#[inline(always)]
+fn tonemap_with(t: &SrgbTable, l: Vec3, exposure: f32) -> [u8; 3] {
     let c = Vec3A::from(l);
     let c = Vec3A::select(c.is_finite_mask(), c, Vec3A::ZERO) * exposure;
     let x = c.max(Vec3A::ZERO);
     let mapped =
         ((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14)).clamp(Vec3A::ZERO, Vec3A::ONE);
-    [
-        srgb_byte(mapped.x),
-        srgb_byte(mapped.y),
-        srgb_byte(mapped.z),
-    ]
+    [t.code(mapped.x), t.code(mapped.y), t.code(mapped.z)]
 }
 
 /// Tone-maps radiance to packed 8-bit sRGB (RGB per pixel, in the order given), in parallel
@@ -136,8 +145,9 @@ pub fn tonemap_bytes(radiance: &[Vec3], exposure: f32) -> Vec<u8> {
     out.par_chunks_mut(3 * BLOCK)
         .zip(radiance.par_chunks(BLOCK))
         .for_each(|(bytes, block)| {
+            let t = &*SRGB_TABLE;
             for (b, l) in bytes.chunks_exact_mut(3).zip(block) {
-                b.copy_from_slice(&tonemap_pixel(*l, exposure));
+                b.copy_from_slice(&tonemap_with(t, *l, exposure));
             }
         });
     out
