@@ -36,7 +36,7 @@ const SUB: i64 = 256;
 /// Rows per band of the parallel raster.
 const BAND_ROWS: usize = 16;
 /// Mesh triangles per parallel task of triangle setup (clipped into fewer than 2^16 screen
-/// triangles: a bin stores a chunk and an index in 32 bits).
+/// triangles: a bin stores an index in the chunk in 16 bits).
 const SETUP_CHUNK: usize = 4096;
 
 /// A vertex in clip space with its weights over the mesh triangle's three vertices (a unit
@@ -392,7 +392,8 @@ struct BandTarget<'a> {
 }
 
 /// Draws an indexed triangle mesh into a visibility buffer (which triangle, which vertex
-/// weights, which depth per pixel). The target must be cleared: `NO_TRIANGLE`, zero depth.
+/// weights, which depth per pixel). The target is cleared first (`NO_TRIANGLE`, zero weights
+/// and depth), band by band as it is drawn, so a buffer can be reused as it is.
 pub fn rasterize_visibility(
     view: &View,
     positions: &[Vec3],
@@ -422,10 +423,12 @@ pub fn rasterize_visibility(
             }
         })
         .collect();
-    // Screen triangles per chunk of mesh triangles, kept per chunk (no concatenation); a bin
-    // names one as `chunk << 16 | index in the chunk` (a chunk of 4096 triangles clips into
-    // fewer than 2^16).
-    let screen: Vec<Vec<ScreenTriangle>> = indices
+    let width = target.width;
+    let bands = target.height.div_ceil(BAND_ROWS);
+    // Screen triangles per chunk of mesh triangles, kept per chunk (no concatenation), and
+    // binned per chunk: `bins[band]` lists, in mesh order, the chunk's triangles that touch the
+    // band (a chunk of 4096 triangles clips into fewer than 2^16).
+    let chunks: Vec<(Vec<ScreenTriangle>, Vec<Vec<u16>>)> = indices
         .par_chunks(SETUP_CHUNK)
         .enumerate()
         .map(|(c, chunk)| {
@@ -448,36 +451,36 @@ pub fn rasterize_visibility(
                 });
                 setup_triangle(view, clip, pre, (c * SETUP_CHUNK + k) as u32, &mut out);
             }
-            out
+            let mut bins: Vec<Vec<u16>> = vec![Vec::new(); bands];
+            for (k, t) in out.iter().enumerate() {
+                for bin in bins
+                    .iter_mut()
+                    .take(t.row_max / BAND_ROWS + 1)
+                    .skip(t.row_min / BAND_ROWS)
+                {
+                    bin.push(k as u16);
+                }
+            }
+            (out, bins)
         })
         .collect();
-    let width = target.width;
-    let bands = target.height.div_ceil(BAND_ROWS);
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); bands];
-    for (c, chunk) in screen.iter().enumerate() {
-        for (k, t) in chunk.iter().enumerate() {
-            for bin in bins
-                .iter_mut()
-                .take(t.row_max / BAND_ROWS + 1)
-                .skip(t.row_min / BAND_ROWS)
-            {
-                bin.push(((c as u32) << 16) | k as u32);
-            }
-        }
-    }
-    let screen_triangle = |id: u32| &screen[(id >> 16) as usize][(id & 0xffff) as usize];
+    // Each band clears its rows, then draws its triangles chunk by chunk in mesh order (the
+    // order decides equal depths, so the picture is the same on any thread count).
     let fragments: u64 = target
         .triangle
         .par_chunks_mut(BAND_ROWS * width)
         .zip(target.weights.par_chunks_mut(BAND_ROWS * width))
         .zip(target.inv_depth.par_chunks_mut(BAND_ROWS * width))
-        .zip(bins.par_iter())
         .enumerate()
-        .map(|(band, (((triangle, weights), inv_depth), bin))| {
-            bin.iter()
-                .map(|&k| {
-                    raster_into_band(
-                        screen_triangle(k),
+        .map(|(band, ((triangle, weights), inv_depth))| {
+            triangle.fill(NO_TRIANGLE);
+            weights.fill(Vec3::ZERO);
+            inv_depth.fill(0.0);
+            let mut written = 0;
+            for (screen, bins) in &chunks {
+                for &k in &bins[band] {
+                    written += raster_into_band(
+                        &screen[k as usize],
                         width,
                         band * BAND_ROWS,
                         BandTarget {
@@ -485,13 +488,14 @@ pub fn rasterize_visibility(
                             weights: &mut *weights,
                             inv_depth: &mut *inv_depth,
                         },
-                    )
-                })
-                .sum::<u64>()
+                    );
+                }
+            }
+            written
         })
         .sum();
     RasterStats {
-        triangles_drawn: screen.iter().map(|c| c.len() as u64).sum(),
+        triangles_drawn: chunks.iter().map(|c| c.0.len() as u64).sum(),
         fragments,
     }
 }

@@ -739,18 +739,14 @@ impl RenderManager {
                         v
                     }
                     old => {
-                        // The last frame's buffers, cleared, when nothing else holds them (a
-                        // moving camera rebuilds the raster every frame: no fresh pages).
+                        // The last frame's buffers when nothing else holds them (a moving
+                        // camera rebuilds the raster every frame: no fresh pages; the raster
+                        // clears them as it draws).
                         let recycled = old
                             .and_then(|(_, v)| Arc::try_unwrap(v).ok())
                             .filter(|v| v.triangle.len() == n);
                         let mut v = match recycled {
-                            Some(mut v) => {
-                                v.triangle.par_iter_mut().for_each(|t| *t = NO_TRIANGLE);
-                                v.weights.par_iter_mut().for_each(|w| *w = Vec3::ZERO);
-                                v.inv_depth.par_iter_mut().for_each(|d| *d = 0.0);
-                                v
-                            }
+                            Some(v) => v,
                             None => Visibility {
                                 triangle: vec![NO_TRIANGLE; n],
                                 weights: vec![Vec3::ZERO; n],

@@ -726,3 +726,35 @@ fn preview_sky_interpolation_stays_close_to_the_exact_sky() {
         assert!(worst > 0.0, "the preview interpolates");
     }
 }
+
+/// A moving camera rebuilds the terrain's visibility buffer in the last frame's buffers (the
+/// raster clears them band by band): the frame equals a render from scratch, for full frames
+/// and previews, and across a change of image size.
+#[test]
+fn a_moving_camera_reuses_the_raster_buffers_exactly() {
+    for quality in [cloudscape::Quality::Full, cloudscape::Quality::Preview] {
+        let mut r = RenderManager::new();
+        r.render_with(
+            &scene(&["camera.yaw_deg=10", "camera.pitch_deg=40"]),
+            quality,
+        );
+        for s in [
+            scene(&["camera.yaw_deg=35", "camera.pitch_deg=15"]),
+            scene(&[
+                "camera.yaw_deg=35",
+                "camera.pitch_deg=15",
+                "render.width=80",
+            ]),
+        ] {
+            let moved = r.render_with(&s, quality);
+            assert!(
+                moved
+                    .stats
+                    .caches
+                    .contains(&("terrain_raster".into(), "rebuilt".into()))
+            );
+            let fresh = RenderManager::new().render_with(&s, quality);
+            assert_eq!(moved.radiance, fresh.radiance, "{quality:?}");
+        }
+    }
+}
