@@ -141,6 +141,18 @@ pub struct InteractiveResult {
     pub drifted_sun_grids: u32,
     /// Per checked frame: index, rel. RMSE, PSNR.
     pub checks: Vec<(u32, f64, f64)>,
+    /// Median time of each pass over the orbit's frames (ms).
+    pub pass_ms: OrbitPasses,
+}
+
+/// Median per-pass times of the orbit's frames (ms): where an interactive frame goes.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct OrbitPasses {
+    pub light: f64,
+    pub terrain: f64,
+    pub sky: f64,
+    pub clouds: f64,
+    pub tonemap: f64,
 }
 
 /// One row of the scaling section.
@@ -201,6 +213,8 @@ pub struct BenchReport {
     pub check_refinement: f32,
     pub frame_ms_median: f64,
     pub frame_ms_p95: f64,
+    /// Median terrain pass of the orbit's frames (ms).
+    pub frame_terrain_ms_median: f64,
     pub frame_error_mean: f64,
     pub frame_error_max: f64,
     pub interactive: InteractiveResult,
@@ -353,6 +367,7 @@ fn orbit(
         .collect();
     let exposure = scene.render.exposure as f32;
     let (mut times, mut kept) = (Vec::new(), Vec::new());
+    let mut passes: Vec<[f64; 5]> = Vec::new();
     let (mut pw, mut ph) = (0, 0);
     let (mut share_sum, mut drifted) = (0.0f64, 0u32);
     for k in 0..frames {
@@ -365,8 +380,17 @@ fn orbit(
         let s = facade.scene();
         let t = Instant::now();
         let f = renderer.render_with(&preview_scene(&s, PREVIEW_SCALE), Quality::Preview);
+        let t_tonemap = Instant::now();
         let bytes = tonemap_frame(&f, exposure);
         times.push(ms_since(t));
+        let st = &f.stats;
+        passes.push([
+            st.light_ms,
+            st.terrain_ms,
+            st.sky_ms,
+            st.clouds_ms,
+            ms_since(t_tonemap),
+        ]);
         std::hint::black_box(bytes);
         (pw, ph) = (f.width, f.height);
         let in_box = f.stats.view_rays + f.stats.pixels_reprojected;
@@ -402,6 +426,17 @@ fn orbit(
             reprojected_share: share_sum / frames as f64,
             drifted_sun_grids: drifted,
             checks: Vec::new(),
+            pass_ms: {
+                let m =
+                    |k: usize| Stat::of(&passes.iter().map(|p| p[k]).collect::<Vec<_>>()).median;
+                OrbitPasses {
+                    light: m(0),
+                    terrain: m(1),
+                    sky: m(2),
+                    clouds: m(3),
+                    tonemap: m(4),
+                }
+            },
         },
         kept,
     )
@@ -585,6 +620,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         check_refinement: cfg.check_refinement,
         frame_ms_median: interactive.frame_ms.median,
         frame_ms_p95: interactive.frame_ms_p95,
+        frame_terrain_ms_median: interactive.pass_ms.terrain,
         frame_error_mean: if errors.is_empty() {
             0.0
         } else {
@@ -679,6 +715,21 @@ pub fn markdown(r: &BenchReport) -> String {
             100.0 * i.reprojected_share,
             i.drifted_sun_grids,
             i.frames
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nmedian pass times per frame (ms):\n\n| path | sun-depth grid | terrain | sky | clouds | tone map |\n|---|---|---|---|---|---|"
+    );
+    for (name, i) in [
+        ("viewer (temporal reuse on)", &r.interactive),
+        ("temporal reuse off", &r.interactive_without_temporal_reuse),
+    ] {
+        let p = &i.pass_ms;
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            name, p.light, p.terrain, p.sky, p.clouds, p.tonemap
         );
     }
     let _ = writeln!(

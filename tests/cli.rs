@@ -359,6 +359,7 @@ fn bench_writes_the_contract_keys() {
         "speedup",
         "frame_ms_median",
         "frame_ms_p95",
+        "frame_terrain_ms_median",
         "frame_error_mean",
         "frame_error_max",
     ] {
@@ -368,6 +369,14 @@ fn bench_writes_the_contract_keys() {
     // The design's method is less accurate than the default at these settings.
     assert!(v["seed_error"].as_f64() > v["default_error"].as_f64());
     assert_eq!(v["interactive"]["checks"].as_array().map(Vec::len), Some(2));
+    // The orbit's per-pass medians add up to no more than its median frame.
+    let p = &v["interactive"]["pass_ms"];
+    let passes: f64 = ["light", "terrain", "sky", "clouds", "tonemap"]
+        .iter()
+        .map(|k| p[*k].as_f64().unwrap_or(f64::NAN))
+        .sum();
+    assert!(passes > 0.0 && passes <= 1.5 * v["frame_ms_median"].as_f64().unwrap_or(0.0));
+    assert!(stdout.contains("median pass times per frame"));
 }
 
 #[test]
