@@ -25,7 +25,7 @@ use crate::command::{Command, Facade};
 use crate::output::{ImageError, compare, resample_bilinear, tonemap_bytes};
 use crate::render::{PREVIEW_SCALE, preview_scene};
 use crate::scene::{Integrator, Scene};
-use crate::{Frame, Quality, RenderManager};
+use crate::{Frame, FrameStats, Quality, RenderManager};
 
 /// The design's method: `seed` at 240 view / 8 light steps.
 pub const SEED_VIEW_STEPS: u32 = 240;
@@ -222,7 +222,8 @@ pub struct BenchReport {
     pub interactive_without_temporal_reuse: InteractiveResult,
     pub scaling: Vec<ScalingRow>,
     pub skips: Vec<SkipRow>,
-    /// Peak resident memory after the default still frames (MiB; Linux).
+    /// Peak resident memory after the still frames of the default integrator (alternated with
+    /// `seed` 240/8, which needs less) (MiB; Linux).
     pub default_render_peak_rss_mib: Option<f64>,
     pub bench_seconds: f64,
 }
@@ -308,42 +309,75 @@ pub fn still_frames(r: &mut RenderManager, scene: &Scene, runs: u32) -> (Vec<Fra
     (frames, composite)
 }
 
+/// The timed still frames of one scene: every frame's statistics and tone-mapping time, and
+/// the last frame (its error is measured).
+struct StillRuns {
+    stats: Vec<FrameStats>,
+    composite: Vec<f64>,
+    last: Option<Frame>,
+}
+
+/// Still frames of several scenes alternated frame by frame — one warm-up each, then `runs`
+/// rounds of one frame per scene, each at a new moment (setup caches kept) — so that a slow or
+/// fast phase of the machine falls on every scene alike and their ratio holds.
+fn still_runs_alternating(r: &mut RenderManager, scenes: &[&Scene], runs: u32) -> Vec<StillRuns> {
+    for s in scenes {
+        r.forget_frame_data();
+        r.render(s);
+    }
+    let mut out: Vec<StillRuns> = scenes
+        .iter()
+        .map(|_| StillRuns {
+            stats: Vec::new(),
+            composite: Vec::new(),
+            last: None,
+        })
+        .collect();
+    for _ in 0..runs.max(1) {
+        for (s, o) in scenes.iter().zip(out.iter_mut()) {
+            r.forget_frame_data();
+            let f = r.render(s);
+            let t = Instant::now();
+            let bytes = tonemap_frame(&f, s.render.exposure as f32);
+            o.composite.push(ms_since(t));
+            std::hint::black_box(bytes);
+            o.stats.push(f.stats.clone());
+            o.last = Some(f);
+        }
+    }
+    out
+}
+
 fn still_result(
-    r: &mut RenderManager,
     name: &str,
     scene: &Scene,
-    runs: u32,
+    runs: &StillRuns,
     reference: &[glam::Vec3],
 ) -> StillResult {
-    let (frames, composite) = still_frames(r, scene, runs);
-    let stat = |f: fn(&Frame) -> f64| Stat::of(&frames.iter().map(f).collect::<Vec<_>>());
-    let last = &frames[frames.len() - 1];
+    let stat = |f: fn(&FrameStats) -> f64| Stat::of(&runs.stats.iter().map(f).collect::<Vec<_>>());
     let pixels = scene.pixel_count().max(1) as f64;
-    let clouds = stat(|f| f.stats.clouds_ms);
-    let light = stat(|f| f.stats.light_ms);
-    let cloud_pass = Stat::of(
-        &frames
-            .iter()
-            .map(|f| f.stats.clouds_ms + f.stats.light_ms)
-            .collect::<Vec<_>>(),
-    );
+    let last = runs.last.as_ref();
+    let last_stats = last.map(|f| f.stats.clone()).unwrap_or_default();
     StillResult {
         name: name.into(),
         integrator: scene.render.integrator.as_str().into(),
         view_steps: scene.render.view_steps,
         light_steps: scene.render.light_steps,
-        runs: frames.len() as u32,
-        total_ms: stat(|f| f.stats.total_ms),
-        light_ms: light,
-        terrain_ms: stat(|f| f.stats.terrain_ms),
-        sky_ms: stat(|f| f.stats.sky_ms),
-        clouds_ms: clouds,
-        composite_ms: Stat::of(&composite),
-        cloud_pass_ms: cloud_pass.median,
-        view_rays: last.stats.view_rays,
-        density_samples_per_pixel: last.stats.density_samples as f64 / pixels,
-        light_samples_per_pixel: last.stats.light_samples as f64 / pixels,
-        error: compare(&last.radiance, reference, 1.0),
+        runs: runs.stats.len() as u32,
+        total_ms: stat(|s| s.total_ms),
+        light_ms: stat(|s| s.light_ms),
+        terrain_ms: stat(|s| s.terrain_ms),
+        sky_ms: stat(|s| s.sky_ms),
+        clouds_ms: stat(|s| s.clouds_ms),
+        composite_ms: Stat::of(&runs.composite),
+        cloud_pass_ms: stat(|s| s.clouds_ms + s.light_ms).median,
+        view_rays: last_stats.view_rays,
+        density_samples_per_pixel: last_stats.density_samples as f64 / pixels,
+        light_samples_per_pixel: last_stats.light_samples as f64 / pixels,
+        error: match last {
+            Some(f) => compare(&f.radiance, reference, 1.0),
+            None => compare(reference, reference, 1.0),
+        },
     }
 }
 
@@ -574,20 +608,20 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     } else {
         0.0
     };
-    progress("still frames: default integrator");
+    progress("still frames: the default integrator and seed 240/8, alternated");
     let default_name = format!(
         "{} {} (default)",
         scene.render.integrator.as_str(),
         scene.render.view_steps
     );
-    let default = still_result(&mut r, &default_name, scene, cfg.runs, &reference.radiance);
+    let seed_s = seed_scene(scene);
+    let runs = still_runs_alternating(&mut r, &[scene, &seed_s], cfg.runs);
     let default_render_peak_rss_mib = peak_rss_mib();
-    progress("still frames: seed 240/8");
+    let default = still_result(&default_name, scene, &runs[0], &reference.radiance);
     let seed = still_result(
-        &mut r,
         "seed 240/8 (the design)",
-        &seed_scene(scene),
-        cfg.runs,
+        &seed_s,
+        &runs[1],
         &reference.radiance,
     );
     let (interactive, interactive_without_temporal_reuse) = interactive(cfg, &mut r, progress);
@@ -786,7 +820,7 @@ pub fn markdown(r: &BenchReport) -> String {
     if let Some(m) = r.default_render_peak_rss_mib {
         let _ = writeln!(
             s,
-            "peak resident memory after the default frames: {m:.0} MiB"
+            "peak resident memory after the still frames (default and seed): {m:.0} MiB"
         );
     }
     let _ = writeln!(s, "bench time: {:.0} s", r.bench_seconds);
