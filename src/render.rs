@@ -117,9 +117,9 @@ pub const MEMORY_LIMIT_BYTES: u64 = 12 << 30;
 /// Bytes per pixel: colour and depth (16), the terrain's visibility buffer (20: triangle,
 /// weights, depth), the cloud layer and the last preview's (2 × 20: radiance, transmittance,
 /// depth), the sky background cache (13) and per-pass masks (2), the tone-mapped image and
-/// encoder copies (≤ 32, EXR holds float RGB twice), adaptive sampling's span and flag planes
-/// and its coarse copy (≤ 12), rounded up.
-const BYTES_PER_PIXEL: u64 = 148;
+/// encoder copies (≤ 32, EXR holds float RGB twice), adaptive sampling's pixels under
+/// construction (28) and its coarse copy (≤ 7), rounded up.
+const BYTES_PER_PIXEL: u64 = 160;
 /// Bytes per terrain quad: two triangles' indices and screen setup (≈ 150) and one vertex's
 /// position, normal, colour and clip coordinates (≈ 60).
 const BYTES_PER_QUAD: u64 = 210;
