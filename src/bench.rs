@@ -257,11 +257,6 @@ fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// Tone-maps like the viewer's worker; returns the bytes (kept so the work is not elided).
-fn tonemap_frame(frame: &Frame, exposure: f32) -> Vec<u8> {
-    tonemap_bytes(&frame.radiance, exposure)
-}
-
 /// The `seed` 240/8 variant of a scene.
 pub fn seed_scene(scene: &Scene) -> Scene {
     let mut s = scene.clone();
@@ -301,7 +296,7 @@ pub fn still_frames(r: &mut RenderManager, scene: &Scene, runs: u32) -> (Vec<Fra
         r.forget_frame_data();
         let f = r.render(scene);
         let t = Instant::now();
-        let bytes = tonemap_frame(&f, exposure);
+        let bytes = tonemap_bytes(&f.radiance, exposure);
         composite.push(ms_since(t));
         std::hint::black_box(bytes);
         frames.push(f);
@@ -338,7 +333,7 @@ fn still_runs_alternating(r: &mut RenderManager, scenes: &[&Scene], runs: u32) -
             r.forget_frame_data();
             let f = r.render(s);
             let t = Instant::now();
-            let bytes = tonemap_frame(&f, s.render.exposure as f32);
+            let bytes = tonemap_bytes(&f.radiance, s.render.exposure as f32);
             o.composite.push(ms_since(t));
             std::hint::black_box(bytes);
             o.stats.push(f.stats.clone());
@@ -415,7 +410,7 @@ fn orbit(
         let t = Instant::now();
         let f = renderer.render_with(&preview_scene(&s, PREVIEW_SCALE), Quality::Preview);
         let t_tonemap = Instant::now();
-        let bytes = tonemap_frame(&f, exposure);
+        let bytes = tonemap_bytes(&f.radiance, exposure);
         times.push(ms_since(t));
         let st = &f.stats;
         passes.push([

@@ -155,11 +155,12 @@ pub fn tonemap_bytes(radiance: &[Vec3], exposure: f32) -> Vec<u8> {
 
 /// Tone-maps a frame.
 pub fn tonemap(width: u32, height: u32, radiance: &[Vec3], exposure: f32) -> SrgbImage {
-    let mut img = RgbImage::new(width, height);
-    for (px, l) in img.pixels_mut().zip(radiance) {
-        *px = Rgb(tonemap_pixel(*l, exposure));
-    }
-    SrgbImage(img)
+    let mut bytes = tonemap_bytes(radiance, exposure);
+    // Pixels beyond the radiance given stay black.
+    bytes.resize(3 * width as usize * height as usize, 0);
+    SrgbImage(
+        RgbImage::from_raw(width, height, bytes).unwrap_or_else(|| RgbImage::new(width, height)),
+    )
 }
 
 /// Resamples a `w × h` radiance image to `out_w × out_h` by bilinear interpolation between
