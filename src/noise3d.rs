@@ -64,6 +64,36 @@ impl Texture3 {
         c0 + (c1 - c0) * t.z
     }
 
+    /// The texture of cell maxima of the trilinear lattice: texel `(i, j, k)` holds the
+    /// largest of the eight texels `(i..=i+1, j..=j+1, k..=k+1)` (wrapped), which bounds
+    /// [`Self::sample`] everywhere between those texel centres.
+    pub fn cell_max(&self) -> Texture3 {
+        let n = self.n;
+        // Separable: the pairwise maximum along x, then y, then z.
+        let pass = |src: &[f32], step: usize, axis_len: usize| -> Vec<f32> {
+            let mut out = vec![0.0f32; src.len()];
+            out.par_chunks_mut(n * n)
+                .enumerate()
+                .for_each(|(z, plane)| {
+                    for (r, v) in plane.iter_mut().enumerate() {
+                        let idx = z * n * n + r;
+                        let coord = (idx / step) % axis_len;
+                        let next = if coord + 1 == axis_len {
+                            idx + step - step * axis_len
+                        } else {
+                            idx + step
+                        };
+                        *v = src[idx].max(src[next]);
+                    }
+                });
+            out
+        };
+        let x = pass(&self.data, 1, n);
+        let xy = pass(&x, n, n);
+        let xyz = pass(&xy, n * n, n);
+        Texture3 { n, data: xyz }
+    }
+
     /// Maximum texel value.
     pub fn max_value(&self) -> f32 {
         self.data.iter().copied().fold(0.0, f32::max)
@@ -149,6 +179,51 @@ mod tests {
                 let b = worley(p + shift, 4, 9);
                 assert!((a - b).abs() < 1e-4, "{a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn cell_maxima_are_the_corner_maxima_and_bound_every_sample() {
+        let oct = [WorleyOctave {
+            cells: 4,
+            weight: 1.0,
+        }];
+        let t = bake_worley_fbm(16, &oct, 5);
+        let m = t.cell_max();
+        let n = t.n;
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    let mut direct = f32::MIN;
+                    for (dx, dy, dz) in (0..8).map(|c| (c & 1, (c >> 1) & 1, c >> 2)) {
+                        direct = direct.max(t.texel(x + dx, y + dy, z + dz));
+                    }
+                    assert_eq!(m.texel(x, y, z), direct, "cell {x} {y} {z}");
+                }
+            }
+        }
+        // A sample between texel centres i and i + 1 (per axis) is bounded by cell i,
+        // including cells that wrap around the period and points far outside [0, 1), and the
+        // bound is attained at one of the cell's corners (it is the least such bound).
+        for k in 0..20_000u32 {
+            let f = |s: u32| crate::math::pixel_jitter(k, s, 3) * 5.0 - 2.0;
+            let uvw = Vec3::new(f(1), f(2), f(3));
+            let q = uvw * n as f32 - Vec3::splat(0.5);
+            let c = q.floor();
+            let cell = |v: f32| (v as i64).rem_euclid(n as i64) as usize;
+            let bound = m.texel(cell(c.x), cell(c.y), cell(c.z));
+            let v = t.sample(uvw);
+            assert!(v <= bound + 1e-6, "{v} > {bound} at {uvw}");
+            let corners = (0..8).map(|corner: u32| {
+                let d = Vec3::new(
+                    (corner & 1) as f32,
+                    ((corner >> 1) & 1) as f32,
+                    (corner >> 2) as f32,
+                );
+                t.sample((c + d + Vec3::splat(0.5)) / n as f32)
+            });
+            let attained = corners.fold(f32::MIN, f32::max);
+            assert!((attained - bound).abs() < 1e-6, "{attained} vs {bound}");
         }
     }
 

@@ -95,10 +95,13 @@ pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> 
     (tau, samples)
 }
 
-/// Longest quadrature step of the sun-aligned grid's column marches (m): σt varies on the
-/// scale of the noise texels (≥ 35 m); 25 m steps gave the same frame error against the
-/// reference within 0.01 percentage points (1.138 % against 1.141 %), 12.5 m within 0.04.
-const SHEARED_MAX_STEP_M: f32 = 50.0;
+/// Longest quadrature step of the sun-aligned grid's column marches (m). At the default 45°
+/// sun a layer is 70.7 m of the sun ray, so 75 m is one midpoint sample per layer: the frame's
+/// error against the reference was 1.510 % against 1.568 % with 50 m (two samples per layer)
+/// at two thirds of the light pass's time; earlier, 25 and 12.5 m steps had changed the error
+/// by less than 0.04 points. The grid's node spacing (94 m across, 50 m up) bounds what finer
+/// samples could resolve.
+const SHEARED_MAX_STEP_M: f32 = 75.0;
 
 /// Layers spanned by one step of the sweep.
 const SWEEP_JUMP: usize = 4;
@@ -114,7 +117,7 @@ fn integrate(medium: &CloudMedium, p: Vec3, dir: Vec3, len: f32, max_step: f32) 
     let (mut sum, mut samples) = (0.0f32, 0u32);
     for k in 0..n {
         let q = p + dir * ((k as f32 + 0.5) * dt);
-        if !medium.skip_empty || grid.value_at(q) > 0.0 {
+        if !medium.skip_empty || grid.occupied_at(q) {
             sum += medium.sigma_t(q);
             samples += 1;
         }

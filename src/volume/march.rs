@@ -259,34 +259,15 @@ impl MarchContext<'_> {
             transmittance: 1.0,
             ..Default::default()
         };
-        let mut k = 0u32;
         let mut depth_sum = 0.0f32;
-        // The majorant cell of the current sample, looked up only when the ray leaves it.
-        let (mut maj, mut t_cell) = (0.0f32, f32::NEG_INFINITY);
-        while k < n {
+        for k in 0..n {
             let t = t0 + (k as f32 + jitter) * dt;
-            if t >= t_cell {
-                // Where samples are sparser than cells, most samples land in a new cell: the
-                // plain lookup decides, and the exit distance is found only to skip an empty
-                // cell.
-                if grid.value_at(ray.at(t)) > 0.0 || !self.medium.skip_empty {
-                    maj = 1.0;
-                    t_cell = t;
-                } else {
-                    (maj, t_cell) = grid.cell_at(ray, t);
-                }
-            }
-            if maj <= 0.0 && self.medium.skip_empty {
-                // Skip every sample that lies in this empty cell.
-                let next = ((t_cell - t0) / dt - jitter).ceil();
-                k = if next.is_finite() && next > k as f32 {
-                    (next as u32).min(n)
-                } else {
-                    k + 1
-                };
+            let p = ray.at(t);
+            // The majorant cells are about one step wide: one lookup per step decides, and a
+            // sample in an empty cell is skipped (its σt is zero exactly).
+            if self.medium.skip_empty && !grid.occupied_at(p) {
                 continue;
             }
-            let p = ray.at(t);
             let sigma = self.medium.sigma_t(p);
             out.density_samples += 1;
             if sigma > 0.0 {
@@ -304,7 +285,6 @@ impl MarchContext<'_> {
                     break;
                 }
             }
-            k += 1;
         }
         let opacity = 1.0 - out.transmittance;
         if opacity > 1e-4 {

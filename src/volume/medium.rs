@@ -1,5 +1,8 @@
-//! The cloud medium: extinction σt (1/m) at any point of the layer box, and a coarse grid of
-//! majorants (upper bounds of σt per cell) that lets integrators skip empty space exactly.
+//! The cloud medium: extinction σt (1/m) at any point of the layer box, and a grid of
+//! majorants (upper bounds of σt per cell) that lets integrators skip empty space exactly. For
+//! the procedural field the grid is the base texture's own trilinear lattice where the wind has
+//! carried it this frame (cells one texel wide), so a cell's bound is the largest of its eight
+//! corner texels — no margin for supports that straddle cells.
 //!
 //! Procedural (`worley`) density, from two baked periodic textures (base shape, detail):
 //!
@@ -28,11 +31,11 @@ use crate::volume::grid::VolGrid;
 pub const DETAIL_PERIOD_RATIO: f64 = 5.3;
 const BASE_SIZE: usize = 128;
 const DETAIL_SIZE: usize = 32;
+/// Most cells of the procedural field's majorant grid (4 MiB of f32); a finer lattice is
+/// coarsened by powers of two.
+pub const MAJORANT_MAX_CELLS: usize = 1 << 20;
 /// Fraction of the box width over which density fades out toward the side walls.
 const EDGE_FADE: f32 = 0.08;
-/// Majorant grid resolution (cells) along x/z and y.
-const MAJORANT_XZ: usize = 48;
-const MAJORANT_Y: usize = 12;
 
 /// The baked noise textures of one cloud seed (a cache that outlives frames).
 #[derive(Debug)]
@@ -40,6 +43,10 @@ pub struct CloudTextures {
     pub seed: u32,
     pub base: Texture3,
     pub detail: Texture3,
+    /// Per cell of the base texture's trilinear lattice (texel centres `(i, j, k)` to
+    /// `(i + 1, j + 1, k + 1)`, wrapped), the largest of its eight corner texels: an exact
+    /// upper bound of the trilinear sample anywhere in that cell. Stored at texel `(i, j, k)`.
+    pub base_cell_max: Texture3,
 }
 
 impl CloudTextures {
@@ -60,7 +67,13 @@ impl CloudTextures {
         ];
         let base = bake_worley_fbm(BASE_SIZE, &oct, seed);
         let detail = bake_worley_fbm(DETAIL_SIZE, &oct, seed.wrapping_add(0x9e37_79b9));
-        CloudTextures { seed, base, detail }
+        let base_cell_max = base.cell_max();
+        CloudTextures {
+            seed,
+            base,
+            detail,
+            base_cell_max,
+        }
     }
 }
 
@@ -103,9 +116,32 @@ pub struct MajorantGrid {
     pub inv_cell: Vec3,
     pub origin: Vec3,
     pub values: Vec<f32>,
+    /// One bit per cell, set where the majorant is above zero: the view and column marches
+    /// only ask whether a cell is empty, and 400 k cells fit in 50 KiB of cache this way.
+    occupied: Vec<u64>,
 }
 
 impl MajorantGrid {
+    /// A grid of `dims` cells of size `cell` from `origin`, values in x-fastest order.
+    pub fn new(dims: [usize; 3], cell: Vec3, origin: Vec3, values: Vec<f32>) -> MajorantGrid {
+        let occupied = values
+            .par_chunks(64)
+            .map(|c| {
+                c.iter()
+                    .enumerate()
+                    .fold(0u64, |bits, (i, v)| bits | (u64::from(*v > 0.0) << i))
+            })
+            .collect();
+        MajorantGrid {
+            dims,
+            cell,
+            inv_cell: cell.recip(),
+            origin,
+            values,
+            occupied,
+        }
+    }
+
     /// The majorant of the cell the ray is in just after parameter `t`, and the parameter
     /// where the ray leaves that cell (always > t).
     ///
@@ -155,11 +191,24 @@ impl MajorantGrid {
     /// than [`Self::cell_at`] when the exit distance is not needed.
     #[inline]
     pub fn value_at(&self, p: Vec3) -> f32 {
+        self.values[self.index_of(p)]
+    }
+
+    /// Whether the cell that contains `p` (clamped to the grid) has a majorant above zero —
+    /// `value_at(p) > 0`, from the bit set.
+    #[inline]
+    pub fn occupied_at(&self, p: Vec3) -> bool {
+        let i = self.index_of(p);
+        self.occupied[i / 64] & (1 << (i % 64)) != 0
+    }
+
+    #[inline]
+    fn index_of(&self, p: Vec3) -> usize {
         let q = ((p - self.origin) * self.inv_cell).max(Vec3::ZERO);
         let i = (q.x as usize).min(self.dims[0] - 1);
         let j = (q.y as usize).min(self.dims[1] - 1);
         let k = (q.z as usize).min(self.dims[2] - 1);
-        self.values[(k * self.dims[1] + j) * self.dims[0] + i]
+        (k * self.dims[1] + j) * self.dims[0] + i
     }
 }
 
@@ -208,13 +257,7 @@ impl CloudMedium {
             skip_empty: true,
             inv_size: bounds.size().recip(),
             field,
-            majorant: MajorantGrid {
-                dims: [1, 1, 1],
-                cell: bounds.size(),
-                inv_cell: bounds.size().recip(),
-                origin: bounds.min,
-                values: vec![density],
-            },
+            majorant: MajorantGrid::new([1, 1, 1], bounds.size(), bounds.min, vec![density]),
         };
         medium.majorant = medium.build_majorants();
         medium
@@ -228,13 +271,7 @@ impl CloudMedium {
             skip_empty: true,
             inv_size: grid.bounds.size().recip(),
             field: Field::Grid(grid),
-            majorant: MajorantGrid {
-                dims: [1, 1, 1],
-                cell: Vec3::ONE,
-                inv_cell: Vec3::ONE,
-                origin: Vec3::ZERO,
-                values: vec![0.0],
-            },
+            majorant: MajorantGrid::new([1, 1, 1], Vec3::ONE, Vec3::ZERO, vec![0.0]),
         };
         medium.majorant = medium.build_majorants();
         medium
@@ -290,10 +327,17 @@ impl CloudMedium {
     }
 
     fn build_majorants(&self) -> MajorantGrid {
-        let size = self.bounds.size();
-        let (dims, values) = match &self.field {
-            Field::Uniform => ([1, 1, 1], vec![self.density]),
-            Field::Grid(g) => grid_majorants(g),
+        let whole_box = |dims: [usize; 3], values: Vec<f32>| {
+            let cell =
+                self.bounds.size() / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
+            MajorantGrid::new(dims, cell, self.bounds.min, values)
+        };
+        match &self.field {
+            Field::Uniform => whole_box([1, 1, 1], vec![self.density]),
+            Field::Grid(g) => {
+                let (dims, values) = grid_majorants(g);
+                whole_box(dims, values)
+            }
             Field::Worley {
                 tex,
                 inv_base_period,
@@ -301,52 +345,121 @@ impl CloudMedium {
                 coverage,
                 inv_coverage,
                 ..
-            } => {
-                let dims = [MAJORANT_XZ, MAJORANT_Y, MAJORANT_XZ];
-                let cell = size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
-                let b_max = texel_box_max(&tex.base, dims, |a, c| {
-                    // Texels whose trilinear support touches cell `c` along axis `a` (one
-                    // texel margin).
-                    let n = tex.base.n as f32;
-                    let lo = self.bounds.min[a] + cell[a] * c as f32;
-                    let u0 = (lo * *inv_base_period + base_offset[a]) * n - 0.5;
-                    let u1 = ((lo + cell[a]) * *inv_base_period + base_offset[a]) * n - 0.5;
-                    (u0.floor() as i64 - 1, u1.floor() as i64 + 2)
-                });
-                let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
-                    .map(|idx| {
-                        let j = (idx / dims[0]) % dims[1];
-                        let lo_y = self.bounds.min.y + cell.y * j as f32;
-                        let h0 = (lo_y - self.bounds.min.y) / size.y;
-                        let h1 = (lo_y + cell.y - self.bounds.min.y) / size.y;
-                        let shape_max = height_profile_max(h0, h1);
-                        if shape_max <= 0.0 {
-                            return 0.0;
-                        }
-                        // (The factor 1 + 1e-5 covers the samples' own rounding of the
-                        // height and edge terms.)
-                        let v = ((b_max[idx] * shape_max * (1.0 + 1e-5) - (1.0 - coverage))
-                            * inv_coverage)
-                            .clamp(0.0, 1.0);
-                        // A small relative margin keeps the bound safe against f32 rounding.
-                        if v > 0.0 {
-                            self.density * (v * 1.0001 + 1e-6).min(1.0)
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect();
-                (dims, values)
+            } => self.texel_lattice_majorants(
+                tex,
+                *inv_base_period,
+                *base_offset,
+                *coverage,
+                *inv_coverage,
+            ),
+        }
+    }
+
+    /// Majorants of the procedural field on the base texture's own trilinear lattice, as it
+    /// lies in the world at this frame's wind offset: a cell spans `stride` lattice cells per
+    /// axis, texel centres `i0 + stride·i … i0 + stride·(i + 1)` (and so on), so the base
+    /// sample inside it is bounded by the largest of those texels exactly (no margin for a
+    /// trilinear support that straddles cells), times the largest height profile and wall fade
+    /// over the part of the cell inside the box. `stride` is 1 — cells one texel wide (78 m at
+    /// the default `noise_scale`, about one view step) — unless that would take more than
+    /// [`MAJORANT_MAX_CELLS`]; then the smallest power of two that fits.
+    fn texel_lattice_majorants(
+        &self,
+        tex: &CloudTextures,
+        inv_base_period: f32,
+        base_offset: Vec3,
+        coverage: f32,
+        inv_coverage: f32,
+    ) -> MajorantGrid {
+        let n = tex.base.n;
+        let (lo, hi, size) = (self.bounds.min, self.bounds.max, self.bounds.size());
+        // Lattice coordinate of a world coordinate: texel centres at integers.
+        let lattice = |a: usize, x: f32| (x * inv_base_period + base_offset[a]) * n as f32 - 0.5;
+        let texel_m = 1.0 / (inv_base_period * n as f32);
+        let first: [i64; 3] = std::array::from_fn(|a| lattice(a, lo[a]).floor() as i64);
+        let lattice_cells: [i64; 3] =
+            std::array::from_fn(|a| lattice(a, hi[a]).floor() as i64 - first[a] + 1);
+        let mut stride = 1i64;
+        let cells_at = |stride: i64| lattice_cells.map(|c| ((c + stride - 1) / stride).max(1));
+        while cells_at(stride).iter().product::<i64>() > MAJORANT_MAX_CELLS as i64 {
+            stride *= 2;
+        }
+        let dims = cells_at(stride).map(|c| c as usize);
+        let origin = Vec3::from_array(std::array::from_fn(|a| {
+            ((first[a] as f32 + 0.5) / n as f32 - base_offset[a]) / inv_base_period
+        }));
+        let cell_m = texel_m * stride as f32;
+        // The part of cell `c` along axis `a` inside the box.
+        let span = |a: usize, c: usize| {
+            let x0 = (origin[a] + cell_m * c as f32).clamp(lo[a], hi[a]);
+            let x1 = (origin[a] + cell_m * (c + 1) as f32).clamp(lo[a], hi[a]);
+            (x0, x1)
+        };
+        let shape_y: Vec<f32> = (0..dims[1])
+            .map(|j| {
+                let (y0, y1) = span(1, j);
+                height_profile_max((y0 - lo.y) / size.y, (y1 - lo.y) / size.y)
+            })
+            .collect();
+        // Largest distance to the nearer wall (in box widths) over the cell's extent.
+        let wall = |a: usize, c: usize| {
+            let (x0, x1) = span(a, c);
+            let x = (0.5 * (lo[a] + hi[a])).clamp(x0, x1);
+            ((x - lo[a]) / size[a]).min((hi[a] - x) / size[a])
+        };
+        let wall_x: Vec<f32> = (0..dims[0]).map(|i| wall(0, i)).collect();
+        let wall_z: Vec<f32> = (0..dims[2]).map(|k| wall(2, k)).collect();
+        let majorant = |b: f32, shape_max: f32| {
+            // (The factor 1 + 1e-5 covers the samples' own rounding of the height and edge
+            // terms.)
+            let m =
+                ((b * shape_max * (1.0 + 1e-5) - (1.0 - coverage)) * inv_coverage).clamp(0.0, 1.0);
+            // A small relative margin keeps the bound safe against f32 rounding (a sample
+            // near a face may round into the neighbouring cell, where the trilinear value
+            // differs from the bound by as little).
+            if m > 0.0 {
+                self.density * (m * 1.0001 + 1e-6).min(1.0)
+            } else {
+                0.0
             }
         };
-        let cell = size / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
-        MajorantGrid {
-            dims,
-            cell,
-            inv_cell: cell.recip(),
-            origin: self.bounds.min,
-            values,
-        }
+        // Stride 1: the cell maxima are texels of `base_cell_max`; coarser: box maxima.
+        let b_max = (stride > 1).then(|| {
+            texel_box_max(&tex.base, dims, |a, c| {
+                let t0 = first[a] + stride * c as i64;
+                (t0, t0 + stride)
+            })
+        });
+        let wrapped: [Vec<usize>; 3] = std::array::from_fn(|a| {
+            (0..dims[a])
+                .map(|c| (first[a] + c as i64).rem_euclid(n as i64) as usize)
+                .collect()
+        });
+        let mut values = vec![0.0f32; dims[0] * dims[1] * dims[2]];
+        values
+            .par_chunks_mut(dims[0] * dims[1])
+            .enumerate()
+            .for_each(|(k, plane)| {
+                for (j, row) in plane.chunks_mut(dims[0]).enumerate() {
+                    let shape_j = shape_y[j];
+                    if shape_j <= 0.0 {
+                        continue;
+                    }
+                    let first_in_row = (k * dims[1] + j) * dims[0];
+                    for (i, v) in row.iter_mut().enumerate() {
+                        let edge = smoothstep(0.0, EDGE_FADE, wall_x[i].min(wall_z[k]));
+                        let b = match &b_max {
+                            Some(b) => b[first_in_row + i],
+                            None => {
+                                tex.base_cell_max
+                                    .texel(wrapped[0][i], wrapped[1][j], wrapped[2][k])
+                            }
+                        };
+                        *v = majorant(b, shape_j * edge);
+                    }
+                }
+            });
+        MajorantGrid::new(dims, Vec3::splat(cell_m), origin, values)
     }
 }
 
@@ -474,16 +587,21 @@ mod tests {
     use super::*;
     use crate::scene::Scene;
 
-    #[test]
-    fn majorants_bound_the_density_everywhere() {
-        let clouds = Scene::default().clouds;
-        let tex = Arc::new(CloudTextures::bake(clouds.seed));
-        let m = CloudMedium::new(&clouds, 123.0, Some(tex));
+    /// Checks that `m`'s majorants bound σt at random points of the box and at points on and
+    /// next to the cell faces; returns (points with σt = 0 in empty cells, points with σt = 0).
+    fn check_majorants(m: &CloudMedium, seed: u32) -> (usize, usize) {
         let g = m.majorants();
-        let mut nonzero = 0;
-        for k in 0..20_000u32 {
-            let f = |s: u32| crate::math::pixel_jitter(k, s, 77);
-            let p = m.bounds.min + m.bounds.size() * Vec3::new(f(1), f(2), f(3));
+        let (mut skipped, mut zero, mut nonzero) = (0, 0, 0);
+        for k in 0..40_000u32 {
+            let f = |s: u32| crate::math::pixel_jitter(k, s, seed);
+            let mut p = m.bounds.min + m.bounds.size() * Vec3::new(f(1), f(2), f(3));
+            if k % 2 == 1 {
+                // Onto a cell face along one axis, or a hair beside it.
+                let a = (k as usize / 2) % 3;
+                let face = g.origin[a] + g.cell[a] * ((p[a] - g.origin[a]) / g.cell[a]).round();
+                p[a] = (face + g.cell[a] * 1e-4 * (f(4) - 0.5))
+                    .clamp(m.bounds.min[a], m.bounds.max[a]);
+            }
             let ray = Ray {
                 origin: p,
                 dir: Vec3::X,
@@ -491,15 +609,54 @@ mod tests {
             let (maj, _) = g.cell_at(&ray, 0.0);
             let s = m.sigma_t(p);
             assert!(s <= maj, "σt {s} > majorant {maj} at {p}");
-            nonzero += usize::from(s > 0.0);
+            assert!(
+                s <= g.value_at(p),
+                "σt {s} > value_at {} at {p}",
+                g.value_at(p)
+            );
+            assert_eq!(g.occupied_at(p), g.value_at(p) > 0.0);
+            if s > 0.0 {
+                nonzero += 1;
+            } else {
+                zero += 1;
+                skipped += usize::from(!g.occupied_at(p));
+            }
         }
-        assert!(nonzero > 500, "the default clouds are not empty: {nonzero}");
-        let empty = g.values.iter().filter(|v| **v == 0.0).count();
+        assert!(nonzero > 500, "the clouds are not empty: {nonzero}");
+        (skipped, zero)
+    }
+
+    #[test]
+    fn majorants_bound_the_density_everywhere() {
+        let clouds = Scene::default().clouds;
+        let tex = Arc::new(CloudTextures::bake(clouds.seed));
+        // Several wind offsets: the texel lattice lies differently in the box each time.
+        for (i, time) in [0.0, 123.0, 4567.8].into_iter().enumerate() {
+            let m = CloudMedium::new(&clouds, time, Some(tex.clone()));
+            let (skipped, zero) = check_majorants(&m, 77 + i as u32);
+            // Cells one texel wide: most empty points are in cells known to be empty (79 %
+            // measured). (With the former 48 × 12 × 48 grid, 92 % of the default frame's
+            // density samples had σt = 0; now its rays take 9.2 samples each instead of 22.7.)
+            assert!(
+                skipped * 10 > zero * 7,
+                "t = {time}: only {skipped} of {zero} empty points in empty cells"
+            );
+            let g = m.majorants();
+            assert_eq!(g.cell, Vec3::splat((clouds.noise_scale / 128.0) as f32));
+            assert!(g.dims.iter().product::<usize>() <= MAJORANT_MAX_CELLS);
+        }
+        // A fine noise (texels of 10 m) over the default box: coarsened to fit the cap.
+        let mut fine = clouds.clone();
+        fine.noise_scale = 1280.0;
+        let m = CloudMedium::new(&fine, 50.0, Some(tex));
+        let g = m.majorants();
         assert!(
-            empty > g.values.len() / 5,
-            "majorants skip little: {empty}/{}",
-            g.values.len()
+            g.dims.iter().product::<usize>() <= MAJORANT_MAX_CELLS,
+            "{:?}",
+            g.dims
         );
+        assert!(g.cell.x >= 20.0 && g.cell.x <= 80.0, "{}", g.cell);
+        check_majorants(&m, 91);
     }
 
     #[test]
@@ -522,6 +679,7 @@ mod tests {
             assert!((late.sigma_t(p) - late_b.sigma_t(p)).abs() < 1e-4);
         }
     }
+
     #[test]
     fn separable_box_max_equals_the_direct_maximum() {
         let tex = CloudTextures::bake(11);
