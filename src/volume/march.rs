@@ -19,7 +19,7 @@
 //! - `reference`: the analytic step with Δ ≤ 4 m and σ_maj·Δ ≤ 0.1, empty cells skipped, the
 //!   fine light march (Δ ≤ 4 m) at every sample, stop when T < 1e-6.
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 
 use super::light::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
 use super::medium::CloudMedium;
@@ -260,14 +260,17 @@ impl MarchContext<'_> {
             ..Default::default()
         };
         let mut depth_sum = 0.0f32;
+        // The samples' positions in majorant cells: one addition per step.
+        let q_first = grid.to_cells(ray.at(t0 + jitter * dt));
+        let q_step = Vec3A::from(ray.dir * (dt * grid.inv_cell));
         for k in 0..n {
-            let t = t0 + (k as f32 + jitter) * dt;
-            let p = ray.at(t);
             // The majorant cells are about one step wide: one lookup per step decides, and a
             // sample in an empty cell is skipped (its σt is zero exactly).
-            if self.medium.skip_empty && !grid.occupied_at(p) {
+            if self.medium.skip_empty && !grid.occupied_in_cells(q_first + q_step * k as f32) {
                 continue;
             }
+            let t = t0 + (k as f32 + jitter) * dt;
+            let p = ray.at(t);
             let sigma = self.medium.sigma_t(p);
             out.density_samples += 1;
             if sigma > 0.0 {

@@ -19,7 +19,7 @@
 
 use std::sync::Arc;
 
-use glam::{DVec3, Vec3};
+use glam::{DVec3, Vec3, Vec3A};
 use rayon::prelude::*;
 
 use crate::math::{Aabb, Ray, smoothstep};
@@ -119,6 +119,8 @@ pub struct MajorantGrid {
     /// One bit per cell, set where the majorant is above zero: the view and column marches
     /// only ask whether a cell is empty, and 400 k cells fit in 50 KiB of cache this way.
     occupied: Vec<u64>,
+    /// `dims − 1` per axis, as floats (the clamp of [`Self::occupied_in_cells`]).
+    last_cell: Vec3A,
 }
 
 impl MajorantGrid {
@@ -139,6 +141,11 @@ impl MajorantGrid {
             origin,
             values,
             occupied,
+            last_cell: Vec3A::new(
+                (dims[0] - 1) as f32,
+                (dims[1] - 1) as f32,
+                (dims[2] - 1) as f32,
+            ),
         }
     }
 
@@ -199,6 +206,22 @@ impl MajorantGrid {
     #[inline]
     pub fn occupied_at(&self, p: Vec3) -> bool {
         let i = self.index_of(p);
+        self.occupied[i / 64] & (1 << (i % 64)) != 0
+    }
+
+    /// `p` in cell units from the grid's origin (the argument of [`Self::occupied_in_cells`]):
+    /// along a ray it is linear in the ray parameter, so a march steps it by one addition.
+    #[inline]
+    pub fn to_cells(&self, p: Vec3) -> Vec3A {
+        Vec3A::from((p - self.origin) * self.inv_cell)
+    }
+
+    /// [`Self::occupied_at`] for a point given in cell units ([`Self::to_cells`]), clamped to
+    /// the grid.
+    #[inline]
+    pub fn occupied_in_cells(&self, q: Vec3A) -> bool {
+        let c = q.clamp(Vec3A::ZERO, self.last_cell).as_uvec3();
+        let i = (c.z as usize * self.dims[1] + c.y as usize) * self.dims[0] + c.x as usize;
         self.occupied[i / 64] & (1 << (i % 64)) != 0
     }
 
