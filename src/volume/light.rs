@@ -115,10 +115,12 @@ fn integrate(medium: &CloudMedium, p: Vec3, dir: Vec3, len: f32, max_step: f32) 
     let n = ((len / max_step).ceil() as u32).clamp(1, 4096);
     let dt = len / n as f32;
     let (mut sum, mut samples) = (0.0f32, 0u32);
+    // The samples' positions in majorant cells: one addition per step.
+    let c_first = grid.to_cells(p + dir * (0.5 * dt));
+    let c_step = glam::Vec3A::from(dir * (dt * grid.inv_cell));
     for k in 0..n {
-        let q = p + dir * ((k as f32 + 0.5) * dt);
-        if !medium.skip_empty || grid.occupied_at(q) {
-            sum += medium.sigma_t(q);
+        if !medium.skip_empty || grid.occupied_in_cells(c_first + c_step * k as f32) {
+            sum += medium.sigma_t(p + dir * ((k as f32 + 0.5) * dt));
             samples += 1;
         }
     }
@@ -256,13 +258,17 @@ impl SunDepthGrid {
         let (n_x, n_z) = (n_x.max(1), n_z.max(1));
         let cell = Vec3::new((hi.x - lo.x) / n_x as f32, dy, (hi.z - lo.z) / n_z as f32);
         let nodes = [n_x + 1, cells_y + 1, n_z + 1];
-        let max_step = SHEARED_MAX_STEP_M.max(1e-3);
+        let inv_max_step = 1.0 / SHEARED_MAX_STEP_M.max(1e-3);
         let seg_len = dy / to_sun.y;
-        let columns: Vec<(Vec<f32>, u64)> = (0..nodes[0] * nodes[2])
-            .into_par_iter()
-            .map(|c| {
+        let grid = medium.majorants();
+        // Column by column (`columns[c · ny + j]`, c = k · nx + i), then into the grid's
+        // x-fastest layout.
+        let mut columns = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
+        let samples: u64 = columns
+            .par_chunks_mut(nodes[1])
+            .enumerate()
+            .map(|(c, col)| {
                 let (i, k) = (c % nodes[0], c / nodes[0]);
-                let mut col = vec![0.0f32; nodes[1]];
                 let mut samples = 0u64;
                 // The column's sun ray from its bottom node; layer j spans
                 // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box (one
@@ -272,31 +278,45 @@ impl SunDepthGrid {
                     dir: to_sun,
                 };
                 let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
-                    return (col, 0);
+                    return 0;
                 };
+                // Equal midpoint steps per layer (one at the default sun), a sample whose
+                // majorant cell is empty skipped (σt = 0 there); cells stepped along the ray.
+                let cells_origin = grid.to_cells(ray.origin);
+                let cells_dir = glam::Vec3A::from(to_sun * grid.inv_cell);
                 let mut tau = 0.0f32;
                 for j in (0..cells_y).rev() {
                     let t0 = t_in.max(j as f32 * seg_len);
                     let t1 = t_out.min((j + 1) as f32 * seg_len);
                     if t1 > t0 {
-                        let (d, m) = integrate(medium, ray.at(t0), to_sun, t1 - t0, max_step);
-                        tau += d;
-                        samples += m as u64;
+                        let n = ((t1 - t0) * inv_max_step).ceil().clamp(1.0, 4096.0) as u32;
+                        let dt = (t1 - t0) / n as f32;
+                        let mut sum = 0.0f32;
+                        for k in 0..n {
+                            let t = t0 + (k as f32 + 0.5) * dt;
+                            if !medium.skip_empty
+                                || grid.occupied_in_cells(cells_origin + cells_dir * t)
+                            {
+                                sum += medium.sigma_t(ray.at(t));
+                                samples += 1;
+                            }
+                        }
+                        tau += sum * dt;
                     }
                     col[j] = tau;
                 }
-                (col, samples)
+                samples
             })
-            .collect();
+            .sum();
         let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
-        let mut samples = 0;
-        for (c, (col, m)) in columns.into_iter().enumerate() {
-            let (i, k) = (c % nodes[0], c / nodes[0]);
-            for (j, t) in col.into_iter().enumerate() {
-                tau[(k * nodes[1] + j) * nodes[0] + i] = t;
-            }
-            samples += m;
-        }
+        tau.par_chunks_mut(nodes[0] * nodes[1])
+            .enumerate()
+            .for_each(|(k, plane)| {
+                for (ji, v) in plane.iter_mut().enumerate() {
+                    let (j, i) = (ji / nodes[0], ji % nodes[0]);
+                    *v = columns[(k * nodes[0] + i) * nodes[1] + j];
+                }
+            });
         SunDepthGrid {
             nodes,
             origin: lo,
