@@ -117,9 +117,9 @@ pub const MEMORY_LIMIT_BYTES: u64 = 12 << 30;
 /// Bytes per pixel: colour and depth (16), the terrain's visibility buffer (20: triangle,
 /// weights, depth), the cloud layer and the last preview's (2 × 20: radiance, transmittance,
 /// depth), the sky background cache (13) and per-pass masks (2), the tone-mapped image and
-/// encoder copies (≤ 32, EXR holds float RGB twice), adaptive sampling's pixels under
-/// construction (28) and its coarse copy (≤ 7), rounded up.
-const BYTES_PER_PIXEL: u64 = 160;
+/// encoder copies (≤ 32, EXR holds float RGB twice), adaptive sampling's bookkeeping beside
+/// the layer it builds (8: span, flag) and its coarse copy (≤ 7), rounded up.
+const BYTES_PER_PIXEL: u64 = 140;
 /// Bytes per terrain quad: two triangles' indices and screen setup (≈ 150) and one vertex's
 /// position, normal, colour and clip coordinates (≈ 60).
 const BYTES_PER_QUAD: u64 = 210;
@@ -1003,13 +1003,8 @@ impl CloudLayerKey {
 /// `radiance + transmittance · background`.
 pub struct CloudLayer {
     width: usize,
-    /// Per pixel; zero where no ray entered the cloud box.
-    radiance: Vec<Vec3>,
-    /// Per pixel; one where no ray entered the cloud box.
-    transmittance: Vec<f32>,
-    /// Per pixel: distance from the eye to the cloud along the ray (see
-    /// [`crate::volume::march::RayResult::depth`]); zero where no ray entered the cloud box.
-    depth: Vec<f32>,
+    /// Per pixel; [`CloudPixel::CLEAR`] where no ray entered the cloud box.
+    pixels: Vec<CloudPixel>,
     view_rays: u64,
     /// Pixels taken from the previous preview by reprojection instead of a march.
     reprojected: u64,
@@ -1019,16 +1014,36 @@ pub struct CloudLayer {
     light_samples: u64,
 }
 
+/// One pixel of the cloud layer: what the clouds add in front of the background and how much
+/// of the background they let through.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct CloudPixel {
+    /// In-scattered radiance toward the eye (linear RGB).
+    pub radiance: Vec3,
+    pub transmittance: f32,
+    /// Distance from the eye to the cloud along the ray (see
+    /// [`crate::volume::march::RayResult::depth`]); zero where no ray entered the cloud box.
+    pub depth: f32,
+}
+
+impl CloudPixel {
+    /// A pixel whose ray does not meet the clouds.
+    pub const CLEAR: CloudPixel = CloudPixel {
+        radiance: Vec3::ZERO,
+        transmittance: 1.0,
+        depth: 0.0,
+    };
+}
+
 impl CloudLayer {
     fn composite_over(&self, background: &mut [Vec3]) {
         background
             .par_chunks_mut(self.width)
-            .zip(self.radiance.par_chunks(self.width))
-            .zip(self.transmittance.par_chunks(self.width))
-            .for_each(|((row, l), t)| {
-                for ((px, l), t) in row.iter_mut().zip(l).zip(t) {
-                    if *t < 1.0 || *l != Vec3::ZERO {
-                        *px = *l + *px * *t;
+            .zip(self.pixels.par_chunks(self.width))
+            .for_each(|(row, cloud)| {
+                for (px, c) in row.iter_mut().zip(cloud) {
+                    if c.transmittance < 1.0 || c.radiance != Vec3::ZERO {
+                        *px = c.radiance + *px * c.transmittance;
                     }
                 }
             });
@@ -1099,19 +1114,15 @@ fn march_cloud_layer(
 ) -> CloudLayer {
     let (w, h) = (view.width as usize, view.height as usize);
     let [x0, x1, y0, y1] = footprint.unwrap_or([0, view.width, 0, view.height]);
-    let mut radiance = vec![Vec3::ZERO; w * h];
-    let mut transmittance = vec![1.0f32; w * h];
-    let mut depth_m = vec![0.0f32; w * h];
+    let mut pixels = vec![CloudPixel::CLEAR; w * h];
     let mut reused = vec![false; w * h];
-    let counts: [u64; 4] = radiance
+    let counts: [u64; 4] = pixels
         .par_chunks_mut(w)
-        .zip(transmittance.par_chunks_mut(w))
-        .zip(depth_m.par_chunks_mut(w))
         .zip(inv_depth.par_chunks(w))
         .zip(reused.par_chunks_mut(w))
         .enumerate()
         .filter(|(j, _)| (y0..y1).contains(&(*j as u32)))
-        .map(|(j, ((((l_row, t_row), z_row), depth), reused_row))| {
+        .map(|(j, ((row, depth), reused_row))| {
             let mut c = [0u64; 4];
             if cancel.load(Ordering::Relaxed) {
                 return c;
@@ -1122,17 +1133,19 @@ fn march_cloud_layer(
                 };
                 if let Some(hist) = history
                     && !hist.marches(i, j)
-                    && let Some((l, t, z)) = hist.lookup(i, j, &ray, t0, t1)
+                    && let Some(px) = hist.lookup(i, j, &ray, t0, t1)
                 {
-                    (l_row[i], t_row[i], z_row[i]) = (l, t, z);
+                    row[i] = px;
                     reused_row[i] = true;
                     c[3] += 1;
                     continue;
                 }
                 let r = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
-                l_row[i] = r.radiance;
-                t_row[i] = r.transmittance;
-                z_row[i] = r.depth;
+                row[i] = CloudPixel {
+                    radiance: r.radiance,
+                    transmittance: r.transmittance,
+                    depth: r.depth,
+                };
                 c[0] += 1;
                 c[1] += r.density_samples as u64;
                 c[2] += r.light_samples as u64;
@@ -1141,13 +1154,11 @@ fn march_cloud_layer(
         })
         .reduce(|| [0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]));
     if let Some(hist) = history {
-        clamp_to_fresh_neighbours(hist, w, h, &reused, &mut radiance, &mut transmittance);
+        clamp_to_fresh_neighbours(hist, w, h, &reused, &mut pixels);
     }
     CloudLayer {
         width: w,
-        radiance,
-        transmittance,
-        depth: depth_m,
+        pixels,
         view_rays: counts[0],
         density_samples: counts[1],
         light_samples: counts[2],
@@ -1167,39 +1178,33 @@ fn clamp_to_fresh_neighbours(
     w: usize,
     h: usize,
     reused: &[bool],
-    radiance: &mut [Vec3],
-    transmittance: &mut [f32],
+    pixels: &mut [CloudPixel],
 ) {
-    let (l_in, t_in) = (radiance.to_vec(), transmittance.to_vec());
-    radiance
-        .par_chunks_mut(w)
-        .zip(transmittance.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(j, (l_row, t_row))| {
-            for i in 0..w {
-                if !reused[j * w + i] {
-                    continue;
-                }
-                let (mut l_lo, mut l_hi) =
-                    (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-                let (mut t_lo, mut t_hi) = (f32::INFINITY, f32::NEG_INFINITY);
-                for y in j.saturating_sub(1)..(j + 2).min(h) {
-                    for x in i.saturating_sub(1)..(i + 2).min(w) {
-                        if hist.marches(x, y) {
-                            let k = y * w + x;
-                            l_lo = l_lo.min(l_in[k]);
-                            l_hi = l_hi.max(l_in[k]);
-                            t_lo = t_lo.min(t_in[k]);
-                            t_hi = t_hi.max(t_in[k]);
-                        }
+    let fresh = pixels.to_vec();
+    pixels.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+        for i in 0..w {
+            if !reused[j * w + i] {
+                continue;
+            }
+            let (mut l_lo, mut l_hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+            let (mut t_lo, mut t_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+            for y in j.saturating_sub(1)..(j + 2).min(h) {
+                for x in i.saturating_sub(1)..(i + 2).min(w) {
+                    if hist.marches(x, y) {
+                        let f = &fresh[y * w + x];
+                        l_lo = l_lo.min(f.radiance);
+                        l_hi = l_hi.max(f.radiance);
+                        t_lo = t_lo.min(f.transmittance);
+                        t_hi = t_hi.max(f.transmittance);
                     }
                 }
-                if t_lo <= t_hi {
-                    l_row[i] = l_row[i].clamp(l_lo, l_hi);
-                    t_row[i] = t_row[i].clamp(t_lo, t_hi);
-                }
             }
-        });
+            if t_lo <= t_hi {
+                row[i].radiance = row[i].radiance.clamp(l_lo, l_hi);
+                row[i].transmittance = row[i].transmittance.clamp(t_lo, t_hi);
+            }
+        }
+    });
 }
 
 /// Interleaved pixels of temporal reuse: a preview frame marches one pixel of every 2 × 2
@@ -1299,9 +1304,10 @@ impl Reprojection<'_> {
         ray: &crate::math::Ray,
         t0: f32,
         t1: f32,
-    ) -> Option<(Vec3, f32, f32)> {
+    ) -> Option<CloudPixel> {
         let (w, h) = (self.prev.width as usize, self.prev.height as usize);
-        let mut z = self.layer.depth[j * w + i];
+        let last = &self.layer.pixels;
+        let mut z = last[j * w + i].depth;
         if z <= 0.0 {
             z = 0.5 * (t0 + t1);
         }
@@ -1324,7 +1330,7 @@ impl Reprojection<'_> {
             let (xb, yb) = ((xa + 1).min(w - 1), (ya + 1).min(h - 1));
             let (ax, ay) = (fx - xa as f32, fy - ya as f32);
             let near = (if ay < 0.5 { ya } else { yb }) * w + if ax < 0.5 { xa } else { xb };
-            let zn = self.layer.depth[near];
+            let zn = last[near].depth;
             if zn <= 0.0 {
                 // The last frame's ray there missed the box: no cloud to bring over.
                 return None;
@@ -1339,15 +1345,17 @@ impl Reprojection<'_> {
                 (1.0 - ax) * ay,
                 ax * ay,
             ];
-            let l = self.layer.radiance[k00] * wts[0]
-                + self.layer.radiance[k10] * wts[1]
-                + self.layer.radiance[k01] * wts[2]
-                + self.layer.radiance[k11] * wts[3];
-            let t = self.layer.transmittance[k00] * wts[0]
-                + self.layer.transmittance[k10] * wts[1]
-                + self.layer.transmittance[k01] * wts[2]
-                + self.layer.transmittance[k11] * wts[3];
-            out = Some((l, t, zn));
+            let corners = [k00, k10, k01, k11].map(|k| &last[k]);
+            let mut px = CloudPixel {
+                radiance: Vec3::ZERO,
+                transmittance: 0.0,
+                depth: zn,
+            };
+            for (c, wt) in corners.iter().zip(wts) {
+                px.radiance += c.radiance * wt;
+                px.transmittance += c.transmittance * wt;
+            }
+            out = Some(px);
             z = zn;
         }
         out

@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::{CloudLayer, pixel_segment};
+use super::{CloudLayer, CloudPixel, pixel_segment};
 use crate::camera::View;
 use crate::math::pixel_jitter;
 use crate::volume::march::MarchContext;
@@ -57,12 +57,17 @@ pub const SPAN_TOLERANCE: f32 = 0.05;
 /// the tolerance) never count as an edge.
 pub const RADIANCE_FLOOR: f32 = 0.25;
 
-/// One pixel of the layer under construction.
+/// What a level knows of a pixel of the coarser levels: the layer's pixel and the
+/// bookkeeping beside it.
 #[derive(Clone, Copy, Debug)]
 struct Px {
-    radiance: Vec3,
-    transmittance: f32,
-    depth: f32,
+    pixel: CloudPixel,
+    aux: Aux,
+}
+
+/// Adaptive sampling's bookkeeping of a pixel, kept beside the layer under construction.
+#[derive(Clone, Copy, Debug)]
+struct Aux {
     /// Length of the ray inside the box (bounded by the terrain); 0 when it misses the box.
     span: f32,
     /// Whether the ray (or, interpolated, one of its neighbours) took density samples: passed
@@ -70,12 +75,14 @@ struct Px {
     sampled: bool,
 }
 
-const CLEAR: Px = Px {
-    radiance: Vec3::ZERO,
-    transmittance: 1.0,
-    depth: 0.0,
+const CLEAR_AUX: Aux = Aux {
     span: 0.0,
     sampled: false,
+};
+
+const CLEAR: Px = Px {
+    pixel: CloudPixel::CLEAR,
+    aux: CLEAR_AUX,
 };
 
 /// How a pass obtained a pixel.
@@ -115,11 +122,15 @@ impl Frame<'_> {
             .march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
         (
             Px {
-                radiance: r.radiance,
-                transmittance: r.transmittance,
-                depth: r.depth,
-                span: t1 - t0,
-                sampled: r.density_samples > 0,
+                pixel: CloudPixel {
+                    radiance: r.radiance,
+                    transmittance: r.transmittance,
+                    depth: r.depth,
+                },
+                aux: Aux {
+                    span: t1 - t0,
+                    sampled: r.density_samples > 0,
+                },
             },
             How::Marched {
                 density: r.density_samples,
@@ -141,17 +152,17 @@ fn agree(n: &[Px], span: f32, tolerance: f32, radiance_floor: f32, fringe_guard:
     let (mut l_lo, mut l_hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     let (mut t_lo, mut t_hi) = (f32::INFINITY, f32::NEG_INFINITY);
     for p in n {
-        if p.span <= 0.0 || (p.span - span).abs() > SPAN_TOLERANCE * span {
+        if p.aux.span <= 0.0 || (p.aux.span - span).abs() > SPAN_TOLERANCE * span {
             return false;
         }
-        l_lo = l_lo.min(p.radiance);
-        l_hi = l_hi.max(p.radiance);
-        t_lo = t_lo.min(p.transmittance);
-        t_hi = t_hi.max(p.transmittance);
+        l_lo = l_lo.min(p.pixel.radiance);
+        l_hi = l_hi.max(p.pixel.radiance);
+        t_lo = t_lo.min(p.pixel.transmittance);
+        t_hi = t_hi.max(p.pixel.transmittance);
     }
     // Clear neighbours whose rays crossed cells that may hold cloud: a cloud fringe, where a
     // wisp narrower than the spacing can sit between them.
-    if fringe_guard && t_lo == 1.0 && l_hi == Vec3::ZERO && n.iter().any(|p| p.sampled) {
+    if fringe_guard && t_lo == 1.0 && l_hi == Vec3::ZERO && n.iter().any(|p| p.aux.sampled) {
         return false;
     }
     let allowed = (l_hi.max(Vec3::splat(radiance_floor))) * tolerance;
@@ -161,16 +172,20 @@ fn agree(n: &[Px], span: f32, tolerance: f32, radiance_floor: f32, fringe_guard:
 fn mean(n: &[Px], span: f32) -> Px {
     let k = 1.0 / n.len() as f32;
     let mut out = Px {
-        radiance: Vec3::ZERO,
-        transmittance: 0.0,
-        depth: 0.0,
-        span,
-        sampled: n.iter().any(|p| p.sampled),
+        pixel: CloudPixel {
+            radiance: Vec3::ZERO,
+            transmittance: 0.0,
+            depth: 0.0,
+        },
+        aux: Aux {
+            span,
+            sampled: n.iter().any(|p| p.aux.sampled),
+        },
     };
     for p in n {
-        out.radiance += p.radiance * k;
-        out.transmittance += p.transmittance * k;
-        out.depth += p.depth * k;
+        out.pixel.radiance += p.pixel.radiance * k;
+        out.pixel.transmittance += p.pixel.transmittance * k;
+        out.pixel.depth += p.pixel.depth * k;
     }
     out
 }
@@ -194,33 +209,38 @@ pub(super) fn march_adaptive(
         footprint: footprint.unwrap_or([0, view.width, 0, view.height]),
         w,
     };
+    // The layer, and the bookkeeping beside it; every pixel is written by exactly one pass.
     let mut pixels = Vec::with_capacity(w * h);
-    pixels.par_extend(rayon::iter::repeat_n(CLEAR, w * h));
+    pixels.par_extend(rayon::iter::repeat_n(CloudPixel::CLEAR, w * h));
+    let mut aux = Vec::with_capacity(w * h);
+    aux.par_extend(rayon::iter::repeat_n(CLEAR_AUX, w * h));
     let s0 = stride;
     // The lattice.
     let mut counts = pass(
         &mut pixels,
+        &mut aux,
         w,
         s0,
         cancel,
         |i, _| i.is_multiple_of(s0),
         |i, j| frame.trace(i, j),
     );
-    let (lattice, _) = coarse(&pixels, w, s0);
+    let (lattice, _) = coarse(&pixels, &aux, w, s0);
     let (sum, hits) = lattice
         .iter()
-        .filter(|p| p.span > 0.0)
+        .filter(|p| p.aux.span > 0.0)
         .fold((0.0f32, 0u32), |(s, n), p| {
-            (s + p.radiance.max_element(), n + 1)
+            (s + p.pixel.radiance.max_element(), n + 1)
         });
     let radiance_floor = RADIANCE_FLOOR * sum / hits.max(1) as f32;
 
     // Refinement, halving the spacing each level.
     let mut s = s0 / 2;
     while s >= 1 {
-        let coarse = coarse(&pixels, w, 2 * s);
+        let coarse = coarse(&pixels, &aux, w, 2 * s);
         let c = pass(
             &mut pixels,
+            &mut aux,
             w,
             s,
             cancel,
@@ -233,9 +253,7 @@ pub(super) fn march_adaptive(
 
     CloudLayer {
         width: w,
-        radiance: pixels.par_iter().map(|p| p.radiance).collect(),
-        transmittance: pixels.par_iter().map(|p| p.transmittance).collect(),
-        depth: pixels.par_iter().map(|p| p.depth).collect(),
+        pixels,
         view_rays: counts[0],
         reprojected: 0,
         interpolated: counts[3],
@@ -247,14 +265,19 @@ pub(super) fn march_adaptive(
 /// The pixels at multiples of `step` in both axes of the layer under construction, row by
 /// row, and how many there are per row: what a level reads while it writes the pixels between
 /// them.
-fn coarse(pixels: &[Px], w: usize, step: usize) -> (Vec<Px>, usize) {
+fn coarse(pixels: &[CloudPixel], aux: &[Aux], w: usize, step: usize) -> (Vec<Px>, usize) {
     let cw = w.div_ceil(step);
     let mut out = vec![CLEAR; cw * (pixels.len() / w).div_ceil(step)];
     out.par_chunks_mut(cw)
         .zip(pixels.par_chunks(w).step_by(step))
-        .for_each(|(out, row)| {
-            for (o, p) in out.iter_mut().zip(row.iter().step_by(step)) {
-                *o = *p;
+        .zip(aux.par_chunks(w).step_by(step))
+        .for_each(|((out, row), aux_row)| {
+            let from = row.iter().zip(aux_row).step_by(step);
+            for (o, (pixel, aux)) in out.iter_mut().zip(from) {
+                *o = Px {
+                    pixel: *pixel,
+                    aux: *aux,
+                };
             }
         });
     (out, cw)
@@ -265,7 +288,8 @@ fn coarse(pixels: &[Px], w: usize, step: usize) -> (Vec<Px>, usize) {
 /// stored in place. Returns the pass's (view rays, density samples, light samples,
 /// interpolated pixels).
 fn pass(
-    pixels: &mut [Px],
+    pixels: &mut [CloudPixel],
+    aux: &mut [Aux],
     w: usize,
     s: usize,
     cancel: &AtomicBool,
@@ -274,9 +298,10 @@ fn pass(
 ) -> [u64; 4] {
     pixels
         .par_chunks_mut(w)
+        .zip(aux.par_chunks_mut(w))
         .step_by(s)
         .enumerate()
-        .map(|(r, row)| {
+        .map(|(r, (row, aux_row))| {
             let j = r * s;
             let mut c = [0u64; 4];
             if cancel.load(Ordering::Relaxed) {
@@ -284,7 +309,8 @@ fn pass(
             }
             for i in (0..w).step_by(s).filter(|&i| pick(i, j)) {
                 let (p, how) = f(i, j);
-                row[i] = p;
+                row[i] = p.pixel;
+                aux_row[i] = p.aux;
                 match how {
                     How::Clear => {}
                     How::Marched { density, light } => {
@@ -362,11 +388,15 @@ mod tests {
 
     fn px(l: f32, t: f32, span: f32) -> Px {
         Px {
-            radiance: Vec3::splat(l),
-            transmittance: t,
-            depth: 1000.0,
-            span,
-            sampled: true,
+            pixel: CloudPixel {
+                radiance: Vec3::splat(l),
+                transmittance: t,
+                depth: 1000.0,
+            },
+            aux: Aux {
+                span,
+                sampled: true,
+            },
         }
     }
 
@@ -425,13 +455,19 @@ mod tests {
         assert!(!agree(&same, 150.0, tol, 0.0, true));
         // Clear neighbours agree only if their rays crossed no cell that may hold cloud.
         let clear = |sampled| Px {
-            sampled,
+            aux: Aux {
+                span: 100.0,
+                sampled,
+            },
             ..px(0.0, 1.0, 100.0)
         };
         assert!(agree(&[clear(false), clear(false)], 100.0, tol, 0.0, true));
         assert!(!agree(&[clear(false), clear(true)], 100.0, tol, 0.0, true));
         assert!(agree(&[clear(false), clear(true)], 100.0, tol, 0.0, false));
         let m = mean(&same, 100.0);
-        assert!((m.radiance.x - 1.025).abs() < 1e-6 && (m.transmittance - 0.525).abs() < 1e-6);
+        assert!(
+            (m.pixel.radiance.x - 1.025).abs() < 1e-6
+                && (m.pixel.transmittance - 0.525).abs() < 1e-6
+        );
     }
 }
