@@ -312,10 +312,18 @@ struct StillRuns {
     last: Option<Frame>,
 }
 
-/// Still frames of several scenes alternated frame by frame — one warm-up each, then `runs`
-/// rounds of one frame per scene, each at a new moment (setup caches kept) — so that a slow or
-/// fast phase of the machine falls on every scene alike and their ratio holds.
-fn still_runs_alternating(r: &mut RenderManager, scenes: &[&Scene], runs: u32) -> Vec<StillRuns> {
+/// Still frames of several scenes alternated round by round — one warm-up each, then `runs`
+/// rounds of `per_round[k]` frames of scene `k`, each at a new moment (setup caches kept) — so
+/// that a slow or fast phase of the machine falls on every scene alike and their ratio holds.
+/// A scene whose frames are much shorter takes more per round: a frame of 90 ms is easily hit
+/// by a burst of other work that a frame of 1.4 s averages out, and its median then rests on
+/// more frames.
+fn still_runs_alternating(
+    r: &mut RenderManager,
+    scenes: &[&Scene],
+    per_round: &[u32],
+    runs: u32,
+) -> Vec<StillRuns> {
     for s in scenes {
         r.forget_frame_data();
         r.render(s);
@@ -329,15 +337,17 @@ fn still_runs_alternating(r: &mut RenderManager, scenes: &[&Scene], runs: u32) -
         })
         .collect();
     for _ in 0..runs.max(1) {
-        for (s, o) in scenes.iter().zip(out.iter_mut()) {
-            r.forget_frame_data();
-            let f = r.render(s);
-            let t = Instant::now();
-            let bytes = tonemap_bytes(&f.radiance, s.render.exposure as f32);
-            o.composite.push(ms_since(t));
-            std::hint::black_box(bytes);
-            o.stats.push(f.stats.clone());
-            o.last = Some(f);
+        for ((s, o), n) in scenes.iter().zip(out.iter_mut()).zip(per_round) {
+            for _ in 0..(*n).max(1) {
+                r.forget_frame_data();
+                let f = r.render(s);
+                let t = Instant::now();
+                let bytes = tonemap_bytes(&f.radiance, s.render.exposure as f32);
+                o.composite.push(ms_since(t));
+                std::hint::black_box(bytes);
+                o.stats.push(f.stats.clone());
+                o.last = Some(f);
+            }
         }
     }
     out
@@ -610,7 +620,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         scene.render.view_steps
     );
     let seed_s = seed_scene(scene);
-    let runs = still_runs_alternating(&mut r, &[scene, &seed_s], cfg.runs);
+    // The default's frames are an order of magnitude shorter than seed's: three per round.
+    let runs = still_runs_alternating(&mut r, &[scene, &seed_s], &[3, 1], cfg.runs);
     let default_render_peak_rss_mib = peak_rss_mib();
     let default = still_result(&default_name, scene, &runs[0], &reference.radiance);
     let seed = still_result(
