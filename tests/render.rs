@@ -440,7 +440,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             "sky.haze=2",
             &["sky", "terrain_shading", "sky_pass", "cloud_layer"],
         ),
-        ("render.view_steps=32", &["cloud_layer"]),
+        ("render.view_steps=24", &["cloud_layer"]),
         ("render.adaptive_tolerance=0.05", &["cloud_layer"]),
         (
             "render.light_steps=12",

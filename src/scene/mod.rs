@@ -272,7 +272,7 @@ impl Default for Scene {
                 width: 1056,
                 height: 900,
                 integrator: Integrator::Fast,
-                view_steps: 48,
+                view_steps: 32,
                 light_steps: 8,
                 time: 0.0,
                 exposure: 1.0,

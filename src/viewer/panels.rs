@@ -307,8 +307,8 @@ impl TerrainPanel {
 
 /// Named quality presets: (label, view steps, light steps).
 pub const QUALITY_PRESETS: &[(&str, u32, u32)] = &[
-    ("Low", 32, 6),
-    ("Medium", 48, 8),
+    ("Low", 24, 6),
+    ("Medium", 32, 8),
     ("High", 128, 12),
     ("Ultra", 256, 16),
 ];
