@@ -501,15 +501,32 @@ fn texel_box_max(
 ) -> Vec<f32> {
     let n = tex.n as i64;
     let nu = tex.n;
-    // Per axis and cell: texel indices (wrapped) of its range.
+    // Per axis: the distinct ranges (wrapped texel indices; the texture repeats, so cells a
+    // period apart share one, and a range of a period or more is the whole axis) and, per
+    // cell, which of them it has. The stages below work on the distinct ranges only.
+    let mut cell_range: [Vec<usize>; 3] = Default::default();
     let ranges: Vec<Vec<Vec<usize>>> = (0..3)
         .map(|a| {
-            (0..dims[a])
+            let mut keys: Vec<(i64, i64)> = Vec::new();
+            cell_range[a] = (0..dims[a])
                 .map(|c| {
                     let (lo, hi) = range(a, c);
-                    let (lo, hi) = if hi - lo >= n { (0, n - 1) } else { (lo, hi) };
-                    (lo..=hi).map(|t| t.rem_euclid(n) as usize).collect()
+                    let key = if hi - lo >= n {
+                        (0, n - 1)
+                    } else {
+                        (lo.rem_euclid(n), hi - lo)
+                    };
+                    match keys.iter().position(|k| *k == key) {
+                        Some(u) => u,
+                        None => {
+                            keys.push(key);
+                            keys.len() - 1
+                        }
+                    }
                 })
+                .collect();
+            keys.iter()
+                .map(|&(lo, len)| (lo..=lo + len).map(|t| t.rem_euclid(n) as usize).collect())
                 .collect()
         })
         .collect();
@@ -523,45 +540,58 @@ fn texel_box_max(
         m
     };
     let (need_y, need_z) = (needed(1), needed(2));
-    let [dx, dy, dz] = dims;
-    // Stage 1, along x: `along_x[(z·n + y)·dx + i]` for the needed texel rows.
-    let mut along_x = vec![0.0f32; nu * nu * dx];
+    let [ux, uy, uz] = [ranges[0].len(), ranges[1].len(), ranges[2].len()];
+    // Stage 1, along x: `along_x[(z·n + y)·ux + u]` for the needed texel rows.
+    let mut along_x = vec![0.0f32; nu * nu * ux];
     along_x
-        .par_chunks_mut(nu * dx)
+        .par_chunks_mut(nu * ux)
         .enumerate()
         .filter(|(z, _)| need_z[*z])
         .for_each(|(z, plane)| {
             for y in (0..nu).filter(|y| need_y[*y]) {
                 let row = &tex.data[(z * nu + y) * nu..(z * nu + y + 1) * nu];
-                for (i, r) in ranges[0].iter().enumerate() {
-                    plane[y * dx + i] = r.iter().fold(0.0f32, |m, &x| m.max(row[x]));
+                for (u, r) in ranges[0].iter().enumerate() {
+                    plane[y * ux + u] = r.iter().fold(0.0f32, |m, &x| m.max(row[x]));
                 }
             }
         });
-    // Stage 2, along y: `along_y[(z·dy + j)·dx + i]`.
-    let mut along_y = vec![0.0f32; nu * dy * dx];
+    // Stage 2, along y: `along_y[(z·uy + v)·ux + u]`.
+    let mut along_y = vec![0.0f32; nu * uy * ux];
     along_y
-        .par_chunks_mut(dy * dx)
+        .par_chunks_mut(uy * ux)
         .enumerate()
         .filter(|(z, _)| need_z[*z])
         .for_each(|(z, plane)| {
-            for (j, r) in ranges[1].iter().enumerate() {
-                for i in 0..dx {
-                    plane[j * dx + i] = r
+            for (v, r) in ranges[1].iter().enumerate() {
+                for u in 0..ux {
+                    plane[v * ux + u] = r
                         .iter()
-                        .fold(0.0f32, |m, &y| m.max(along_x[(z * nu + y) * dx + i]));
+                        .fold(0.0f32, |m, &y| m.max(along_x[(z * nu + y) * ux + u]));
                 }
             }
         });
-    // Stage 3, along z: the cells, `(k·dy + j)·dx + i`.
+    // Stage 3, along z: the distinct boxes, `(w·uy + v)·ux + u`.
+    let mut boxes = vec![0.0f32; uz * uy * ux];
+    boxes
+        .par_chunks_mut(uy * ux)
+        .enumerate()
+        .for_each(|(w, plane)| {
+            for (vu, m) in plane.iter_mut().enumerate() {
+                *m = ranges[2][w]
+                    .iter()
+                    .fold(0.0f32, |m, &z| m.max(along_y[z * uy * ux + vu]));
+            }
+        });
+    // The cells, `(k·dy + j)·dx + i`.
+    let [dx, dy, dz] = dims;
     let mut out = vec![0.0f32; dz * dy * dx];
     out.par_chunks_mut(dy * dx)
         .enumerate()
         .for_each(|(k, plane)| {
+            let w = cell_range[2][k];
             for (ji, v) in plane.iter_mut().enumerate() {
-                *v = ranges[2][k]
-                    .iter()
-                    .fold(0.0f32, |m, &z| m.max(along_y[z * dy * dx + ji]));
+                let (j, i) = (ji / dx, ji % dx);
+                *v = boxes[(w * uy + cell_range[1][j]) * ux + cell_range[0][i]];
             }
         });
     out
