@@ -69,28 +69,34 @@ impl Texture3 {
     /// [`Self::sample`] everywhere between those texel centres.
     pub fn cell_max(&self) -> Texture3 {
         let n = self.n;
-        // Separable: the pairwise maximum along x, then y, then z.
-        let pass = |src: &[f32], step: usize, axis_len: usize| -> Vec<f32> {
+        let m = n - 1;
+        // Separable: the pairwise maximum along x, then y, then z (`d` the texel offset of the
+        // next one along that axis, wrapped), a row of x at a time.
+        let pass = |src: &[f32], axis: usize| -> Vec<f32> {
             let mut out = vec![0.0f32; src.len()];
-            out.par_chunks_mut(n * n)
-                .enumerate()
-                .for_each(|(z, plane)| {
-                    for (r, v) in plane.iter_mut().enumerate() {
-                        let idx = z * n * n + r;
-                        let coord = (idx / step) % axis_len;
-                        let next = if coord + 1 == axis_len {
-                            idx + step - step * axis_len
-                        } else {
-                            idx + step
-                        };
-                        *v = src[idx].max(src[next]);
-                    }
-                });
+            out.par_chunks_mut(n).enumerate().for_each(|(r, row)| {
+                let (y, z) = (r % n, r / n);
+                let next_row = match axis {
+                    1 => (z * n + ((y + 1) & m)) * n,
+                    2 => ((((z + 1) & m) * n) + y) * n,
+                    _ => r * n,
+                };
+                let here = &src[r * n..][..n];
+                let next = &src[next_row..][..n];
+                for (x, v) in row.iter_mut().enumerate() {
+                    let other = if axis == 0 {
+                        here[(x + 1) & m]
+                    } else {
+                        next[x]
+                    };
+                    *v = here[x].max(other);
+                }
+            });
             out
         };
-        let x = pass(&self.data, 1, n);
-        let xy = pass(&x, n, n);
-        let xyz = pass(&xy, n * n, n);
+        let x = pass(&self.data, 0);
+        let xy = pass(&x, 1);
+        let xyz = pass(&xy, 2);
         Texture3 { n, data: xyz }
     }
 
