@@ -106,21 +106,22 @@ const SHEARED_MAX_STEP_M: f32 = 75.0;
 /// Layers spanned by one step of the sweep.
 const SWEEP_JUMP: usize = 4;
 
-/// ∫σt over `[0, len]` along `p + dir · t`: equal midpoint steps at most `max_step` long,
-/// samples in cells with a zero majorant skipped exactly.
-fn integrate(medium: &CloudMedium, p: Vec3, dir: Vec3, len: f32, max_step: f32) -> (f32, u32) {
-    // Equal midpoint steps; a sample whose majorant cell is empty has σt = 0 exactly, so one
-    // cell lookup replaces the density sample there (no walk of the cell boundaries).
+/// ∫σt over `[t0, t1]` along `ray`: equal midpoint steps at most `max_step` long, samples in
+/// cells with a zero majorant skipped exactly. Returns (optical depth, density samples).
+fn integrate(medium: &CloudMedium, ray: &Ray, t0: f32, t1: f32, max_step: f32) -> (f32, u32) {
+    // A sample whose majorant cell is empty has σt = 0 exactly, so one cell lookup replaces
+    // the density sample there (no walk of the cell boundaries); the samples' cells are linear
+    // in the ray parameter.
     let grid = medium.majorants();
-    let n = ((len / max_step).ceil() as u32).clamp(1, 4096);
-    let dt = len / n as f32;
+    let n = (((t1 - t0) / max_step).ceil() as u32).clamp(1, 4096);
+    let dt = (t1 - t0) / n as f32;
+    let cells_origin = grid.to_cells(ray.origin);
+    let cells_dir = glam::Vec3A::from(ray.dir * grid.inv_cell);
     let (mut sum, mut samples) = (0.0f32, 0u32);
-    // The samples' positions in majorant cells: one addition per step.
-    let c_first = grid.to_cells(p + dir * (0.5 * dt));
-    let c_step = glam::Vec3A::from(dir * (dt * grid.inv_cell));
     for k in 0..n {
-        if !medium.skip_empty || grid.occupied_in_cells(c_first + c_step * k as f32) {
-            sum += medium.sigma_t(p + dir * ((k as f32 + 0.5) * dt));
+        let t = t0 + (k as f32 + 0.5) * dt;
+        if !medium.skip_empty || grid.occupied_in_cells(cells_origin + cells_dir * t) {
+            sum += medium.sigma_t(ray.at(t));
             samples += 1;
         }
     }
@@ -258,9 +259,8 @@ impl SunDepthGrid {
         let (n_x, n_z) = (n_x.max(1), n_z.max(1));
         let cell = Vec3::new((hi.x - lo.x) / n_x as f32, dy, (hi.z - lo.z) / n_z as f32);
         let nodes = [n_x + 1, cells_y + 1, n_z + 1];
-        let inv_max_step = 1.0 / SHEARED_MAX_STEP_M.max(1e-3);
+        let max_step = SHEARED_MAX_STEP_M.max(1e-3);
         let seg_len = dy / to_sun.y;
-        let grid = medium.majorants();
         // Column by column (`columns[c · ny + j]`, c = k · nx + i), then into the grid's
         // x-fastest layout.
         let mut columns = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
@@ -280,28 +280,14 @@ impl SunDepthGrid {
                 let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
                     return 0;
                 };
-                // Equal midpoint steps per layer (one at the default sun), a sample whose
-                // majorant cell is empty skipped (σt = 0 there); cells stepped along the ray.
-                let cells_origin = grid.to_cells(ray.origin);
-                let cells_dir = glam::Vec3A::from(to_sun * grid.inv_cell);
                 let mut tau = 0.0f32;
                 for j in (0..cells_y).rev() {
                     let t0 = t_in.max(j as f32 * seg_len);
                     let t1 = t_out.min((j + 1) as f32 * seg_len);
                     if t1 > t0 {
-                        let n = ((t1 - t0) * inv_max_step).ceil().clamp(1.0, 4096.0) as u32;
-                        let dt = (t1 - t0) / n as f32;
-                        let mut sum = 0.0f32;
-                        for k in 0..n {
-                            let t = t0 + (k as f32 + 0.5) * dt;
-                            if !medium.skip_empty
-                                || grid.occupied_in_cells(cells_origin + cells_dir * t)
-                            {
-                                sum += medium.sigma_t(ray.at(t));
-                                samples += 1;
-                            }
-                        }
-                        tau += sum * dt;
+                        let (d, m) = integrate(medium, &ray, t0, t1, max_step);
+                        tau += d;
+                        samples += m as u64;
                     }
                     col[j] = tau;
                 }
@@ -381,10 +367,14 @@ impl SunDepthGrid {
                     let n = node(l, k);
                     let p = origin + cell * Vec3::new(n[0] as f32, n[1] as f32, n[2] as f32);
                     let t_exit = sun_segment(medium, p, to_sun).map_or(0.0, |(_, t1)| t1);
+                    let ray = Ray {
+                        origin: p,
+                        dir: to_sun,
+                    };
                     if step < jump || t_exit <= s * (1.0 + 1e-4) {
-                        return integrate(medium, p, to_sun, t_exit, max_step);
+                        return integrate(medium, &ray, 0.0, t_exit, max_step);
                     }
-                    let (seg, m) = integrate(medium, p, to_sun, s, max_step);
+                    let (seg, m) = integrate(medium, &ray, 0.0, s, max_step);
                     let q = p + to_sun * s;
                     let u = ((q[b] - origin[b]) / cell[b]).clamp(0.0, cells[b] as f32);
                     let v = ((q[c] - origin[c]) / cell[c]).clamp(0.0, cells[c] as f32);

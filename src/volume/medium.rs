@@ -205,8 +205,7 @@ impl MajorantGrid {
     /// `value_at(p) > 0`, from the bit set.
     #[inline]
     pub fn occupied_at(&self, p: Vec3) -> bool {
-        let i = self.index_of(p);
-        self.occupied[i / 64] & (1 << (i % 64)) != 0
+        self.occupied_in_cells(self.to_cells(p))
     }
 
     /// `p` in cell units from the grid's origin (the argument of [`Self::occupied_in_cells`]):
