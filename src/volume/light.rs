@@ -109,14 +109,38 @@ const SWEEP_JUMP: usize = 4;
 /// ∫σt over `[t0, t1]` along `ray`: equal midpoint steps at most `max_step` long, samples in
 /// cells with a zero majorant skipped exactly. Returns (optical depth, density samples).
 fn integrate(medium: &CloudMedium, ray: &Ray, t0: f32, t1: f32, max_step: f32) -> (f32, u32) {
+    let grid = medium.majorants();
+    let cells_dir = glam::Vec3A::from(ray.dir * grid.inv_cell);
+    integrate_in_cells(
+        medium,
+        ray,
+        grid.to_cells(ray.origin),
+        cells_dir,
+        t0,
+        t1,
+        max_step,
+    )
+}
+
+/// [`integrate`] with the ray's origin and direction already in majorant-cell units
+/// ([`MajorantGrid::to_cells`](super::medium::MajorantGrid::to_cells)): a column march
+/// converts them once for all its layers.
+#[inline(always)]
+fn integrate_in_cells(
+    medium: &CloudMedium,
+    ray: &Ray,
+    cells_origin: glam::Vec3A,
+    cells_dir: glam::Vec3A,
+    t0: f32,
+    t1: f32,
+    max_step: f32,
+) -> (f32, u32) {
     // A sample whose majorant cell is empty has σt = 0 exactly, so one cell lookup replaces
     // the density sample there (no walk of the cell boundaries); the samples' cells are linear
     // in the ray parameter.
     let grid = medium.majorants();
     let n = (((t1 - t0) / max_step).ceil() as u32).clamp(1, 4096);
     let dt = (t1 - t0) / n as f32;
-    let cells_origin = grid.to_cells(ray.origin);
-    let cells_dir = glam::Vec3A::from(ray.dir * grid.inv_cell);
     let (mut sum, mut samples) = (0.0f32, 0u32);
     for k in 0..n {
         let t = t0 + (k as f32 + 0.5) * dt;
@@ -153,6 +177,9 @@ pub struct SunDepthGrid {
     /// How far the wind has carried the medium since the grid was built (world metres, zero
     /// for a grid of the frame's own time): lookups sample the grid at `p − drift`.
     drift: Vec3,
+    /// Offset in `tau` of one node step along x', y and z' (the builds store in whichever
+    /// order they compute: x fastest, or column by column for the sun-aligned grid).
+    strides: [usize; 3],
     /// Shared between a grid and its drifted copies.
     tau: Arc<[f32]>,
     pub samples: u64,
@@ -261,54 +288,60 @@ impl SunDepthGrid {
         let nodes = [n_x + 1, cells_y + 1, n_z + 1];
         let max_step = SHEARED_MAX_STEP_M.max(1e-3);
         let seg_len = dy / to_sun.y;
-        // Column by column (`columns[c · ny + j]`, c = k · nx + i), then into the grid's
-        // x-fastest layout.
-        let mut columns = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
-        let samples: u64 = columns
-            .par_chunks_mut(nodes[1])
+        let grid = medium.majorants();
+        let cells_dir = glam::Vec3A::from(to_sun * grid.inv_cell);
+        // Stored column by column (`tau[(k · nx + i) · ny + j]`), the order the columns are
+        // integrated in: no transpose, and a lookup's eight nodes are as close together.
+        let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
+        let samples: u64 = tau
+            .par_chunks_mut(nodes[0] * nodes[1])
             .enumerate()
-            .map(|(c, col)| {
-                let (i, k) = (c % nodes[0], c / nodes[0]);
+            .map(|(k, row)| {
                 let mut samples = 0u64;
-                // The column's sun ray from its bottom node; layer j spans
-                // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box (one
-                // intersection per column) holds medium.
-                let ray = Ray {
-                    origin: Vec3::new(lo.x + i as f32 * cell.x, lo.y, lo.z + k as f32 * cell.z),
-                    dir: to_sun,
-                };
-                let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
-                    return 0;
-                };
-                let mut tau = 0.0f32;
-                for j in (0..cells_y).rev() {
-                    let t0 = t_in.max(j as f32 * seg_len);
-                    let t1 = t_out.min((j + 1) as f32 * seg_len);
-                    if t1 > t0 {
-                        let (d, m) = integrate(medium, &ray, t0, t1, max_step);
-                        tau += d;
-                        samples += m as u64;
+                for (i, col) in row.chunks_exact_mut(nodes[1]).enumerate() {
+                    // The column's sun ray from its bottom node; layer j spans
+                    // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box
+                    // (one intersection per column) holds medium.
+                    let ray = Ray {
+                        origin: Vec3::new(lo.x + i as f32 * cell.x, lo.y, lo.z + k as f32 * cell.z),
+                        dir: to_sun,
+                    };
+                    let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
+                        continue;
+                    };
+                    let cells_origin = grid.to_cells(ray.origin);
+                    // Layers above the exit keep τ = 0; from the top layer with medium down.
+                    let top = ((t_out / seg_len).ceil() as usize).min(cells_y);
+                    let mut tau = 0.0f32;
+                    for j in (0..top).rev() {
+                        let t0 = t_in.max(j as f32 * seg_len);
+                        let t1 = t_out.min((j + 1) as f32 * seg_len);
+                        if t1 > t0 {
+                            let (d, m) = integrate_in_cells(
+                                medium,
+                                &ray,
+                                cells_origin,
+                                cells_dir,
+                                t0,
+                                t1,
+                                max_step,
+                            );
+                            tau += d;
+                            samples += m as u64;
+                        }
+                        col[j] = tau;
                     }
-                    col[j] = tau;
                 }
                 samples
             })
             .sum();
-        let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
-        tau.par_chunks_mut(nodes[0] * nodes[1])
-            .enumerate()
-            .for_each(|(k, plane)| {
-                for (ji, v) in plane.iter_mut().enumerate() {
-                    let (j, i) = (ji / nodes[0], ji % nodes[0]);
-                    *v = columns[(k * nodes[0] + i) * nodes[1] + j];
-                }
-            });
         SunDepthGrid {
             nodes,
             origin: lo,
             cell,
             inv_cell: cell.recip(),
             shear,
+            strides: [nodes[1], 1, nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
             tau: tau.into(),
             samples,
@@ -407,6 +440,7 @@ impl SunDepthGrid {
             cell,
             inv_cell: cell.recip(),
             shear: glam::Vec2::ZERO,
+            strides: [1, nodes[0], nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
             tau: tau.into(),
             samples,
@@ -441,6 +475,7 @@ impl SunDepthGrid {
             cell,
             inv_cell: cell.recip(),
             shear: glam::Vec2::ZERO,
+            strides: [1, nodes[0], nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
             tau: results.into_iter().map(|r| r.0).collect(),
             samples,
@@ -469,6 +504,13 @@ impl SunDepthGrid {
         self.cell
     }
 
+    /// Where node `(i, j, k)` is stored in `tau`.
+    #[inline]
+    fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        let [sx, sy, sz] = self.strides;
+        i * sx + j * sy + k * sz
+    }
+
     /// Trilinear τ_sun at a point inside (or clamped to) the box.
     #[inline]
     pub fn tau(&self, p: Vec3) -> f32 {
@@ -483,8 +525,9 @@ impl SunDepthGrid {
         let j = (q.y as usize).min(ny - 2);
         let k = (q.z as usize).min(nz - 2);
         let f = q - Vec3::new(i as f32, j as f32, k as f32);
-        let at =
-            |di: usize, dj: usize, dk: usize| self.tau[((k + dk) * ny + (j + dj)) * nx + (i + di)];
+        let [sx, sy, sz] = self.strides;
+        let base = self.index(i, j, k);
+        let at = |di: usize, dj: usize, dk: usize| self.tau[base + di * sx + dj * sy + dk * sz];
         let c00 = at(0, 0, 0) + (at(1, 0, 0) - at(0, 0, 0)) * f.x;
         let c10 = at(0, 1, 0) + (at(1, 1, 0) - at(0, 1, 0)) * f.x;
         let c01 = at(0, 0, 1) + (at(1, 0, 1) - at(0, 0, 1)) * f.x;
@@ -615,9 +658,10 @@ mod tests {
         ] {
             let g = SunDepthGrid::build(&m, to_sun);
             let (mut se, mut n) = (0.0f64, 0usize);
-            for (idx, tau) in g.tau.iter().enumerate().step_by(97) {
-                let [nx, ny, _] = g.nodes;
+            let [nx, ny, nz] = g.nodes;
+            for idx in (0..nx * ny * nz).step_by(97) {
                 let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+                let tau = g.tau[g.index(i, j, k)];
                 let h = j as f32 * g.cell.y;
                 let p = Vec3::new(
                     g.origin.x + i as f32 * g.cell.x + g.shear.x * h,

@@ -219,7 +219,7 @@ impl MajorantGrid {
     /// the grid.
     #[inline]
     pub fn occupied_in_cells(&self, q: Vec3A) -> bool {
-        let c = q.clamp(Vec3A::ZERO, self.last_cell).as_uvec3();
+        let c = q.clamp(Vec3A::ZERO, self.last_cell).as_ivec3();
         let i = (c.z as usize * self.dims[1] + c.y as usize) * self.dims[0] + c.x as usize;
         self.occupied[i / 64] & (1 << (i % 64)) != 0
     }
