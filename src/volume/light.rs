@@ -290,6 +290,9 @@ impl SunDepthGrid {
         let seg_len = dy / to_sun.y;
         let grid = medium.majorants();
         let cells_dir = glam::Vec3A::from(to_sun * grid.inv_cell);
+        // Whether a whole layer is one step of `integrate` (at the default sun, 70.7 m of ray
+        // per layer against 75 m steps).
+        let one_sample_per_layer = seg_len <= max_step;
         // Stored column by column (`tau[(k · nx + i) · ny + j]`), the order the columns are
         // integrated in: no transpose, and a lookup's eight nodes are as close together.
         let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
@@ -310,13 +313,25 @@ impl SunDepthGrid {
                         continue;
                     };
                     let cells_origin = grid.to_cells(ray.origin);
-                    // Layers above the exit keep τ = 0; from the top layer with medium down.
+                    // Layers above the exit keep τ = 0, layers below the entry the whole
+                    // column's τ; the layers between are integrated from the top down.
                     let top = ((t_out / seg_len).ceil() as usize).min(cells_y);
+                    let bottom = ((t_in / seg_len) as usize).min(top);
                     let mut tau = 0.0f32;
-                    for j in (0..top).rev() {
+                    for j in (bottom..top).rev() {
                         let t0 = t_in.max(j as f32 * seg_len);
                         let t1 = t_out.min((j + 1) as f32 * seg_len);
-                        if t1 > t0 {
+                        if one_sample_per_layer {
+                            // `integrate` with one step, without its step count and division.
+                            let t = t0 + 0.5 * (t1 - t0);
+                            if t1 > t0
+                                && (!medium.skip_empty
+                                    || grid.occupied_in_cells(cells_origin + cells_dir * t))
+                            {
+                                tau += medium.sigma_t(ray.at(t)) * (t1 - t0);
+                                samples += 1;
+                            }
+                        } else if t1 > t0 {
                             let (d, m) = integrate_in_cells(
                                 medium,
                                 &ray,
@@ -331,6 +346,7 @@ impl SunDepthGrid {
                         }
                         col[j] = tau;
                     }
+                    col[..bottom].fill(tau);
                 }
                 samples
             })
