@@ -171,17 +171,20 @@ impl MarchContext<'_> {
             let (tau, n) = self.sun_tau(p);
             *samples += n;
             let f = &phase.0;
-            let mut s = f[0] * (-tau).exp();
-            if self.multiscatter {
-                // exp(−τ/2^i) for i = 3, 2, 1 from one exponential (b = ½ per octave).
+            let s = if self.multiscatter {
+                // exp(−τ/2^i) for i = 3, 2, 1, 0 from one exponential (b = ½ per octave).
                 let e3 = (-tau * 0.125).exp();
                 let e2 = e3 * e3;
                 let e1 = e2 * e2;
-                s += f[1] * e1 + f[2] * e2 + f[3] * e3;
-            }
-            if self.powder {
-                s *= 1.0 - (-2.0 * sigma_t * 60.0).exp() * 0.8;
-            }
+                f[0] * (e1 * e1) + f[1] * e1 + f[2] * e2 + f[3] * e3
+            } else {
+                f[0] * (-tau).exp()
+            };
+            let s = if self.powder {
+                s * (1.0 - (-2.0 * sigma_t * 60.0).exp() * 0.8)
+            } else {
+                s
+            };
             j += self.sun_irradiance * s;
         }
         if self.ambient.max_element() > 0.0 {
@@ -277,8 +280,10 @@ impl MarchContext<'_> {
                 let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 let tau = sigma * dt;
                 let t_before = out.transmittance;
-                out.radiance += j * (out.transmittance * -(-tau).exp_m1());
-                out.transmittance *= (-tau).exp();
+                // e^−τ − 1, accurate for a thin step; the step's transmittance is 1 + that.
+                let absorbed = -(-tau).exp_m1();
+                out.radiance += j * (out.transmittance * absorbed);
+                out.transmittance *= 1.0 - absorbed;
                 if out.transmittance < FAST_MIN_TRANSMITTANCE {
                     // Treated as opaque from here: what lies behind is not seen.
                     out.transmittance = 0.0;

@@ -429,8 +429,11 @@ impl CloudMedium {
             let x = (0.5 * (lo[a] + hi[a])).clamp(x0, x1);
             ((x - lo[a]) / size[a]).min((hi[a] - x) / size[a])
         };
-        let wall_x: Vec<f32> = (0..dims[0]).map(|i| wall(0, i)).collect();
-        let wall_z: Vec<f32> = (0..dims[2]).map(|k| wall(2, k)).collect();
+        // The fade is monotone in the distance, so the fade of the nearer wall is the smaller
+        // of the two axes' fades: one smoothstep per column and per row, not per cell.
+        let fade = |a: usize, c: usize| smoothstep(0.0, EDGE_FADE, wall(a, c));
+        let fade_x: Vec<f32> = (0..dims[0]).map(|i| fade(0, i)).collect();
+        let fade_z: Vec<f32> = (0..dims[2]).map(|k| fade(2, k)).collect();
         let majorant = |b: f32, shape_max: f32| {
             // (The factor 1 + 1e-5 covers the samples' own rounding of the height and edge
             // terms.)
@@ -469,7 +472,7 @@ impl CloudMedium {
                     }
                     let first_in_row = (k * dims[1] + j) * dims[0];
                     for (i, v) in row.iter_mut().enumerate() {
-                        let edge = smoothstep(0.0, EDGE_FADE, wall_x[i].min(wall_z[k]));
+                        let edge = fade_x[i].min(fade_z[k]);
                         let b = match &b_max {
                             Some(b) => b[first_in_row + i],
                             None => {
