@@ -31,7 +31,9 @@ impl Texture3 {
     }
 
     /// Trilinear sample at `uvw` in texture periods (any real value: the texture repeats).
-    #[inline]
+    /// Always inlined: as a call it cost the cloud pass 7 % (at 528 × 450, medians of 8
+    /// alternating runs).
+    #[inline(always)]
     pub fn sample(&self, uvw: Vec3) -> f32 {
         let n = self.n as f32;
         let p = uvw * n - Vec3::splat(0.5);
