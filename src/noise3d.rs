@@ -30,6 +30,11 @@ impl Texture3 {
         self.data[((z & m) * self.n + (y & m)) * self.n + (x & m)]
     }
 
+    /// The `n` texels of row `(y, z)` (`y, z < n`), x fastest.
+    pub fn row(&self, y: usize, z: usize) -> &[f32] {
+        &self.data[(z * self.n + y) * self.n..][..self.n]
+    }
+
     /// Trilinear sample at `uvw` in texture periods (any real value: the texture repeats).
     /// Always inlined: as a call it cost the cloud pass 7 % (at 528 × 450, medians of 8
     /// alternating runs).

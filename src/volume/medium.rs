@@ -470,17 +470,34 @@ impl CloudMedium {
                     if shape_j <= 0.0 {
                         continue;
                     }
-                    let first_in_row = (k * dims[1] + j) * dims[0];
-                    for (i, v) in row.iter_mut().enumerate() {
-                        let edge = fade_x[i].min(fade_z[k]);
-                        let b = match &b_max {
-                            Some(b) => b[first_in_row + i],
-                            None => {
-                                tex.base_cell_max
-                                    .texel(wrapped[0][i], wrapped[1][j], wrapped[2][k])
+                    let fade_k = fade_z[k];
+                    let bound = |v: &mut f32, b: f32, fade_i: f32| {
+                        *v = majorant(b, shape_j * fade_i.min(fade_k));
+                    };
+                    match &b_max {
+                        Some(b) => {
+                            let b = &b[(k * dims[1] + j) * dims[0]..][..dims[0]];
+                            for ((v, &b), &f) in row.iter_mut().zip(b).zip(&fade_x) {
+                                bound(v, b, f);
                             }
-                        };
-                        *v = majorant(b, shape_j * edge);
+                        }
+                        None => {
+                            // The row's texels of `base_cell_max`, in runs that do not wrap
+                            // (contiguous slices: no index per cell).
+                            let texels = tex.base_cell_max.row(wrapped[1][j], wrapped[2][k]);
+                            let mut i = 0;
+                            while i < dims[0] {
+                                let x = wrapped[0][i];
+                                let run = (n - x).min(dims[0] - i);
+                                let cells = row[i..i + run].iter_mut();
+                                for ((v, &b), &f) in
+                                    cells.zip(&texels[x..x + run]).zip(&fade_x[i..i + run])
+                                {
+                                    bound(v, b, f);
+                                }
+                                i += run;
+                            }
+                        }
                     }
                 }
             });
@@ -551,7 +568,7 @@ fn texel_box_max(
         .filter(|(z, _)| need_z[*z])
         .for_each(|(z, plane)| {
             for y in (0..nu).filter(|y| need_y[*y]) {
-                let row = &tex.data[(z * nu + y) * nu..(z * nu + y + 1) * nu];
+                let row = tex.row(y, z);
                 for (u, r) in ranges[0].iter().enumerate() {
                     plane[y * ux + u] = r.iter().fold(0.0f32, |m, &x| m.max(row[x]));
                 }
