@@ -22,7 +22,7 @@
 use glam::{Vec3, Vec3A};
 
 use super::light::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
-use super::medium::CloudMedium;
+use super::medium::{CloudMedium, MajorantGrid};
 use super::phase::henyey_greenstein;
 use crate::math::{Ray, smoothstep};
 use crate::scene::Integrator;
@@ -266,7 +266,12 @@ impl MarchContext<'_> {
         // The samples' positions in majorant cells: one addition per step.
         let q_first = grid.to_cells(ray.at(t0 + jitter * dt));
         let q_step = Vec3A::from(ray.dir * (dt * grid.inv_cell));
-        for k in 0..n {
+        let steps = if self.medium.skip_empty {
+            occupied_steps(grid, ray, t0, dt, jitter, n)
+        } else {
+            0..n
+        };
+        for k in steps {
             // The majorant cells are about one step wide: one lookup per step decides, and a
             // sample in an empty cell is skipped (its σt is zero exactly).
             if self.medium.skip_empty && !grid.occupied_in_cells(q_first + q_step * k as f32) {
@@ -349,6 +354,33 @@ impl MarchContext<'_> {
     }
 }
 
+/// The steps `k` of a march (samples at `t0 + (k + jitter)·dt`, `k < n`) that may fall in an
+/// occupied majorant cell: those within the heights where cells are occupied
+/// ([`MajorantGrid::occupied_heights`]), one step of margin either side. The others are in
+/// empty cells for certain, so skipping them changes nothing but the time (fair-weather
+/// cumulus leave the top third of the layer empty).
+fn occupied_steps(
+    grid: &MajorantGrid,
+    ray: &Ray,
+    t0: f32,
+    dt: f32,
+    jitter: f32,
+    n: u32,
+) -> std::ops::Range<u32> {
+    let Some((y0, y1)) = grid.occupied_heights() else {
+        return 0..0;
+    };
+    let (oy, dy) = (ray.origin.y, ray.dir.y);
+    if dy.abs() < 1e-6 {
+        return if (y0..=y1).contains(&oy) { 0..n } else { 0..0 };
+    }
+    let (ta, tb) = ((y0 - oy) / dy, (y1 - oy) / dy);
+    let k = |t: f32| (t - t0) / dt - jitter;
+    let first = (k(ta.min(tb)).floor() - 1.0).clamp(0.0, n as f32) as u32;
+    let end = (k(ta.max(tb)).ceil() + 1.0).clamp(0.0, n as f32) as u32;
+    first..end.max(first)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -402,6 +434,57 @@ mod tests {
             * (-sigma * h).exp()
             * -(-sigma * path_l).exp_m1();
         (r.radiance.x, expect)
+    }
+
+    #[test]
+    fn steps_outside_the_occupied_heights_are_all_in_empty_cells() {
+        let scene = Scene::bundled_default();
+        let tex = std::sync::Arc::new(crate::volume::medium::CloudTextures::bake(1));
+        let m = CloudMedium::new(&scene.clouds, 0.0, Some(tex));
+        let grid = m.majorants();
+        let mut rng = 0x2545_f491_u32;
+        let mut next = || {
+            rng = crate::math::hash_u32(rng);
+            rng as f32 / u32::MAX as f32
+        };
+        let (mut skipped, mut total) = (0u32, 0u32);
+        for _ in 0..4000 {
+            // Rays from below, inside and above the layer, in every direction (some level).
+            let origin = Vec3::new(
+                (next() - 0.5) * 16000.0,
+                500.0 + next() * 3000.0,
+                (next() - 0.5) * 16000.0,
+            );
+            let mut dir = Vec3::new(next() - 0.5, next() - 0.5, next() - 0.5);
+            if next() < 0.1 {
+                dir.y = 0.0;
+            }
+            let Some(dir) = dir.try_normalize() else {
+                continue;
+            };
+            let Some((t0, t1)) = m.bounds.intersect(&Ray { origin, dir }, f32::INFINITY) else {
+                continue;
+            };
+            let ray = Ray {
+                origin: origin + dir * t0,
+                dir,
+            };
+            let n = 1 + (next() * 100.0) as u32;
+            let (dt, jitter) = ((t1 - t0) / n as f32, next());
+            let kept = occupied_steps(grid, &ray, 0.0, dt, jitter, n);
+            let q_first = grid.to_cells(ray.at(jitter * dt));
+            let q_step = Vec3A::from(ray.dir * (dt * grid.inv_cell));
+            for k in (0..n).filter(|k| !kept.contains(k)) {
+                assert!(
+                    !grid.occupied_in_cells(q_first + q_step * k as f32),
+                    "step {k} of {n} skipped in an occupied cell ({origin} → {dir})"
+                );
+                skipped += 1;
+            }
+            total += n;
+        }
+        // The top third of the default layer is empty: many steps are skipped.
+        assert!(skipped * 10 > total, "{skipped} of {total} steps skipped");
     }
 
     #[test]

@@ -121,6 +121,9 @@ pub struct MajorantGrid {
     occupied: Vec<u64>,
     /// `dims − 1` per axis, as floats (the clamp of [`Self::occupied_in_cells`]).
     last_cell: Vec3A,
+    /// The heights (world y) between which cells may be occupied, see
+    /// [`Self::occupied_heights`].
+    occupied_heights: Option<(f32, f32)>,
 }
 
 impl MajorantGrid {
@@ -134,6 +137,25 @@ impl MajorantGrid {
                     .fold(0u64, |bits, (i, v)| bits | (u64::from(*v > 0.0) << i))
             })
             .collect();
+        // The lowest and highest layers of cells with any majorant above zero.
+        let layers = values
+            .par_chunks(dims[0])
+            .enumerate()
+            .filter(|(_, row)| row.iter().any(|v| *v > 0.0))
+            .map(|(r, _)| {
+                let j = r % dims[1];
+                (j, j)
+            })
+            .reduce_with(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+        // Widened by a hundredth of a cell, far more than any rounding of a sample's cell
+        // coordinates: a point outside these heights is in an empty cell for certain.
+        let margin = 0.01 * cell.y;
+        let occupied_heights = layers.map(|(lo, hi)| {
+            (
+                origin.y + cell.y * lo as f32 - margin,
+                origin.y + cell.y * (hi + 1) as f32 + margin,
+            )
+        });
         MajorantGrid {
             dims,
             cell,
@@ -146,7 +168,18 @@ impl MajorantGrid {
                 (dims[1] - 1) as f32,
                 (dims[2] - 1) as f32,
             ),
+            occupied_heights,
         }
+    }
+
+    /// The band of heights (world y, `lo < hi`) outside which every cell is empty, or `None`
+    /// if all cells are: fair-weather cumulus fill only the lower two thirds of the layer, so
+    /// the marches skip the steps above them without a lookup (and with the same result). The
+    /// band is widened by a hundredth of a cell: a point outside it is in an empty cell even
+    /// after the rounding of its cell coordinates, and a cell clamped to the grid's edge
+    /// layer is inside it whenever that layer is occupied.
+    pub fn occupied_heights(&self) -> Option<(f32, f32)> {
+        self.occupied_heights
     }
 
     /// The majorant of the cell the ray is in just after parameter `t`, and the parameter
@@ -696,6 +729,53 @@ mod tests {
         }
         assert!(nonzero > 500, "the clouds are not empty: {nonzero}");
         (skipped, zero)
+    }
+
+    #[test]
+    fn occupied_heights_hold_every_occupied_cell_and_no_empty_layer() {
+        let tex = Arc::new(CloudTextures::bake(3));
+        let mut clouds = Scene::default().clouds;
+        for (coverage, thickness) in [(0.55, 1200.0), (0.9, 3000.0), (0.2, 800.0)] {
+            clouds.coverage = coverage;
+            clouds.thickness = thickness;
+            let m = CloudMedium::new(&clouds, 17.0, Some(tex.clone()));
+            let g = m.majorants();
+            let (y0, y1) = g.occupied_heights().expect("these clouds are not empty");
+            let [nx, ny, nz] = g.dims;
+            let mut layer_occupied = vec![false; ny];
+            for k in 0..nz {
+                for (j, layer) in layer_occupied.iter_mut().enumerate() {
+                    for i in 0..nx {
+                        let v = g.values[(k * ny + j) * nx + i];
+                        *layer |= v > 0.0;
+                        let (lo, hi) = (
+                            g.origin.y + g.cell.y * j as f32,
+                            g.origin.y + g.cell.y * (j + 1) as f32,
+                        );
+                        assert!(
+                            v <= 0.0 || (lo > y0 && hi < y1),
+                            "occupied cell {i} {j} {k} outside {y0}..{y1}"
+                        );
+                    }
+                }
+            }
+            // Tight: the band ends in occupied layers (within its margin of 1 % of a cell).
+            let first = layer_occupied.iter().position(|o| *o).unwrap();
+            let last = layer_occupied.iter().rposition(|o| *o).unwrap();
+            let margin = 0.011 * g.cell.y;
+            assert!((y0 - (g.origin.y + g.cell.y * first as f32)).abs() < margin);
+            assert!((y1 - (g.origin.y + g.cell.y * (last + 1) as f32)).abs() < margin);
+            if coverage < 0.6 {
+                assert!(
+                    last + 1 < ny,
+                    "the top layers of fair-weather cumulus are empty"
+                );
+            }
+        }
+        // No cloud at all: no band.
+        clouds.coverage = 0.0;
+        let m = CloudMedium::new(&clouds, 0.0, Some(tex));
+        assert_eq!(m.majorants().occupied_heights(), None);
     }
 
     #[test]
