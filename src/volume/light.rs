@@ -313,16 +313,7 @@ impl SunDepthGrid {
         // Whether every layer is one step (at the default sun, 70.7 m of ray per layer
         // against 75 m steps): then not even the step count is computed per layer.
         let one_step_per_layer = seg_len * inv_max_step <= 1.0;
-        // The layers that meet the heights where cells may be occupied (layer j spans heights
-        // lo.y + [j, j + 1]·dy); the others hold no medium at all.
-        let layers = match grid.occupied_heights() {
-            Some((y0, y1)) => {
-                let first = ((y0 - lo.y) / dy).floor().max(0.0) as usize;
-                let end = ((y1 - lo.y) / dy).ceil().max(0.0) as usize;
-                first.min(cells_y)..end.min(cells_y)
-            }
-            None => 0..0,
-        };
+        let occupied = grid.occupied_bounds();
         // Stored column by column (`tau[(k · nx + i) · ny + j]`), the order the columns are
         // integrated in: no transpose, and a lookup's eight nodes are as close together.
         let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
@@ -342,14 +333,18 @@ impl SunDepthGrid {
                     let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
                         continue;
                     };
+                    // Only the layers that meet the bounds of the occupied cells hold medium
+                    // (none if the column misses them); each is integrated over its part in
+                    // the box as before, so the skipped layers are exactly those of zero σt.
+                    let Some((t_a, t_b)) = occupied.and_then(|o| o.intersect(&ray, f32::INFINITY))
+                    else {
+                        continue;
+                    };
                     let cells_origin = grid.to_cells(ray.origin);
                     // Layers above the exit keep τ = 0, layers below the entry the whole
                     // column's τ; the layers between are integrated from the top down.
-                    let top = ((t_out / seg_len).ceil() as usize).min(cells_y);
-                    let bottom = ((t_in / seg_len) as usize).min(top);
-                    // Only the layers within the occupied heights hold medium.
-                    let (bottom, top) = (bottom.max(layers.start).min(top), top.min(layers.end));
-                    let top = top.max(bottom);
+                    let top = ((t_out.min(t_b) / seg_len).ceil() as usize).min(cells_y);
+                    let bottom = ((t_in.max(t_a) / seg_len) as usize).min(top);
                     let mut tau = 0.0f32;
                     for j in (bottom..top).rev() {
                         let t0 = t_in.max(j as f32 * seg_len);

@@ -355,8 +355,8 @@ impl MarchContext<'_> {
 }
 
 /// The steps `k` of a march (samples at `t0 + (k + jitter)·dt`, `k < n`) that may fall in an
-/// occupied majorant cell: those within the heights where cells are occupied
-/// ([`MajorantGrid::occupied_heights`]), one step of margin either side. The others are in
+/// occupied majorant cell: those inside the bounds of the occupied cells
+/// ([`MajorantGrid::occupied_bounds`]), one step of margin either side. The others are in
 /// empty cells for certain, so skipping them changes nothing but the time (fair-weather
 /// cumulus leave the top third of the layer empty).
 fn occupied_steps(
@@ -367,17 +367,15 @@ fn occupied_steps(
     jitter: f32,
     n: u32,
 ) -> std::ops::Range<u32> {
-    let Some((y0, y1)) = grid.occupied_heights() else {
+    let Some((ta, tb)) = grid
+        .occupied_bounds()
+        .and_then(|b| b.intersect(ray, f32::INFINITY))
+    else {
         return 0..0;
     };
-    let (oy, dy) = (ray.origin.y, ray.dir.y);
-    if dy.abs() < 1e-6 {
-        return if (y0..=y1).contains(&oy) { 0..n } else { 0..0 };
-    }
-    let (ta, tb) = ((y0 - oy) / dy, (y1 - oy) / dy);
     let k = |t: f32| (t - t0) / dt - jitter;
-    let first = (k(ta.min(tb)).floor() - 1.0).clamp(0.0, n as f32) as u32;
-    let end = (k(ta.max(tb)).ceil() + 1.0).clamp(0.0, n as f32) as u32;
+    let first = (k(ta).floor() - 1.0).clamp(0.0, n as f32) as u32;
+    let end = (k(tb).ceil() + 1.0).clamp(0.0, n as f32) as u32;
     first..end.max(first)
 }
 
@@ -437,7 +435,7 @@ mod tests {
     }
 
     #[test]
-    fn steps_outside_the_occupied_heights_are_all_in_empty_cells() {
+    fn steps_outside_the_occupied_bounds_are_all_in_empty_cells() {
         let scene = Scene::bundled_default();
         let tex = std::sync::Arc::new(crate::volume::medium::CloudTextures::bake(1));
         let m = CloudMedium::new(&scene.clouds, 0.0, Some(tex));
@@ -483,7 +481,7 @@ mod tests {
             }
             total += n;
         }
-        // The top third of the default layer is empty: many steps are skipped.
+        // The top third of the default layer is empty, and its rim: many steps are skipped.
         assert!(skipped * 10 > total, "{skipped} of {total} steps skipped");
     }
 

@@ -121,9 +121,8 @@ pub struct MajorantGrid {
     occupied: Vec<u64>,
     /// `dims − 1` per axis, as floats (the clamp of [`Self::occupied_in_cells`]).
     last_cell: Vec3A,
-    /// The heights (world y) between which cells may be occupied, see
-    /// [`Self::occupied_heights`].
-    occupied_heights: Option<(f32, f32)>,
+    /// Where cells may be occupied, see [`Self::occupied_bounds`].
+    occupied_bounds: Option<Aabb>,
 }
 
 impl MajorantGrid {
@@ -137,24 +136,24 @@ impl MajorantGrid {
                     .fold(0u64, |bits, (i, v)| bits | (u64::from(*v > 0.0) << i))
             })
             .collect();
-        // The lowest and highest layers of cells with any majorant above zero.
-        let layers = values
+        // The cells with a majorant above zero lie within these (inclusive) cell ranges.
+        let ranges = values
             .par_chunks(dims[0])
             .enumerate()
-            .filter(|(_, row)| row.iter().any(|v| *v > 0.0))
-            .map(|(r, _)| {
-                let j = r % dims[1];
-                (j, j)
+            .filter_map(|(r, row)| {
+                let i0 = row.iter().position(|v| *v > 0.0)?;
+                let i1 = row.iter().rposition(|v| *v > 0.0)?;
+                let (j, k) = (r % dims[1], r / dims[1]);
+                Some([(i0, i1), (j, j), (k, k)])
             })
-            .reduce_with(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+            .reduce_with(|a, b| std::array::from_fn(|x| (a[x].0.min(b[x].0), a[x].1.max(b[x].1))));
         // Widened by a hundredth of a cell, far more than any rounding of a sample's cell
-        // coordinates: a point outside these heights is in an empty cell for certain.
-        let margin = 0.01 * cell.y;
-        let occupied_heights = layers.map(|(lo, hi)| {
-            (
-                origin.y + cell.y * lo as f32 - margin,
-                origin.y + cell.y * (hi + 1) as f32 + margin,
-            )
+        // coordinates: a point outside is in an empty cell for certain.
+        let margin = Vec3::splat(0.01) * cell;
+        let occupied_bounds = ranges.map(|r| {
+            let lo = Vec3::new(r[0].0 as f32, r[1].0 as f32, r[2].0 as f32);
+            let hi = Vec3::new(r[0].1 as f32, r[1].1 as f32, r[2].1 as f32) + 1.0;
+            Aabb::new(origin + cell * lo - margin, origin + cell * hi + margin)
         });
         MajorantGrid {
             dims,
@@ -168,18 +167,17 @@ impl MajorantGrid {
                 (dims[1] - 1) as f32,
                 (dims[2] - 1) as f32,
             ),
-            occupied_heights,
+            occupied_bounds,
         }
     }
 
-    /// The band of heights (world y, `lo < hi`) outside which every cell is empty, or `None`
-    /// if all cells are: fair-weather cumulus fill only the lower two thirds of the layer, so
-    /// the marches skip the steps above them without a lookup (and with the same result). The
-    /// band is widened by a hundredth of a cell: a point outside it is in an empty cell even
-    /// after the rounding of its cell coordinates, and a cell clamped to the grid's edge
-    /// layer is inside it whenever that layer is occupied.
-    pub fn occupied_heights(&self) -> Option<(f32, f32)> {
-        self.occupied_heights
+    /// The box (world space) outside which every cell is empty, or `None` if all cells are:
+    /// the bounds of the occupied cells. Fair-weather cumulus fill only the lower two thirds
+    /// of the layer and fade out near its walls, so the marches skip the steps outside it
+    /// without a lookup (and with the same result). It is widened by a hundredth of a cell: a
+    /// point outside it is in an empty cell even after the rounding of its cell coordinates.
+    pub fn occupied_bounds(&self) -> Option<Aabb> {
+        self.occupied_bounds
     }
 
     /// The majorant of the cell the ray is in just after parameter `t`, and the parameter
@@ -732,7 +730,7 @@ mod tests {
     }
 
     #[test]
-    fn occupied_heights_hold_every_occupied_cell_and_no_empty_layer() {
+    fn occupied_bounds_hold_every_occupied_cell_and_are_tight() {
         let tex = Arc::new(CloudTextures::bake(3));
         let mut clouds = Scene::default().clouds;
         for (coverage, thickness) in [(0.55, 1200.0), (0.9, 3000.0), (0.2, 800.0)] {
@@ -740,42 +738,54 @@ mod tests {
             clouds.thickness = thickness;
             let m = CloudMedium::new(&clouds, 17.0, Some(tex.clone()));
             let g = m.majorants();
-            let (y0, y1) = g.occupied_heights().expect("these clouds are not empty");
+            let b = g.occupied_bounds().expect("these clouds are not empty");
             let [nx, ny, nz] = g.dims;
-            let mut layer_occupied = vec![false; ny];
+            let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
             for k in 0..nz {
-                for (j, layer) in layer_occupied.iter_mut().enumerate() {
+                for j in 0..ny {
                     for i in 0..nx {
-                        let v = g.values[(k * ny + j) * nx + i];
-                        *layer |= v > 0.0;
-                        let (lo, hi) = (
-                            g.origin.y + g.cell.y * j as f32,
-                            g.origin.y + g.cell.y * (j + 1) as f32,
-                        );
+                        if g.values[(k * ny + j) * nx + i] <= 0.0 {
+                            continue;
+                        }
+                        let c = g.origin + g.cell * Vec3::new(i as f32, j as f32, k as f32);
                         assert!(
-                            v <= 0.0 || (lo > y0 && hi < y1),
-                            "occupied cell {i} {j} {k} outside {y0}..{y1}"
+                            c.cmpgt(b.min).all() && (c + g.cell).cmplt(b.max).all(),
+                            "occupied cell {i} {j} {k} outside {b:?}"
                         );
+                        for (a, x) in [i, j, k].into_iter().enumerate() {
+                            lo[a] = lo[a].min(x);
+                            hi[a] = hi[a].max(x + 1);
+                        }
                     }
                 }
             }
-            // Tight: the band ends in occupied layers (within its margin of 1 % of a cell).
-            let first = layer_occupied.iter().position(|o| *o).unwrap();
-            let last = layer_occupied.iter().rposition(|o| *o).unwrap();
-            let margin = 0.011 * g.cell.y;
-            assert!((y0 - (g.origin.y + g.cell.y * first as f32)).abs() < margin);
-            assert!((y1 - (g.origin.y + g.cell.y * (last + 1) as f32)).abs() < margin);
+            // Tight: the bounds are those of the occupied cells (within the margin of 1 % of
+            // a cell).
+            for a in 0..3 {
+                let (c_lo, c_hi) = (
+                    g.origin[a] + g.cell[a] * lo[a] as f32,
+                    g.origin[a] + g.cell[a] * hi[a] as f32,
+                );
+                assert!(
+                    (b.min[a] - c_lo).abs() < 0.011 * g.cell[a],
+                    "axis {a}: {b:?}"
+                );
+                assert!(
+                    (b.max[a] - c_hi).abs() < 0.011 * g.cell[a],
+                    "axis {a}: {b:?}"
+                );
+            }
             if coverage < 0.6 {
                 assert!(
-                    last + 1 < ny,
+                    hi[1] < ny,
                     "the top layers of fair-weather cumulus are empty"
                 );
             }
         }
-        // No cloud at all: no band.
+        // No cloud at all: no bounds.
         clouds.coverage = 0.0;
         let m = CloudMedium::new(&clouds, 0.0, Some(tex));
-        assert_eq!(m.majorants().occupied_heights(), None);
+        assert_eq!(m.majorants().occupied_bounds(), None);
     }
 
     #[test]
