@@ -147,6 +147,15 @@ impl Frame<'_> {
     }
 }
 
+/// Whether pixel coordinate `x` is a multiple of `spacing`, a power of two (a mask, not the
+/// integer division `is_multiple_of` takes for a spacing known only at run time: this runs for
+/// every pixel of every level).
+#[inline]
+fn on_lattice(x: usize, spacing: usize) -> bool {
+    debug_assert!(spacing.is_power_of_two());
+    x & (spacing - 1) == 0
+}
+
 /// Whether a pixel whose ray spans `span` in the box may be interpolated from `n`.
 fn agree(n: &[Px], span: f32, tolerance: f32, radiance_floor: f32, fringe_guard: bool) -> bool {
     let (mut l_lo, mut l_hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
@@ -222,7 +231,7 @@ pub(super) fn march_adaptive(
         w,
         s0,
         cancel,
-        |i, _| i.is_multiple_of(s0),
+        |i, _| on_lattice(i, s0),
         |i, j| frame.trace(i, j),
     );
     let (lattice, _) = coarse(&pixels, &aux, w, s0);
@@ -244,7 +253,7 @@ pub(super) fn march_adaptive(
             w,
             s,
             cancel,
-            |i, j| !i.is_multiple_of(2 * s) || !j.is_multiple_of(2 * s),
+            |i, j| !on_lattice(i, 2 * s) || !on_lattice(j, 2 * s),
             |i, j| refine(&frame, &coarse, i, j, s, s0, tolerance, radiance_floor),
         );
         counts = std::array::from_fn(|k| counts[k] + c[k]);
@@ -340,7 +349,7 @@ fn refine(
     radiance_floor: f32,
 ) -> (Px, How) {
     let (w, h) = (frame.w, frame.inv_depth.len() / frame.w);
-    let (odd_i, odd_j) = (!i.is_multiple_of(2 * s), !j.is_multiple_of(2 * s));
+    let (odd_i, odd_j) = (!on_lattice(i, 2 * s), !on_lattice(j, 2 * s));
     // The last rows and columns have no coarse pixel beyond them: marched.
     if (odd_i && i + s >= w) || (odd_j && j + s >= h) {
         return frame.trace(i, j);
