@@ -164,6 +164,8 @@ pub struct ScalingRow {
     pub threads: usize,
     pub total_ms: f64,
     pub clouds_ms: f64,
+    /// The cloud pass with its light data, `clouds_ms + light_ms` (median over the frames).
+    pub cloud_pass_ms: f64,
     pub ns_per_pixel_thread: f64,
 }
 
@@ -510,16 +512,21 @@ fn timed_on_threads(
     scene: &Scene,
     threads: usize,
     runs: u32,
-) -> Option<(f64, f64)> {
+) -> Option<(f64, f64, f64)> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .ok()?;
     Some(pool.install(|| {
         let (frames, _) = still_frames(r, scene, runs);
-        let total = Stat::of(&frames.iter().map(|f| f.stats.total_ms).collect::<Vec<_>>());
-        let clouds = Stat::of(&frames.iter().map(|f| f.stats.clouds_ms).collect::<Vec<_>>());
-        (total.median, clouds.median)
+        let median = |f: &dyn Fn(&FrameStats) -> f64| {
+            Stat::of(&frames.iter().map(|x| f(&x.stats)).collect::<Vec<_>>()).median
+        };
+        (
+            median(&|s| s.total_ms),
+            median(&|s| s.clouds_ms),
+            median(&|s| s.clouds_ms + s.light_ms),
+        )
     }))
 }
 
@@ -536,7 +543,7 @@ fn scaling(r: &mut RenderManager, cfg: &BenchConfig) -> Vec<ScalingRow> {
             s.render.width = ((w as f32 * scale).round() as u32).max(1);
             s.render.height = ((h as f32 * scale).round() as u32).max(1);
             for &threads in &cfg.scaling_threads {
-                if let Some((total, clouds)) = timed_on_threads(r, &s, threads, 3) {
+                if let Some((total, clouds, cloud_pass)) = timed_on_threads(r, &s, threads, 3) {
                     rows.push(ScalingRow {
                         integrator: s.render.integrator.as_str().into(),
                         width: s.render.width,
@@ -544,6 +551,7 @@ fn scaling(r: &mut RenderManager, cfg: &BenchConfig) -> Vec<ScalingRow> {
                         threads,
                         total_ms: total,
                         clouds_ms: clouds,
+                        cloud_pass_ms: cloud_pass,
                         ns_per_pixel_thread: total * 1e6 * threads as f64
                             / s.pixel_count().max(1) as f64,
                     });
@@ -781,20 +789,43 @@ pub fn markdown(r: &BenchReport) -> String {
     if !r.scaling.is_empty() {
         let _ = writeln!(
             s,
-            "## Scaling\n\n| integrator | size | threads | total ms | clouds ms | ns per pixel·thread |\n|---|---|---|---|---|---|"
+            "## Scaling\n\n| integrator | size | threads | total ms | clouds ms | cloud pass ms (clouds + light) | ns per pixel·thread |\n|---|---|---|---|---|---|---|"
         );
         for x in &r.scaling {
             let _ = writeln!(
                 s,
-                "| {} | {} × {} | {} | {:.0} | {:.0} | {:.0} |",
+                "| {} | {} × {} | {} | {:.0} | {:.0} | {:.1} | {:.0} |",
                 x.integrator,
                 x.width,
                 x.height,
                 x.threads,
                 x.total_ms,
                 x.clouds_ms,
+                x.cloud_pass_ms,
                 x.ns_per_pixel_thread
             );
+        }
+        let _ = writeln!(s);
+        // The ratios at each size both integrators ran at, with the most threads.
+        for x in r.scaling.iter().filter(|x| x.integrator == "seed") {
+            let fast = r.scaling.iter().find(|y| {
+                y.integrator != "seed"
+                    && (y.width, y.height, y.threads) == (x.width, x.height, x.threads)
+            });
+            if let Some(y) =
+                fast.filter(|_| Some(x.threads) == r.scaling.iter().map(|z| z.threads).max())
+            {
+                let _ = writeln!(
+                    s,
+                    "{} × {}, {} threads: {} {:.1}× faster per frame, {:.1}× in the cloud pass (three frames each, not alternated)",
+                    x.width,
+                    x.height,
+                    x.threads,
+                    y.integrator,
+                    x.total_ms / y.total_ms.max(1e-9),
+                    x.cloud_pass_ms / y.cloud_pass_ms.max(1e-9)
+                );
+            }
         }
         let _ = writeln!(s);
     }
