@@ -17,7 +17,7 @@
 //! - Wind scrolls the textures: the offset `wind · time` is reduced modulo each texture's
 //!   period in f64, so drift stays smooth and precise at any time.
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use glam::{DVec3, Vec3, Vec3A};
 use rayon::prelude::*;
@@ -115,59 +115,89 @@ pub struct MajorantGrid {
     /// `1 / cell`, per axis (lookups multiply instead of dividing).
     pub inv_cell: Vec3,
     pub origin: Vec3,
-    pub values: Vec<f32>,
+    values: MajorantValues,
     /// One bit per cell, set where the majorant is above zero: the view and column marches
-    /// only ask whether a cell is empty, and 400 k cells fit in 50 KiB of cache this way.
+    /// only ask whether a cell is empty, and 400 k cells fit in 50 KiB of cache this way. Each
+    /// row of cells (along x) starts a new word, so rows are built in parallel.
     occupied: Vec<u64>,
+    /// Words of `occupied` per row of cells.
+    words_per_row: usize,
     /// `dims − 1` per axis, as floats (the clamp of [`Self::occupied_in_cells`]).
     last_cell: Vec3A,
     /// Where cells may be occupied, see [`Self::occupied_bounds`].
     occupied_bounds: Option<Aabb>,
 }
 
+/// The majorant values of a grid, x fastest: the `fast` marches only read the occupancy bits,
+/// so the procedural field's values are computed (row by row, as for the bits) only when the
+/// `reference` integrator or a light march first asks for them.
+#[derive(Clone, Debug)]
+enum MajorantValues {
+    Stored(Vec<f32>),
+    Lattice {
+        rows: Arc<LatticeRows>,
+        values: Arc<OnceLock<Vec<f32>>>,
+    },
+}
+
 impl MajorantGrid {
     /// A grid of `dims` cells of size `cell` from `origin`, values in x-fastest order.
     pub fn new(dims: [usize; 3], cell: Vec3, origin: Vec3, values: Vec<f32>) -> MajorantGrid {
-        let occupied = values
-            .par_chunks(64)
-            .map(|c| {
-                c.iter()
-                    .enumerate()
-                    .fold(0u64, |bits, (i, v)| bits | (u64::from(*v > 0.0) << i))
-            })
-            .collect();
-        // The cells with a majorant above zero lie within these (inclusive) cell ranges.
-        let ranges = values
-            .par_chunks(dims[0])
-            .enumerate()
-            .filter_map(|(r, row)| {
-                let i0 = row.iter().position(|v| *v > 0.0)?;
-                let i1 = row.iter().rposition(|v| *v > 0.0)?;
-                let (j, k) = (r % dims[1], r / dims[1]);
-                Some([(i0, i1), (j, j), (k, k)])
-            })
-            .reduce_with(|a, b| std::array::from_fn(|x| (a[x].0.min(b[x].0), a[x].1.max(b[x].1))));
-        // Widened by a hundredth of a cell, far more than any rounding of a sample's cell
-        // coordinates: a point outside is in an empty cell for certain.
-        let margin = Vec3::splat(0.01) * cell;
-        let occupied_bounds = ranges.map(|r| {
-            let lo = Vec3::new(r[0].0 as f32, r[1].0 as f32, r[2].0 as f32);
-            let hi = Vec3::new(r[0].1 as f32, r[1].1 as f32, r[2].1 as f32) + 1.0;
-            Aabb::new(origin + cell * lo - margin, origin + cell * hi + margin)
-        });
+        let fill = |j: usize, k: usize, row: &mut [f32]| {
+            let at = (k * dims[1] + j) * dims[0];
+            row.copy_from_slice(&values[at..at + dims[0]]);
+        };
+        let (occupied, words_per_row, occupied_bounds) = occupancy(dims, cell, origin, fill);
         MajorantGrid {
             dims,
             cell,
             inv_cell: cell.recip(),
             origin,
-            values,
+            values: MajorantValues::Stored(values),
             occupied,
-            last_cell: Vec3A::new(
-                (dims[0] - 1) as f32,
-                (dims[1] - 1) as f32,
-                (dims[2] - 1) as f32,
-            ),
+            words_per_row,
+            last_cell: last_cell(dims),
             occupied_bounds,
+        }
+    }
+
+    /// A grid whose rows of values `rows` computes: the occupancy bits and bounds now, the
+    /// values on first use.
+    fn from_rows(dims: [usize; 3], cell: Vec3, origin: Vec3, rows: LatticeRows) -> MajorantGrid {
+        let (occupied, words_per_row, occupied_bounds) =
+            occupancy(dims, cell, origin, |j, k, row| rows.fill_row(j, k, row));
+        MajorantGrid {
+            dims,
+            cell,
+            inv_cell: cell.recip(),
+            origin,
+            values: MajorantValues::Lattice {
+                rows: Arc::new(rows),
+                values: Arc::new(OnceLock::new()),
+            },
+            occupied,
+            words_per_row,
+            last_cell: last_cell(dims),
+            occupied_bounds,
+        }
+    }
+
+    /// All majorants, x fastest (computed on the first call for the procedural field).
+    pub fn values(&self) -> &[f32] {
+        match &self.values {
+            MajorantValues::Stored(v) => v,
+            MajorantValues::Lattice { rows, values } => values.get_or_init(|| {
+                let [nx, ny, nz] = self.dims;
+                let mut v = vec![0.0f32; nx * ny * nz];
+                v.par_chunks_mut(nx * ny)
+                    .enumerate()
+                    .for_each(|(k, plane)| {
+                        for (j, row) in plane.chunks_exact_mut(nx).enumerate() {
+                            rows.fill_row(j, k, row);
+                        }
+                    });
+                v
+            }),
         }
     }
 
@@ -204,7 +234,7 @@ impl MajorantGrid {
             idx[a] = (i.max(0.0) as usize).min(self.dims[a] - 1);
         }
         let [i, j, k] = idx;
-        let v = self.values[(k * self.dims[1] + j) * self.dims[0] + i];
+        let v = self.values()[(k * self.dims[1] + j) * self.dims[0] + i];
         let lo = self.origin + self.cell * Vec3::new(i as f32, j as f32, k as f32);
         let hi = lo + self.cell;
         let mut t_exit = f32::INFINITY;
@@ -222,14 +252,14 @@ impl MajorantGrid {
     }
 
     pub fn max(&self) -> f32 {
-        self.values.iter().copied().fold(0.0, f32::max)
+        self.values().iter().copied().fold(0.0, f32::max)
     }
 
     /// The majorant of the cell that contains `p` (clamped to the grid): a cheaper lookup
     /// than [`Self::cell_at`] when the exit distance is not needed.
     #[inline]
     pub fn value_at(&self, p: Vec3) -> f32 {
-        self.values[self.index_of(p)]
+        self.values()[self.index_of(p)]
     }
 
     /// Whether the cell that contains `p` (clamped to the grid) has a majorant above zero —
@@ -251,8 +281,8 @@ impl MajorantGrid {
     #[inline]
     pub fn occupied_in_cells(&self, q: Vec3A) -> bool {
         let c = q.clamp(Vec3A::ZERO, self.last_cell).as_ivec3();
-        let i = (c.z as usize * self.dims[1] + c.y as usize) * self.dims[0] + c.x as usize;
-        self.occupied[i / 64] & (1 << (i % 64)) != 0
+        let (x, row) = (c.x as usize, c.z as usize * self.dims[1] + c.y as usize);
+        self.occupied[row * self.words_per_row + x / 64] & (1 << (x % 64)) != 0
     }
 
     #[inline]
@@ -263,6 +293,71 @@ impl MajorantGrid {
         let k = (q.z as usize).min(self.dims[2] - 1);
         (k * self.dims[1] + j) * self.dims[0] + i
     }
+}
+
+/// `dims − 1` per axis, as floats.
+fn last_cell(dims: [usize; 3]) -> Vec3A {
+    Vec3A::new(
+        (dims[0] - 1) as f32,
+        (dims[1] - 1) as f32,
+        (dims[2] - 1) as f32,
+    )
+}
+
+/// The occupancy bits (one row of cells per `words` words) and the bounds of the occupied
+/// cells of a grid whose row `(j, k)` of values `fill` writes: one pass, rows in parallel,
+/// no array of values kept.
+fn occupancy(
+    dims: [usize; 3],
+    cell: Vec3,
+    origin: Vec3,
+    fill: impl Fn(usize, usize, &mut [f32]) + Sync,
+) -> (Vec<u64>, usize, Option<Aabb>) {
+    let words = dims[0].div_ceil(64);
+    let mut occupied = vec![0u64; words * dims[1] * dims[2]];
+    // Per row: the (inclusive) cell ranges holding its occupied cells, if any.
+    let ranges = occupied
+        .par_chunks_mut(words * dims[1])
+        .enumerate()
+        .map_init(
+            || vec![0.0f32; dims[0]],
+            |row, (k, plane_bits)| {
+                let mut r: Option<[(usize, usize); 3]> = None;
+                for (j, bits) in plane_bits.chunks_exact_mut(words).enumerate() {
+                    fill(j, k, row);
+                    for (i, v) in row.iter().enumerate() {
+                        if *v > 0.0 {
+                            bits[i / 64] |= 1 << (i % 64);
+                        }
+                    }
+                    let (Some(i0), Some(i1)) = (
+                        row.iter().position(|v| *v > 0.0),
+                        row.iter().rposition(|v| *v > 0.0),
+                    ) else {
+                        continue;
+                    };
+                    let here = [(i0, i1), (j, j), (k, k)];
+                    r = Some(match r {
+                        None => here,
+                        Some(r) => {
+                            std::array::from_fn(|a| (r[a].0.min(here[a].0), r[a].1.max(here[a].1)))
+                        }
+                    });
+                }
+                r
+            },
+        )
+        .flatten()
+        .reduce_with(|a, b| std::array::from_fn(|x| (a[x].0.min(b[x].0), a[x].1.max(b[x].1))));
+    // Widened by a hundredth of a cell, far more than any rounding of a sample's cell
+    // coordinates: a point outside is in an empty cell for certain.
+    let margin = Vec3::splat(0.01) * cell;
+    let bounds = ranges.map(|r| {
+        let lo = Vec3::new(r[0].0 as f32, r[1].0 as f32, r[2].0 as f32);
+        let hi = Vec3::new(r[0].1 as f32, r[1].1 as f32, r[2].1 as f32) + 1.0;
+        Aabb::new(origin + cell * lo - margin, origin + cell * hi + margin)
+    });
+    (occupied, words, bounds)
 }
 
 /// Vertical profile of cumulus: a soft base, a rounded top.
@@ -418,7 +513,7 @@ impl CloudMedium {
     /// [`MAJORANT_MAX_CELLS`]; then the smallest power of two that fits.
     fn texel_lattice_majorants(
         &self,
-        tex: &CloudTextures,
+        tex: &Arc<CloudTextures>,
         inv_base_period: f32,
         base_offset: Vec3,
         coverage: f32,
@@ -465,20 +560,6 @@ impl CloudMedium {
         let fade = |a: usize, c: usize| smoothstep(0.0, EDGE_FADE, wall(a, c));
         let fade_x: Vec<f32> = (0..dims[0]).map(|i| fade(0, i)).collect();
         let fade_z: Vec<f32> = (0..dims[2]).map(|k| fade(2, k)).collect();
-        let majorant = |b: f32, shape_max: f32| {
-            // (The factor 1 + 1e-5 covers the samples' own rounding of the height and edge
-            // terms.)
-            let m =
-                ((b * shape_max * (1.0 + 1e-5) - (1.0 - coverage)) * inv_coverage).clamp(0.0, 1.0);
-            // A small relative margin keeps the bound safe against f32 rounding (a sample
-            // near a face may round into the neighbouring cell, where the trilinear value
-            // differs from the bound by as little).
-            if m > 0.0 {
-                self.density * (m * 1.0001 + 1e-6).min(1.0)
-            } else {
-                0.0
-            }
-        };
         // Stride 1: the cell maxima are texels of `base_cell_max`; coarser: box maxima.
         let b_max = (stride > 1).then(|| {
             texel_box_max(&tex.base, dims, |a, c| {
@@ -491,48 +572,101 @@ impl CloudMedium {
                 .map(|c| (first[a] + c as i64).rem_euclid(n as i64) as usize)
                 .collect()
         });
-        let mut values = vec![0.0f32; dims[0] * dims[1] * dims[2]];
-        values
-            .par_chunks_mut(dims[0] * dims[1])
-            .enumerate()
-            .for_each(|(k, plane)| {
-                for (j, row) in plane.chunks_mut(dims[0]).enumerate() {
-                    let shape_j = shape_y[j];
-                    if shape_j <= 0.0 {
-                        continue;
-                    }
-                    let fade_k = fade_z[k];
-                    let bound = |v: &mut f32, b: f32, fade_i: f32| {
-                        *v = majorant(b, shape_j * fade_i.min(fade_k));
-                    };
-                    match &b_max {
-                        Some(b) => {
-                            let b = &b[(k * dims[1] + j) * dims[0]..][..dims[0]];
-                            for ((v, &b), &f) in row.iter_mut().zip(b).zip(&fade_x) {
-                                bound(v, b, f);
-                            }
-                        }
-                        None => {
-                            // The row's texels of `base_cell_max`, in runs that do not wrap
-                            // (contiguous slices: no index per cell).
-                            let texels = tex.base_cell_max.row(wrapped[1][j], wrapped[2][k]);
-                            let mut i = 0;
-                            while i < dims[0] {
-                                let x = wrapped[0][i];
-                                let run = (n - x).min(dims[0] - i);
-                                let cells = row[i..i + run].iter_mut();
-                                for ((v, &b), &f) in
-                                    cells.zip(&texels[x..x + run]).zip(&fade_x[i..i + run])
-                                {
-                                    bound(v, b, f);
-                                }
-                                i += run;
-                            }
-                        }
-                    }
+        let rows = LatticeRows {
+            dims,
+            tex: tex.clone(),
+            b_max,
+            wrapped,
+            shape_y,
+            fade_x,
+            fade_z,
+            density: self.density,
+            coverage,
+            inv_coverage,
+        };
+        MajorantGrid::from_rows(dims, Vec3::splat(cell_m), origin, rows)
+    }
+}
+
+/// The procedural field's majorants on the base texture's lattice, a row of cells at a time
+/// (see [`CloudMedium::texel_lattice_majorants`]).
+#[derive(Debug)]
+struct LatticeRows {
+    dims: [usize; 3],
+    tex: Arc<CloudTextures>,
+    /// Per cell, the largest base texel over its texel box when cells span several texels
+    /// (x fastest); `None` when they are one texel wide (then `base_cell_max` has it).
+    b_max: Option<Vec<f32>>,
+    /// Per axis and cell, the wrapped texel index of the cell's first corner.
+    wrapped: [Vec<usize>; 3],
+    /// Largest height profile per layer, largest wall fade per column (x) and row (z).
+    shape_y: Vec<f32>,
+    fade_x: Vec<f32>,
+    fade_z: Vec<f32>,
+    density: f32,
+    coverage: f32,
+    inv_coverage: f32,
+}
+
+impl LatticeRows {
+    /// The bound of σt in a cell whose base texels reach `b` and whose height profile × wall
+    /// fade reach `shape_max`.
+    #[inline]
+    fn bound(&self, b: f32, shape_max: f32) -> f32 {
+        // (The factor 1 + 1e-5 covers the samples' own rounding of the height and edge
+        // terms.)
+        let m = ((b * shape_max * (1.0 + 1e-5) - (1.0 - self.coverage)) * self.inv_coverage)
+            .clamp(0.0, 1.0);
+        // A small relative margin keeps the bound safe against f32 rounding (a sample near a
+        // face may round into the neighbouring cell, where the trilinear value differs from
+        // the bound by as little).
+        if m > 0.0 {
+            self.density * (m * 1.0001 + 1e-6).min(1.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// The majorants of the cells `(·, j, k)`.
+    fn fill_row(&self, j: usize, k: usize, row: &mut [f32]) {
+        let (dims, n) = (self.dims, self.tex.base.n);
+        let shape_j = self.shape_y[j];
+        if shape_j <= 0.0 {
+            row.fill(0.0);
+            return;
+        }
+        let fade_k = self.fade_z[k];
+        let bound = |v: &mut f32, b: f32, fade_i: f32| {
+            *v = self.bound(b, shape_j * fade_i.min(fade_k));
+        };
+        match &self.b_max {
+            Some(b) => {
+                let b = &b[(k * dims[1] + j) * dims[0]..][..dims[0]];
+                for ((v, &b), &f) in row.iter_mut().zip(b).zip(&self.fade_x) {
+                    bound(v, b, f);
                 }
-            });
-        MajorantGrid::new(dims, Vec3::splat(cell_m), origin, values)
+            }
+            None => {
+                // The row's texels of `base_cell_max`, in runs that do not wrap (contiguous
+                // slices: no index per cell).
+                let texels = self
+                    .tex
+                    .base_cell_max
+                    .row(self.wrapped[1][j], self.wrapped[2][k]);
+                let mut i = 0;
+                while i < dims[0] {
+                    let x = self.wrapped[0][i];
+                    let run = (n - x).min(dims[0] - i);
+                    let cells = row[i..i + run].iter_mut();
+                    for ((v, &b), &f) in
+                        cells.zip(&texels[x..x + run]).zip(&self.fade_x[i..i + run])
+                    {
+                        bound(v, b, f);
+                    }
+                    i += run;
+                }
+            }
+        }
     }
 }
 
@@ -744,7 +878,7 @@ mod tests {
             for k in 0..nz {
                 for j in 0..ny {
                     for i in 0..nx {
-                        if g.values[(k * ny + j) * nx + i] <= 0.0 {
+                        if g.values()[(k * ny + j) * nx + i] <= 0.0 {
                             continue;
                         }
                         let c = g.origin + g.cell * Vec3::new(i as f32, j as f32, k as f32);
