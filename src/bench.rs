@@ -319,7 +319,10 @@ struct StillRuns {
 /// that a slow or fast phase of the machine falls on every scene alike and their ratio holds.
 /// A scene whose frames are much shorter takes more per round: a frame of 90 ms is easily hit
 /// by a burst of other work that a frame of 1.4 s averages out, and its median then rests on
-/// more frames.
+/// more frames. Each scene's frames in a round follow one untimed frame of it: the first frame
+/// after switching from another scene ran 5–10 % slower (measured at 528 × 450: the default's
+/// first frame after a `seed` frame 23.1 ms, the next five 21.4–22.6 ms, medians of 8 rounds),
+/// which would charge the switch to whichever scene comes second.
 fn still_runs_alternating(
     r: &mut RenderManager,
     scenes: &[&Scene],
@@ -340,6 +343,10 @@ fn still_runs_alternating(
         .collect();
     for _ in 0..runs.max(1) {
         for ((s, o), n) in scenes.iter().zip(out.iter_mut()).zip(per_round) {
+            if scenes.len() > 1 {
+                r.forget_frame_data();
+                std::hint::black_box(r.render(s));
+            }
             for _ in 0..(*n).max(1) {
                 r.forget_frame_data();
                 let f = r.render(s);
