@@ -109,39 +109,58 @@ const SWEEP_JUMP: usize = 4;
 /// ∫σt over `[t0, t1]` along `ray`: equal midpoint steps at most `max_step` long, samples in
 /// cells with a zero majorant skipped exactly. Returns (optical depth, density samples).
 fn integrate(medium: &CloudMedium, ray: &Ray, t0: f32, t1: f32, max_step: f32) -> (f32, u32) {
-    let grid = medium.majorants();
-    let cells_dir = glam::Vec3A::from(ray.dir * grid.inv_cell);
-    let cells_origin = grid.to_cells(ray.origin);
-    integrate_in_cells(medium, ray, cells_origin, cells_dir, t0, t1, 1.0 / max_step)
+    let cells = RayInCells::new(medium, ray);
+    integrate_in_cells(medium, ray, &cells, t0, t1, 1.0 / max_step)
 }
 
-/// [`integrate`] with the ray's origin and direction already in majorant-cell units
-/// ([`MajorantGrid::to_cells`](super::medium::MajorantGrid::to_cells)) and the step bound as
-/// `1 / max_step`: a column march converts them once for all its layers.
+/// A ray in majorant-cell units ([`MajorantGrid::to_cells`](super::medium::MajorantGrid::to_cells)):
+/// the cells of its samples are linear in the ray parameter, so a column march converts the
+/// ray once for all its layers.
+struct RayInCells {
+    origin: glam::Vec3A,
+    dir: glam::Vec3A,
+}
+
+impl RayInCells {
+    fn new(medium: &CloudMedium, ray: &Ray) -> RayInCells {
+        let grid = medium.majorants();
+        RayInCells {
+            origin: grid.to_cells(ray.origin),
+            dir: glam::Vec3A::from(ray.dir * grid.inv_cell),
+        }
+    }
+
+    /// Whether the sample at `t` may have σt > 0: a sample whose majorant cell is empty has
+    /// σt = 0 exactly, so one cell lookup replaces it (no walk of the cell boundaries).
+    #[inline(always)]
+    fn may_hold_medium(&self, medium: &CloudMedium, t: f32) -> bool {
+        !medium.skip_empty
+            || medium
+                .majorants()
+                .occupied_in_cells(self.origin + self.dir * t)
+    }
+}
+
+/// [`integrate`] with the ray already in cell units and the step bound as `1 / max_step`.
 #[inline(always)]
 fn integrate_in_cells(
     medium: &CloudMedium,
     ray: &Ray,
-    cells_origin: glam::Vec3A,
-    cells_dir: glam::Vec3A,
+    cells: &RayInCells,
     t0: f32,
     t1: f32,
     inv_max_step: f32,
 ) -> (f32, u32) {
-    // A sample whose majorant cell is empty has σt = 0 exactly, so one cell lookup replaces
-    // the density sample there (no walk of the cell boundaries); the samples' cells are linear
-    // in the ray parameter.
-    let grid = medium.majorants();
     let len = t1 - t0;
     let n = ((len * inv_max_step).ceil() as u32).clamp(1, 4096);
     if n == 1 {
-        return integrate_one_step(medium, ray, cells_origin, cells_dir, t0, t1);
+        return integrate_one_step(medium, ray, cells, t0, t1);
     }
     let dt = len / n as f32;
     let (mut sum, mut samples) = (0.0f32, 0u32);
     for k in 0..n {
         let t = t0 + (k as f32 + 0.5) * dt;
-        if !medium.skip_empty || grid.occupied_in_cells(cells_origin + cells_dir * t) {
+        if cells.may_hold_medium(medium, t) {
             sum += medium.sigma_t(ray.at(t));
             samples += 1;
         }
@@ -156,15 +175,13 @@ fn integrate_in_cells(
 fn integrate_one_step(
     medium: &CloudMedium,
     ray: &Ray,
-    cells_origin: glam::Vec3A,
-    cells_dir: glam::Vec3A,
+    cells: &RayInCells,
     t0: f32,
     t1: f32,
 ) -> (f32, u32) {
     let len = t1 - t0;
     let t = t0 + 0.5 * len;
-    let grid = medium.majorants();
-    if !medium.skip_empty || grid.occupied_in_cells(cells_origin + cells_dir * t) {
+    if cells.may_hold_medium(medium, t) {
         (medium.sigma_t(ray.at(t)) * len, 1)
     } else {
         (0.0, 0)
@@ -308,7 +325,6 @@ impl SunDepthGrid {
         let max_step = SHEARED_MAX_STEP_M.max(1e-3);
         let seg_len = dy / to_sun.y;
         let grid = medium.majorants();
-        let cells_dir = glam::Vec3A::from(to_sun * grid.inv_cell);
         let inv_max_step = 1.0 / max_step;
         // Whether every layer is one step (at the default sun, 70.7 m of ray per layer
         // against 75 m steps): then not even the step count is computed per layer.
@@ -340,7 +356,7 @@ impl SunDepthGrid {
                     else {
                         continue;
                     };
-                    let cells_origin = grid.to_cells(ray.origin);
+                    let cells = RayInCells::new(medium, &ray);
                     // Layers above the exit keep τ = 0, layers below the entry the whole
                     // column's τ; the layers between are integrated from the top down.
                     let top = ((t_out.min(t_b) / seg_len).ceil() as usize).min(cells_y);
@@ -351,17 +367,9 @@ impl SunDepthGrid {
                         let t1 = t_out.min((j + 1) as f32 * seg_len);
                         if t1 > t0 {
                             let (d, m) = if one_step_per_layer {
-                                integrate_one_step(medium, &ray, cells_origin, cells_dir, t0, t1)
+                                integrate_one_step(medium, &ray, &cells, t0, t1)
                             } else {
-                                integrate_in_cells(
-                                    medium,
-                                    &ray,
-                                    cells_origin,
-                                    cells_dir,
-                                    t0,
-                                    t1,
-                                    inv_max_step,
-                                )
+                                integrate_in_cells(medium, &ray, &cells, t0, t1, inv_max_step)
                             };
                             tau += d;
                             samples += m as u64;

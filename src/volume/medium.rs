@@ -325,15 +325,15 @@ fn occupancy(
                 let mut r: Option<[(usize, usize); 3]> = None;
                 for (j, bits) in plane_bits.chunks_exact_mut(words).enumerate() {
                     fill(j, k, row);
+                    // The bits, and the first and last occupied cell of the row, in one pass.
+                    let mut occupied_cells: Option<(usize, usize)> = None;
                     for (i, v) in row.iter().enumerate() {
                         if *v > 0.0 {
                             bits[i / 64] |= 1 << (i % 64);
+                            occupied_cells = Some((occupied_cells.map_or(i, |c| c.0), i));
                         }
                     }
-                    let (Some(i0), Some(i1)) = (
-                        row.iter().position(|v| *v > 0.0),
-                        row.iter().rposition(|v| *v > 0.0),
-                    ) else {
+                    let Some((i0, i1)) = occupied_cells else {
                         continue;
                     };
                     let here = [(i0, i1), (j, j), (k, k)];
