@@ -79,16 +79,26 @@ impl View {
     /// The ray through a continuous image position (pixels, row 0 on top).
     #[inline]
     pub fn ray_at(&self, px: f32, py: f32) -> Ray {
+        Ray {
+            origin: self.eye,
+            dir: self.depth_dir_at(px, py).normalize().into(),
+        }
+    }
+
+    /// The direction through the centre of pixel (i, j) scaled to unit view depth
+    /// (`forward · d = 1`): the point `eye + s · d` lies at view depth `s`. Needs no square
+    /// root or division, unlike [`View::ray`].
+    #[inline]
+    pub fn depth_dir(&self, i: u32, j: u32) -> Vec3A {
+        self.depth_dir_at(i as f32 + 0.5, j as f32 + 0.5)
+    }
+
+    #[inline]
+    fn depth_dir_at(&self, px: f32, py: f32) -> Vec3A {
         let sx = px * self.pixel_scale.x + self.pixel_origin.x;
         let sy = py * self.pixel_scale.y + self.pixel_origin.y;
         // In SIMD lanes: this runs once per pixel of every frame.
-        let dir =
-            (Vec3A::from(self.forward) + Vec3A::from(self.right) * sx + Vec3A::from(self.up) * sy)
-                .normalize();
-        Ray {
-            origin: self.eye,
-            dir: dir.into(),
-        }
+        Vec3A::from(self.forward) + Vec3A::from(self.right) * sx + Vec3A::from(self.up) * sy
     }
 
     /// View space of a world point: (right, up, forward depth).

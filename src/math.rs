@@ -48,11 +48,25 @@ impl Aabb {
     /// component takes the per-axis path.
     #[inline]
     pub fn intersect(&self, ray: &Ray, t_max: f32) -> Option<(f32, f32)> {
-        let inv = Vec3A::from(ray.dir).recip();
+        self.intersect_lanes(Vec3A::from(ray.origin), Vec3A::from(ray.dir), t_max)
+    }
+
+    /// [`Aabb::intersect`] of the ray `origin + t · dir` given in SIMD lanes: a ray computed
+    /// in lanes (a pixel's view ray) is tested without being stored as a [`Ray`] of `Vec3`s
+    /// first, which the load of its lanes then waited on (a store that cannot be forwarded).
+    #[inline]
+    pub fn intersect_lanes(&self, origin: Vec3A, dir: Vec3A, t_max: f32) -> Option<(f32, f32)> {
+        let inv = dir.recip();
         if !inv.is_finite() {
-            return self.intersect_per_axis(ray, t_max);
+            return self.intersect_per_axis(
+                &Ray {
+                    origin: origin.into(),
+                    dir: dir.into(),
+                },
+                t_max,
+            );
         }
-        let o = Vec3A::from(ray.origin);
+        let o = origin;
         let ta = (Vec3A::from(self.min) - o) * inv;
         let tb = (Vec3A::from(self.max) - o) * inv;
         let t0 = ta.min(tb).max_element().max(0.0);

@@ -1082,24 +1082,63 @@ pub fn screen_footprint(view: &View, lo: Vec3, hi: Vec3) -> Option<[u32; 4]> {
     ])
 }
 
-/// The view ray of pixel `(i, j)` and the part of it inside the cloud box, `[t0, t1]`,
-/// bounded by the terrain (`inv_depth` = 1 / its view depth at the pixel, 0 where there is
-/// none); `None` when the ray does not meet the box in front of the terrain.
-fn pixel_segment(
-    view: &View,
-    ctx: &MarchContext<'_>,
-    inv_depth: f32,
-    i: usize,
-    j: usize,
-) -> Option<(crate::math::Ray, f32, f32)> {
-    let ray = view.ray(i as u32, j as u32);
-    let t_max = if inv_depth > 0.0 {
-        (1.0 / inv_depth) / ray.dir.dot(view.forward).max(1e-6)
-    } else {
-        f32::INFINITY
-    };
-    let (t0, t1) = ctx.medium.bounds.intersect(&ray, t_max)?;
-    (t1 > t0).then_some((ray, t0, t1))
+/// Where the view ray of a pixel runs inside the cloud box, bounded by the terrain, in view
+/// depths along the direction scaled to unit view depth ([`View::depth_dir`]). Adaptive
+/// sampling needs every pixel's span but marches few of them, so the normalized ray (a square
+/// root and a division more) is made only for those that are marched.
+#[derive(Clone, Copy, Debug)]
+struct PixelSegment {
+    /// The pixel's direction with `forward · d = 1`.
+    depth_dir: glam::Vec3A,
+    /// View depths of the box entry and exit (entry < exit).
+    depth0: f32,
+    depth1: f32,
+}
+
+impl PixelSegment {
+    /// The pixel `(i, j)`'s segment (`inv_depth` = 1 / the terrain's view depth at the pixel,
+    /// 0 where there is none); `None` when the ray does not meet the box in front of the
+    /// terrain.
+    #[inline]
+    fn of_pixel(
+        view: &View,
+        ctx: &MarchContext<'_>,
+        inv_depth: f32,
+        i: usize,
+        j: usize,
+    ) -> Option<PixelSegment> {
+        let depth_dir = view.depth_dir(i as u32, j as u32);
+        let (depth0, mut depth1) =
+            ctx.medium
+                .bounds
+                .intersect_lanes(view.eye.into(), depth_dir, f32::INFINITY)?;
+        // The terrain bounds the ray at its view depth (a division only where it does).
+        if inv_depth > 0.0 && depth1 * inv_depth > 1.0 {
+            depth1 = 1.0 / inv_depth;
+        }
+        (depth1 > depth0).then_some(PixelSegment {
+            depth_dir,
+            depth0,
+            depth1,
+        })
+    }
+
+    /// Length of the ray inside the box (m).
+    #[inline]
+    fn span_m(&self) -> f32 {
+        (self.depth1 - self.depth0) * self.depth_dir.length()
+    }
+
+    /// The normalized view ray and the box entry and exit distances along it (m).
+    #[inline]
+    fn ray(&self, view: &View) -> (crate::math::Ray, f32, f32) {
+        let len = self.depth_dir.length();
+        let ray = crate::math::Ray {
+            origin: view.eye,
+            dir: (self.depth_dir * len.recip()).into(),
+        };
+        (ray, self.depth0 * len, self.depth1 * len)
+    }
 }
 
 /// Marches every pixel's view ray through the cloud box, bounded by the terrain's depth
@@ -1128,9 +1167,10 @@ fn march_cloud_layer(
                 return c;
             }
             for i in x0 as usize..x1 as usize {
-                let Some((ray, t0, t1)) = pixel_segment(view, ctx, depth[i], i, j) else {
+                let Some(seg) = PixelSegment::of_pixel(view, ctx, depth[i], i, j) else {
                     continue;
                 };
+                let (ray, t0, t1) = seg.ray(view);
                 if let Some(hist) = history
                     && !hist.marches(i, j)
                     && let Some(px) = hist.lookup(i, j, &ray, t0, t1)

@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::{CloudLayer, CloudPixel, pixel_segment};
+use super::{CloudLayer, CloudPixel, PixelSegment};
 use crate::camera::View;
 use crate::math::pixel_jitter;
 use crate::volume::march::MarchContext;
@@ -108,15 +108,16 @@ impl Frame<'_> {
     }
 
     /// The ray segment of a pixel, if it meets the box.
-    fn segment(&self, i: usize, j: usize) -> Option<(crate::math::Ray, f32, f32)> {
+    fn segment(&self, i: usize, j: usize) -> Option<PixelSegment> {
         if !self.inside(i, j) {
             return None;
         }
-        pixel_segment(self.view, self.ctx, self.inv_depth[j * self.w + i], i, j)
+        PixelSegment::of_pixel(self.view, self.ctx, self.inv_depth[j * self.w + i], i, j)
     }
 
-    fn march(&self, i: usize, j: usize, seg: (crate::math::Ray, f32, f32)) -> (Px, How) {
-        let (ray, t0, t1) = seg;
+    fn march(&self, i: usize, j: usize, seg: PixelSegment) -> (Px, How) {
+        let (ray, t0, t1) = seg.ray(self.view);
+        let span = seg.span_m();
         let r = self
             .ctx
             .march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
@@ -128,7 +129,7 @@ impl Frame<'_> {
                     depth: r.depth,
                 },
                 aux: Aux {
-                    span: t1 - t0,
+                    span,
                     sampled: r.density_samples > 0,
                 },
             },
@@ -380,7 +381,7 @@ fn refine(
             &n[..]
         }
     };
-    let span = seg.2 - seg.1;
+    let span = seg.span_m();
     // The fringe guard applies to the first level only: its neighbours are a lattice
     // spacing apart, where a wisp can hide between them (finer levels left about 0.05 % of
     // error in wisps; guarding them too cost 30 % more rays).
