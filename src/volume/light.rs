@@ -332,8 +332,14 @@ impl SunDepthGrid {
         let occupied = grid.occupied_bounds();
         // Stored column by column (`tau[(k · nx + i) · ny + j]`), the order the columns are
         // integrated in: no transpose, and a lookup's eight nodes are as close together.
-        let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
-        let samples: u64 = tau
+        // Written in place in the shared buffer the grid keeps (not copied into one after:
+        // 1.7 MB a frame at the default sun).
+        let mut tau: Arc<[f32]> =
+            std::iter::repeat_n(0.0f32, nodes[0] * nodes[1] * nodes[2]).collect();
+        let Some(tau_nodes) = Arc::get_mut(&mut tau) else {
+            unreachable!("a new Arc has no other owner")
+        };
+        let samples: u64 = tau_nodes
             .par_chunks_mut(nodes[0] * nodes[1])
             .enumerate()
             .map(|(k, row)| {
@@ -389,7 +395,7 @@ impl SunDepthGrid {
             shear,
             strides: [nodes[1], 1, nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
-            tau: tau.into(),
+            tau,
             samples,
         }
     }
