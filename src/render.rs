@@ -861,9 +861,12 @@ impl RenderManager {
         } else {
             stats.caches.push(("sky_pass".into(), "rebuilt".into()));
             if !cancelled() {
+                // Copied on both threads: 2.8 MB a frame while the camera moves.
+                let mut background = Vec::with_capacity(color.len());
+                background.par_extend(color.par_iter().copied());
                 self.sky_pass = Some(SkyPass {
                     key: sky_key,
-                    background: color.clone(),
+                    background,
                     computed,
                 });
             }
@@ -1220,7 +1223,24 @@ fn clamp_to_fresh_neighbours(
     reused: &[bool],
     pixels: &mut [CloudPixel],
 ) {
-    let fresh = pixels.to_vec();
+    // The clamp reads only the pixels marched this frame, one of each 2 × 2 block, and never
+    // writes them: a quarter-size copy of their radiance and transmittance is all it needs
+    // (copying the whole layer had been 3 % of an orbit frame, on one thread).
+    let (px, py) = hist.phase;
+    let (cw, ch) = (
+        w.saturating_sub(px).div_ceil(2),
+        h.saturating_sub(py).div_ceil(2),
+    );
+    let mut fresh = vec![(Vec3::ZERO, 0.0f32); cw * ch];
+    fresh
+        .par_chunks_mut(cw.max(1))
+        .enumerate()
+        .for_each(|(r, out)| {
+            let row = &pixels[(py + 2 * r) * w..][..w];
+            for (o, p) in out.iter_mut().zip(row.iter().skip(px).step_by(2)) {
+                *o = (p.radiance, p.transmittance);
+            }
+        });
     pixels.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
         for i in 0..w {
             if !reused[j * w + i] {
@@ -1231,11 +1251,11 @@ fn clamp_to_fresh_neighbours(
             for y in j.saturating_sub(1)..(j + 2).min(h) {
                 for x in i.saturating_sub(1)..(i + 2).min(w) {
                     if hist.marches(x, y) {
-                        let f = &fresh[y * w + x];
-                        l_lo = l_lo.min(f.radiance);
-                        l_hi = l_hi.max(f.radiance);
-                        t_lo = t_lo.min(f.transmittance);
-                        t_hi = t_hi.max(f.transmittance);
+                        let (radiance, transmittance) = fresh[(y - py) / 2 * cw + (x - px) / 2];
+                        l_lo = l_lo.min(radiance);
+                        l_hi = l_hi.max(radiance);
+                        t_lo = t_lo.min(transmittance);
+                        t_hi = t_hi.max(transmittance);
                     }
                 }
             }
