@@ -672,7 +672,7 @@ impl RenderManager {
         stats.light_ms = ms_since(t_light);
 
         // The frame's radiance buffer (terrain, then sky, then clouds over them).
-        let mut color = vec![Vec3::ZERO; n];
+        let mut color = filled(Vec3::ZERO, n);
         let mut terrain_vis: Option<Arc<Visibility>> = None;
 
         // 3. Terrain.
@@ -1085,6 +1085,14 @@ pub fn screen_footprint(view: &View, lo: Vec3, hi: Vec3) -> Option<[u32; 4]> {
     ])
 }
 
+/// `n` copies of `value`, written on all threads: a frame allocates a few buffers of some MB
+/// (colour, cloud layer), and filled on one thread they took 2–3 % of an orbit frame.
+pub(crate) fn filled<T: Copy + Send + Sync>(value: T, n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    v.par_extend(rayon::iter::repeat_n(value, n));
+    v
+}
+
 /// Where the view ray of a pixel runs inside the cloud box, bounded by the terrain, in view
 /// depths along the direction scaled to unit view depth ([`View::depth_dir`]). Adaptive
 /// sampling needs every pixel's span but marches few of them, so the normalized ray (a square
@@ -1156,7 +1164,7 @@ fn march_cloud_layer(
 ) -> CloudLayer {
     let (w, h) = (view.width as usize, view.height as usize);
     let [x0, x1, y0, y1] = footprint.unwrap_or([0, view.width, 0, view.height]);
-    let mut pixels = vec![CloudPixel::CLEAR; w * h];
+    let mut pixels = filled(CloudPixel::CLEAR, w * h);
     let mut reused = vec![false; w * h];
     let counts: [u64; 4] = pixels
         .par_chunks_mut(w)

@@ -31,7 +31,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::{CloudLayer, CloudPixel, PixelSegment};
+use super::{CloudLayer, CloudPixel, PixelSegment, filled};
 use crate::camera::View;
 use crate::math::pixel_jitter;
 use crate::volume::march::MarchContext;
@@ -220,10 +220,8 @@ pub(super) fn march_adaptive(
         w,
     };
     // The layer, and the bookkeeping beside it; every pixel is written by exactly one pass.
-    let mut pixels = Vec::with_capacity(w * h);
-    pixels.par_extend(rayon::iter::repeat_n(CloudPixel::CLEAR, w * h));
-    let mut aux = Vec::with_capacity(w * h);
-    aux.par_extend(rayon::iter::repeat_n(CLEAR_AUX, w * h));
+    let mut pixels = filled(CloudPixel::CLEAR, w * h);
+    let mut aux = filled(CLEAR_AUX, w * h);
     let s0 = stride;
     // The lattice.
     let mut counts = pass(
