@@ -1239,7 +1239,7 @@ fn clamp_to_fresh_neighbours(
         w.saturating_sub(px).div_ceil(2),
         h.saturating_sub(py).div_ceil(2),
     );
-    let mut fresh = vec![(Vec3::ZERO, 0.0f32); cw * ch];
+    let mut fresh = filled((Vec3::ZERO, 0.0f32), cw * ch);
     fresh
         .par_chunks_mut(cw.max(1))
         .enumerate()
