@@ -260,8 +260,8 @@ fn setup_triangle(
 fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<ScreenTriangle>) {
     for k in 1..s.len() - 1 {
         let v = [s[0], s[k], s[k + 1]];
-        let ys = v.map(|p| p.1);
-        let xs = v.map(|p| p.0);
+        let ys = per_vertex(|k| v[k].1);
+        let xs = per_vertex(|k| v[k].0);
         let (ymin, ymax) = (ys[0].min(ys[1]).min(ys[2]), ys[0].max(ys[1]).max(ys[2]));
         let (xmin, xmax) = (xs[0].min(xs[1]).min(xs[2]), xs[0].max(xs[1]).max(xs[2]));
         // Rows (columns) whose centre j + 0.5 lies in [ymin, ymax] ([xmin, xmax]).
@@ -275,13 +275,22 @@ fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<Sc
         out.push(ScreenTriangle {
             x: xs,
             y: ys,
-            inv_w: v.map(|p| p.2),
-            bary_over_w: v.map(|p| p.3),
+            inv_w: per_vertex(|k| v[k].2),
+            bary_over_w: per_vertex(|k| v[k].3),
             tri,
             row_min: row_min as usize,
             row_max: row_max as usize,
         });
     }
+}
+
+/// `[f(0), f(1), f(2)]`, one value per vertex (or edge) of a triangle, always inlined:
+/// `[T; 3]::map` was left here as a call whose result the caller read back through the stack
+/// (a load waiting on a store it could not be forwarded from: a tenth of the raster's samples
+/// on one instruction).
+#[inline(always)]
+fn per_vertex<T>(mut f: impl FnMut(usize) -> T) -> [T; 3] {
+    [f(0), f(1), f(2)]
 }
 
 #[inline]
@@ -333,18 +342,25 @@ fn raster_into_band(
     }
     // Edge k is opposite vertex k: e0 = edge(1→2), e1 = edge(2→0), e2 = edge(0→1).
     let pairs = [(1usize, 2usize), (2, 0), (0, 1)];
-    let bias = pairs.map(|(a, b)| {
+    let bias = per_vertex(|k| {
+        let (a, b) = pairs[k];
         if owned(x[b] - x[a], y[b] - y[a]) {
             0
         } else {
             -1
         }
     });
-    let step_x = pairs.map(|(a, b)| -(y[b] - y[a]) * SUB);
-    let step_y = pairs.map(|(a, b)| (x[b] - x[a]) * SUB);
+    let step_x = per_vertex(|k| {
+        let (a, b) = pairs[k];
+        -(y[b] - y[a]) * SUB
+    });
+    let step_y = per_vertex(|k| {
+        let (a, b) = pairs[k];
+        (x[b] - x[a]) * SUB
+    });
     let px0 = col_min as i64 * SUB + SUB / 2;
     let py0 = r0 as i64 * SUB + SUB / 2;
-    let mut row_e = pairs.map(|(a, b)| edge(&x, &y, a, b, px0, py0));
+    let mut row_e = per_vertex(|k| edge(&x, &y, pairs[k].0, pairs[k].1, px0, py0));
     let mut written = 0;
     for row in r0..=r1 {
         let mut e = row_e;
@@ -434,7 +450,7 @@ pub fn rasterize_visibility(
         .map(|(c, chunk)| {
             let mut out = Vec::with_capacity(chunk.len() + chunk.len() / 8);
             for (k, tri) in chunk.iter().enumerate() {
-                let v = tri.map(|i| &vertices[i as usize]);
+                let v = per_vertex(|k| &vertices[tri[k] as usize]);
                 // Skipped: a non-finite vertex, or all three outside one frustum plane.
                 if !(v[0].finite && v[1].finite && v[2].finite)
                     || v[0].outside & v[1].outside & v[2].outside != 0
@@ -445,7 +461,7 @@ pub fn rasterize_visibility(
                     (Some(a), Some(b), Some(d)) => Some([a, b, d]),
                     _ => None,
                 };
-                let clip = [0, 1, 2].map(|a| ClipVertex {
+                let clip = per_vertex(|a| ClipVertex {
                     clip: v[a].clip,
                     bary: Vec3::AXES[a],
                 });
@@ -516,7 +532,7 @@ pub fn resolve(
         .for_each(|((color, triangle), weights)| {
             for ((c, &t), w) in color.iter_mut().zip(triangle).zip(weights) {
                 if let Some(tri) = indices.get(t as usize) {
-                    let [a, b, d] = tri.map(|i| vertex_colors[i as usize]);
+                    let [a, b, d] = per_vertex(|k| vertex_colors[tri[k] as usize]);
                     *c = a * w.x + b * w.y + d * w.z;
                 }
             }
