@@ -1413,13 +1413,13 @@ impl Reprojection<'_> {
                 (1.0 - ax) * ay,
                 ax * ay,
             ];
-            let corners = [k00, k10, k01, k11].map(|k| &last[k]);
             let mut px = CloudPixel {
                 radiance: Vec3::ZERO,
                 transmittance: 0.0,
                 depth: zn,
             };
-            for (c, wt) in corners.iter().zip(wts) {
+            for (k, wt) in [k00, k10, k01, k11].into_iter().zip(wts) {
+                let c = &last[k];
                 px.radiance += c.radiance * wt;
                 px.transmittance += c.transmittance * wt;
             }
