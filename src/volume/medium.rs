@@ -280,8 +280,8 @@ impl MajorantGrid {
     /// the grid.
     #[inline]
     pub fn occupied_in_cells(&self, q: Vec3A) -> bool {
-        let c = q.clamp(Vec3A::ZERO, self.last_cell).as_ivec3();
-        let (x, row) = (c.x as usize, c.z as usize * self.dims[1] + c.y as usize);
+        let [x, y, z] = crate::math::trunc_lanes(q.clamp(Vec3A::ZERO, self.last_cell));
+        let (x, row) = (x as usize, z as usize * self.dims[1] + y as usize);
         self.occupied[row * self.words_per_row + x / 64] & (1 << (x % 64)) != 0
     }
 
