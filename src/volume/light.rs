@@ -14,7 +14,7 @@
 
 use std::sync::Arc;
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::medium::CloudMedium;
@@ -117,8 +117,8 @@ fn integrate(medium: &CloudMedium, ray: &Ray, t0: f32, t1: f32, max_step: f32) -
 /// the cells of its samples are linear in the ray parameter, so a column march converts the
 /// ray once for all its layers.
 struct RayInCells {
-    origin: glam::Vec3A,
-    dir: glam::Vec3A,
+    origin: Vec3A,
+    dir: Vec3A,
 }
 
 impl RayInCells {
@@ -126,7 +126,7 @@ impl RayInCells {
         let grid = medium.majorants();
         RayInCells {
             origin: grid.to_cells(ray.origin),
-            dir: glam::Vec3A::from(ray.dir * grid.inv_cell),
+            dir: Vec3A::from(ray.dir * grid.inv_cell),
         }
     }
 
@@ -330,6 +330,7 @@ impl SunDepthGrid {
         // against 75 m steps): then not even the step count is computed per layer.
         let one_step_per_layer = seg_len * inv_max_step <= 1.0;
         let occupied = grid.occupied_bounds();
+        let to_sun_lanes = Vec3A::from(to_sun);
         // Stored column by column (`tau[(k · nx + i) · ny + j]`), the order the columns are
         // integrated in: no transpose, and a lookup's eight nodes are as close together.
         // Written in place in the shared buffer the grid keeps (not copied into one after:
@@ -348,19 +349,26 @@ impl SunDepthGrid {
                     // The column's sun ray from its bottom node; layer j spans
                     // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box
                     // (one intersection per column) holds medium.
-                    let ray = Ray {
-                        origin: Vec3::new(lo.x + i as f32 * cell.x, lo.y, lo.z + k as f32 * cell.z),
-                        dir: to_sun,
-                    };
-                    let Some((t_in, t_out)) = b.intersect(&ray, cells_y as f32 * seg_len) else {
+                    // Both box tests take the column's origin in lanes, as computed (not
+                    // read back from a `Ray` just stored: a load that waits on the stores).
+                    let origin =
+                        Vec3A::new(lo.x + i as f32 * cell.x, lo.y, lo.z + k as f32 * cell.z);
+                    let Some((t_in, t_out)) =
+                        b.intersect_lanes(origin, to_sun_lanes, cells_y as f32 * seg_len)
+                    else {
                         continue;
                     };
                     // Only the layers that meet the bounds of the occupied cells hold medium
                     // (none if the column misses them); each is integrated over its part in
                     // the box as before, so the skipped layers are exactly those of zero σt.
-                    let Some((t_a, t_b)) = occupied.and_then(|o| o.intersect(&ray, f32::INFINITY))
+                    let Some((t_a, t_b)) = occupied
+                        .and_then(|o| o.intersect_lanes(origin, to_sun_lanes, f32::INFINITY))
                     else {
                         continue;
+                    };
+                    let ray = Ray {
+                        origin: origin.into(),
+                        dir: to_sun,
                     };
                     let cells = RayInCells::new(medium, &ray);
                     // Layers above the exit keep τ = 0, layers below the entry the whole
