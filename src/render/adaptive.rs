@@ -233,8 +233,9 @@ pub(super) fn march_adaptive(
         |i, _| on_lattice(i, s0),
         |i, j| frame.trace(i, j),
     );
-    let (lattice, _) = coarse(&pixels, &aux, w, s0);
-    let (sum, hits) = lattice
+    let mut coarser = coarse(&pixels, &aux, w, s0);
+    let (sum, hits) = coarser
+        .0
         .iter()
         .filter(|p| p.aux.span > 0.0)
         .fold((0.0f32, 0u32), |(s, n), p| {
@@ -243,9 +244,13 @@ pub(super) fn march_adaptive(
     let radiance_floor = RADIANCE_FLOOR * sum / hits.max(1) as f32;
 
     // Refinement, halving the spacing each level.
+    // Each level reads the pixels of spacing 2s (the lattice's copy above for the first).
     let mut s = s0 / 2;
     while s >= 1 {
-        let coarse = coarse(&pixels, &aux, w, 2 * s);
+        if 2 * s < s0 {
+            coarser = coarse(&pixels, &aux, w, 2 * s);
+        }
+        let coarse = &coarser;
         let c = pass(
             &mut pixels,
             &mut aux,
@@ -253,7 +258,7 @@ pub(super) fn march_adaptive(
             s,
             cancel,
             |i, j| !on_lattice(i, 2 * s) || !on_lattice(j, 2 * s),
-            |i, j| refine(&frame, &coarse, i, j, s, s0, tolerance, radiance_floor),
+            |i, j| refine(&frame, coarse, i, j, s, s0, tolerance, radiance_floor),
         );
         counts = std::array::from_fn(|k| counts[k] + c[k]);
         s /= 2;
