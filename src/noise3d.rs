@@ -9,7 +9,7 @@
 //! Cost: baking is `n³ · octaves · 27` distance evaluations (≈ 0.2 s for 128³ on two cores),
 //! done only when the cloud seed or shape changes; a sample is 8 texel reads.
 
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
 use crate::math::hash_u32;
@@ -69,6 +69,50 @@ impl Texture3 {
         let c0 = c00 + (c10 - c00) * t.y;
         let c1 = c01 + (c11 - c01) * t.y;
         c0 + (c1 - c0) * t.z
+    }
+
+    /// [`Self::sample`] at four points given as lanes of their coordinates (`x[k]`, `y[k]`,
+    /// `z[k]`: point `k`), each lane by the same operations in the same order as `sample`, so
+    /// bit-identical to four calls: the arithmetic in SIMD lanes, the texel reads one by one.
+    #[inline(always)]
+    pub fn sample4(&self, x: Vec4, y: Vec4, z: Vec4) -> Vec4 {
+        let n = self.n as f32;
+        let half = Vec4::splat(0.5);
+        let (px, py, pz) = (x * n - half, y * n - half, z * n - half);
+        // Floors lane by lane (one instruction each), the texel indices from them.
+        let floor = |v: Vec4| Vec4::new(v.x.floor(), v.y.floor(), v.z.floor(), v.w.floor());
+        let (fx, fy, fz) = (floor(px), floor(py), floor(pz));
+        let (tx, ty, tz) = (px - fx, py - fy, pz - fz);
+        let m = self.n as i64 - 1;
+        let mm = self.n - 1;
+        let n = self.n;
+        let d = &self.data;
+        let mut c = [[0.0f32; 4]; 8];
+        for k in 0..4 {
+            let x0 = (fx[k] as i64 & m) as usize;
+            let y0 = (fy[k] as i64 & m) as usize;
+            let z0 = (fz[k] as i64 & m) as usize;
+            let (x1, y1, z1) = ((x0 + 1) & mm, (y0 + 1) & mm, (z0 + 1) & mm);
+            let idx = |x: usize, y: usize, z: usize| (z * n + y) * n + x;
+            c[0][k] = d[idx(x0, y0, z0)];
+            c[1][k] = d[idx(x1, y0, z0)];
+            c[2][k] = d[idx(x0, y1, z0)];
+            c[3][k] = d[idx(x1, y1, z0)];
+            c[4][k] = d[idx(x0, y0, z1)];
+            c[5][k] = d[idx(x1, y0, z1)];
+            c[6][k] = d[idx(x0, y1, z1)];
+            c[7][k] = d[idx(x1, y1, z1)];
+        }
+        let lane = |i: usize| Vec4::from_array(c[i]);
+        let (c000, c100, c010, c110) = (lane(0), lane(1), lane(2), lane(3));
+        let (c001, c101, c011, c111) = (lane(4), lane(5), lane(6), lane(7));
+        let c00 = c000 + (c100 - c000) * tx;
+        let c10 = c010 + (c110 - c010) * tx;
+        let c01 = c001 + (c101 - c001) * tx;
+        let c11 = c011 + (c111 - c011) * tx;
+        let c0 = c00 + (c10 - c00) * ty;
+        let c1 = c01 + (c11 - c01) * ty;
+        c0 + (c1 - c0) * tz
     }
 
     /// The texture of cell maxima of the trilinear lattice: texel `(i, j, k)` holds the

@@ -345,6 +345,10 @@ impl SunDepthGrid {
             .enumerate()
             .map(|(k, row)| {
                 let mut samples = 0u64;
+                // Per row of columns, reused by each: the layers' optical depths, and the
+                // midpoint samples to take (layer, length, point).
+                let mut layer_tau = vec![0.0f32; cells_y];
+                let mut pending: Vec<(usize, f32, Vec3)> = Vec::with_capacity(cells_y);
                 for (i, col) in row.chunks_exact_mut(nodes[1]).enumerate() {
                     // The column's sun ray from its bottom node; layer j spans
                     // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box
@@ -376,19 +380,47 @@ impl SunDepthGrid {
                     let top = ((t_out.min(t_b) / seg_len).ceil() as usize).min(cells_y);
                     let bottom = ((t_in.max(t_a) / seg_len) as usize).min(top);
                     let mut tau = 0.0f32;
-                    for j in (bottom..top).rev() {
-                        let t0 = t_in.max(j as f32 * seg_len);
-                        let t1 = t_out.min((j + 1) as f32 * seg_len);
-                        if t1 > t0 {
-                            let (d, m) = if one_step_per_layer {
-                                integrate_one_step(medium, &ray, &cells, t0, t1)
-                            } else {
-                                integrate_in_cells(medium, &ray, &cells, t0, t1, inv_max_step)
-                            };
-                            tau += d;
-                            samples += m as u64;
+                    if one_step_per_layer {
+                        // Each layer is one midpoint sample (`integrate_one_step`), independent
+                        // of the others: they are taken four at a time (`sigma_t4`, the same
+                        // values), then summed from the top down as the loop below does.
+                        layer_tau[bottom..top].fill(0.0);
+                        pending.clear();
+                        for j in (bottom..top).rev() {
+                            let t0 = t_in.max(j as f32 * seg_len);
+                            let t1 = t_out.min((j + 1) as f32 * seg_len);
+                            if t1 > t0 {
+                                let len = t1 - t0;
+                                let t = t0 + 0.5 * len;
+                                if cells.may_hold_medium(medium, t) {
+                                    pending.push((j, len, ray.at(t)));
+                                }
+                            }
                         }
-                        col[j] = tau;
+                        for group in pending.chunks(4) {
+                            let at = |l: usize| group[l.min(group.len() - 1)].2;
+                            let sigma = medium.sigma_t4([at(0), at(1), at(2), at(3)]);
+                            for (&(j, len, _), s) in group.iter().zip(sigma) {
+                                layer_tau[j] = s * len;
+                            }
+                        }
+                        samples += pending.len() as u64;
+                        for j in (bottom..top).rev() {
+                            tau += layer_tau[j];
+                            col[j] = tau;
+                        }
+                    } else {
+                        for j in (bottom..top).rev() {
+                            let t0 = t_in.max(j as f32 * seg_len);
+                            let t1 = t_out.min((j + 1) as f32 * seg_len);
+                            if t1 > t0 {
+                                let (d, m) =
+                                    integrate_in_cells(medium, &ray, &cells, t0, t1, inv_max_step);
+                                tau += d;
+                                samples += m as u64;
+                            }
+                            col[j] = tau;
+                        }
                     }
                     col[..bottom].fill(tau);
                 }

@@ -271,32 +271,56 @@ impl MarchContext<'_> {
         } else {
             0..n
         };
-        for k in steps {
-            // The majorant cells are about one step wide: one lookup per step decides, and a
-            // sample in an empty cell is skipped (its σt is zero exactly).
-            if self.medium.skip_empty && !grid.occupied_in_cells(q_first + q_step * k as f32) {
-                continue;
+        // The majorant cells are about one step wide: one lookup per step decides, and a
+        // sample in an empty cell is skipped (its σt is zero exactly). The densities do not
+        // depend on what the ray gathered before them, so they are taken four at a time
+        // (`sigma_t4`, the same values) and accumulated in order; those past an early
+        // termination are not counted.
+        let skip_empty = self.medium.skip_empty;
+        let mut occupied =
+            steps.filter(|&k| !skip_empty || grid.occupied_in_cells(q_first + q_step * k as f32));
+        'groups: loop {
+            let mut ks = [0u32; 4];
+            let mut len = 0;
+            while len < 4 {
+                match occupied.next() {
+                    Some(k) => {
+                        ks[len] = k;
+                        len += 1;
+                    }
+                    None => break,
+                }
             }
-            let t = t0 + (k as f32 + jitter) * dt;
-            let p = ray.at(t);
-            let sigma = self.medium.sigma_t(p);
-            out.density_samples += 1;
-            if sigma > 0.0 {
-                let j = self.source(p, sigma, &phase, &mut out.light_samples);
-                let tau = sigma * dt;
-                let t_before = out.transmittance;
-                // e^−τ − 1, accurate for a thin step; the step's transmittance is 1 + that.
-                let absorbed = -(-tau).exp_m1();
-                out.radiance += j * (out.transmittance * absorbed);
-                out.transmittance *= 1.0 - absorbed;
-                if out.transmittance < FAST_MIN_TRANSMITTANCE {
-                    // Treated as opaque from here: what lies behind is not seen.
-                    out.transmittance = 0.0;
+            if len == 0 {
+                break;
+            }
+            let t_of = |l: usize| t0 + (ks[l.min(len - 1)] as f32 + jitter) * dt;
+            let ts = [t_of(0), t_of(1), t_of(2), t_of(3)];
+            let ps = [ray.at(ts[0]), ray.at(ts[1]), ray.at(ts[2]), ray.at(ts[3])];
+            let sigmas = self.medium.sigma_t4(ps);
+            for l in 0..len {
+                let (t, p, sigma) = (ts[l], ps[l], sigmas[l]);
+                out.density_samples += 1;
+                if sigma > 0.0 {
+                    let j = self.source(p, sigma, &phase, &mut out.light_samples);
+                    let tau = sigma * dt;
+                    let t_before = out.transmittance;
+                    // e^−τ − 1, accurate for a thin step; the step's transmittance is 1 + that.
+                    let absorbed = -(-tau).exp_m1();
+                    out.radiance += j * (out.transmittance * absorbed);
+                    out.transmittance *= 1.0 - absorbed;
+                    if out.transmittance < FAST_MIN_TRANSMITTANCE {
+                        // Treated as opaque from here: what lies behind is not seen.
+                        out.transmittance = 0.0;
+                    }
+                    depth_sum += t * (t_before - out.transmittance);
+                    if out.transmittance == 0.0 {
+                        break 'groups;
+                    }
                 }
-                depth_sum += t * (t_before - out.transmittance);
-                if out.transmittance == 0.0 {
-                    break;
-                }
+            }
+            if len < 4 {
+                break;
             }
         }
         let opacity = 1.0 - out.transmittance;

@@ -19,7 +19,7 @@
 
 use std::sync::{Arc, OnceLock};
 
-use glam::{DVec3, Vec3, Vec3A};
+use glam::{DVec3, Vec3, Vec3A, Vec4};
 use rayon::prelude::*;
 
 use crate::math::{Aabb, Ray, smoothstep};
@@ -366,6 +366,19 @@ fn height_profile(h: f32) -> f32 {
     smoothstep(0.0, 0.12, h) * (1.0 - smoothstep(0.3, 1.0, h))
 }
 
+/// [`height_profile`] in four lanes (the same operations per lane).
+#[inline(always)]
+fn height_profile4(h: Vec4) -> Vec4 {
+    smoothstep4(0.0, 0.12, h) * (Vec4::ONE - smoothstep4(0.3, 1.0, h))
+}
+
+/// [`smoothstep`] in four lanes (the same operations per lane).
+#[inline(always)]
+fn smoothstep4(e0: f32, e1: f32, x: Vec4) -> Vec4 {
+    let t = ((x - Vec4::splat(e0)) * (1.0 / (e1 - e0))).clamp(Vec4::ZERO, Vec4::ONE);
+    t * t * (Vec4::splat(3.0) - t * 2.0)
+}
+
 /// Upper bound of `height_profile` over [h0, h1] (product of a rising and a falling factor).
 fn height_profile_max(h0: f32, h1: f32) -> f32 {
     smoothstep(0.0, 0.12, h1) * (1.0 - smoothstep(0.3, 1.0, h0))
@@ -472,6 +485,68 @@ impl CloudMedium {
                 self.density * v
             }
         }
+    }
+
+    /// σt at four points, bit-identical to four [`Self::sigma_t`] calls (each lane takes the
+    /// same operations in the same order): the procedural field's arithmetic in SIMD lanes,
+    /// its texture reads one by one. A lane whose profile or base value already gives zero
+    /// reads what the others need and is masked out. Marches whose samples do not depend on
+    /// each other (the sun-depth grid's layers, a view ray's samples before accumulation)
+    /// take them four at a time.
+    #[inline]
+    pub fn sigma_t4(&self, p: [Vec3; 4]) -> [f32; 4] {
+        let Field::Worley {
+            tex,
+            inv_base_period,
+            inv_detail_period,
+            base_offset,
+            detail_offset,
+            coverage,
+            inv_coverage,
+            detail,
+        } = &self.field
+        else {
+            return [
+                self.sigma_t(p[0]),
+                self.sigma_t(p[1]),
+                self.sigma_t(p[2]),
+                self.sigma_t(p[3]),
+            ];
+        };
+        let x = Vec4::new(p[0].x, p[1].x, p[2].x, p[3].x);
+        let y = Vec4::new(p[0].y, p[1].y, p[2].y, p[3].y);
+        let z = Vec4::new(p[0].z, p[1].z, p[2].z, p[3].z);
+        let (lo, hi, inv) = (self.bounds.min, self.bounds.max, self.inv_size);
+        let h = ((y - Vec4::splat(lo.y)) * inv.y).clamp(Vec4::ZERO, Vec4::ONE);
+        let ex = ((x - Vec4::splat(lo.x)) * inv.x).min((Vec4::splat(hi.x) - x) * inv.x);
+        let ez = ((z - Vec4::splat(lo.z)) * inv.z).min((Vec4::splat(hi.z) - z) * inv.z);
+        let edge = smoothstep4(0.0, EDGE_FADE, ex.min(ez));
+        let shape = height_profile4(h) * edge;
+        let mut live = shape.cmpgt(Vec4::ZERO);
+        if !live.any() {
+            return [0.0; 4];
+        }
+        let (s, o) = (*inv_base_period, *base_offset);
+        let b = tex.base.sample4(
+            x * s + Vec4::splat(o.x),
+            y * s + Vec4::splat(o.y),
+            z * s + Vec4::splat(o.z),
+        );
+        let v = (b * shape - Vec4::splat(1.0 - coverage)) * *inv_coverage;
+        live &= v.cmpgt(Vec4::ZERO);
+        if !live.any() {
+            return [0.0; 4];
+        }
+        let v = v.min(Vec4::ONE);
+        let (s, o) = (*inv_detail_period, *detail_offset);
+        let d = tex.detail.sample4(
+            x * s + Vec4::splat(o.x),
+            y * s + Vec4::splat(o.y),
+            z * s + Vec4::splat(o.z),
+        );
+        let e = (Vec4::ONE - d) * *detail;
+        let v = ((v - e) / (Vec4::ONE - e).max(Vec4::splat(1e-3))).clamp(Vec4::ZERO, Vec4::ONE);
+        Vec4::select(live, v * self.density, Vec4::ZERO).to_array()
     }
 
     fn build_majorants(&self) -> MajorantGrid {
@@ -861,6 +936,39 @@ mod tests {
         }
         assert!(nonzero > 500, "the clouds are not empty: {nonzero}");
         (skipped, zero)
+    }
+
+    #[test]
+    fn four_lane_density_is_bit_identical_to_four_samples() {
+        let tex = Arc::new(CloudTextures::bake(5));
+        let mut clouds = Scene::default().clouds;
+        let mut nonzero = 0;
+        for (coverage, detail, time) in [(0.55, 0.45, 17.0), (0.9, 0.0, 3.0), (0.2, 0.9, 1e5)] {
+            clouds.coverage = coverage;
+            clouds.detail = detail;
+            let m = CloudMedium::new(&clouds, time, Some(tex.clone()));
+            // Points inside the box, beyond its walls (the fade), and far outside it.
+            let (lo, size) = (m.bounds.min, m.bounds.size());
+            for k in 0..20_000u32 {
+                let f = |s: u32| crate::math::pixel_jitter(k, s, 11) * 1.4 - 0.2;
+                let p: [Vec3; 4] = std::array::from_fn(|l| {
+                    let l = l as u32 * 3;
+                    lo + size * Vec3::new(f(l), f(l + 1), f(l + 2))
+                });
+                let lanes = m.sigma_t4(p);
+                for (q, s4) in p.iter().zip(lanes) {
+                    let s1 = m.sigma_t(*q);
+                    assert_eq!(s4.to_bits(), s1.to_bits(), "at {q}: {s4} against {s1}");
+                    nonzero += (s1 > 0.0) as u32;
+                }
+            }
+        }
+        assert!(nonzero > 1000, "{nonzero} points with cloud");
+        // Other fields: the scalar samples.
+        clouds.shape = crate::scene::CloudShape::Uniform;
+        let m = CloudMedium::new(&clouds, 0.0, None);
+        let p = m.bounds.min + 0.5 * m.bounds.size();
+        assert_eq!(m.sigma_t4([p; 4]), [m.sigma_t(p); 4]);
     }
 
     #[test]
