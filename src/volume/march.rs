@@ -295,11 +295,16 @@ impl MarchContext<'_> {
                 break;
             }
             let t_of = |l: usize| t0 + (ks[l.min(len - 1)] as f32 + jitter) * dt;
-            let ts = [t_of(0), t_of(1), t_of(2), t_of(3)];
-            let ps = [ray.at(ts[0]), ray.at(ts[1]), ray.at(ts[2]), ray.at(ts[3])];
-            let sigmas = self.medium.sigma_t4(ps);
+            let ts = glam::Vec4::new(t_of(0), t_of(1), t_of(2), t_of(3));
+            // `ray.at(t)` in lanes: the same products and sums per lane.
+            let (o, d) = (ray.origin, ray.dir);
+            let along = |o: f32, d: f32| glam::Vec4::splat(o) + glam::Vec4::splat(d) * ts;
+            let sigmas =
+                self.medium
+                    .sigma_t_lanes(along(o.x, d.x), along(o.y, d.y), along(o.z, d.z));
             for l in 0..len {
-                let (t, p, sigma) = (ts[l], ps[l], sigmas[l]);
+                let (t, sigma) = (ts[l], sigmas[l]);
+                let p = ray.at(t);
                 out.density_samples += 1;
                 if sigma > 0.0 {
                     let j = self.source(p, sigma, &phase, &mut out.light_samples);

@@ -495,6 +495,14 @@ impl CloudMedium {
     /// take them four at a time.
     #[inline]
     pub fn sigma_t4(&self, p: [Vec3; 4]) -> [f32; 4] {
+        let lanes = |a: usize| Vec4::new(p[0][a], p[1][a], p[2][a], p[3][a]);
+        self.sigma_t_lanes(lanes(0), lanes(1), lanes(2))
+    }
+
+    /// [`Self::sigma_t4`] of the points `(x[k], y[k], z[k])`, given in lanes (points along a
+    /// ray computed in lanes need no transpose).
+    #[inline]
+    pub fn sigma_t_lanes(&self, x: Vec4, y: Vec4, z: Vec4) -> [f32; 4] {
         let Field::Worley {
             tex,
             inv_base_period,
@@ -506,16 +514,8 @@ impl CloudMedium {
             detail,
         } = &self.field
         else {
-            return [
-                self.sigma_t(p[0]),
-                self.sigma_t(p[1]),
-                self.sigma_t(p[2]),
-                self.sigma_t(p[3]),
-            ];
+            return std::array::from_fn(|k| self.sigma_t(Vec3::new(x[k], y[k], z[k])));
         };
-        let x = Vec4::new(p[0].x, p[1].x, p[2].x, p[3].x);
-        let y = Vec4::new(p[0].y, p[1].y, p[2].y, p[3].y);
-        let z = Vec4::new(p[0].z, p[1].z, p[2].z, p[3].z);
         let (lo, hi, inv) = (self.bounds.min, self.bounds.max, self.inv_size);
         let h = ((y - Vec4::splat(lo.y)) * inv.y).clamp(Vec4::ZERO, Vec4::ONE);
         let ex = ((x - Vec4::splat(lo.x)) * inv.x).min((Vec4::splat(hi.x) - x) * inv.x);
