@@ -167,7 +167,6 @@ pub fn fast_asin(s: f32) -> f32 {
     fast_atan2(s, (1.0 - s * s).max(0.0).sqrt())
 }
 
-/// Hermite smoothstep of `x` between `e0` and `e1`.
 /// The lanes of `v` truncated toward zero, for lanes already clamped into a grid (so within
 /// the `i32` range): one `cvttps2dq` on x86-64, where `Vec3A::as_ivec3` converts lane by lane
 /// with a saturation check each (a twentieth of the sun-depth grid's build and of the cloud
@@ -191,6 +190,7 @@ pub fn trunc_lanes(v: Vec3A) -> [i32; 3] {
     }
 }
 
+/// Hermite smoothstep of `x` between `e0` and `e1`.
 #[inline]
 pub fn smoothstep(e0: f32, e1: f32, x: f32) -> f32 {
     // A product with the reciprocal: constant edges fold into one multiplication.

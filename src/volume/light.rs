@@ -169,8 +169,9 @@ fn integrate_in_cells(
 }
 
 /// [`integrate_in_cells`] over a segment no longer than one step: its midpoint sample, with
-/// no step count, division or loop. The sun-aligned grid's layers at the default sun are such
-/// segments, and taking them so took a third off its build time.
+/// no step count, division or loop (taking the sun-aligned grid's layers so took a third off
+/// its build time; the grid now takes the same midpoint samples four at a time, in
+/// [`SunDepthGrid::build_sheared`]).
 #[inline(always)]
 fn integrate_one_step(
     medium: &CloudMedium,

@@ -304,9 +304,9 @@ impl MarchContext<'_> {
                     .sigma_t_lanes(along(o.x, d.x), along(o.y, d.y), along(o.z, d.z));
             for l in 0..len {
                 let (t, sigma) = (ts[l], sigmas[l]);
-                let p = ray.at(t);
                 out.density_samples += 1;
                 if sigma > 0.0 {
+                    let p = ray.at(t);
                     let j = self.source(p, sigma, &phase, &mut out.light_samples);
                     let tau = sigma * dt;
                     let t_before = out.transmittance;

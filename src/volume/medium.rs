@@ -947,7 +947,8 @@ mod tests {
             clouds.coverage = coverage;
             clouds.detail = detail;
             let m = CloudMedium::new(&clouds, time, Some(tex.clone()));
-            // Points inside the box, beyond its walls (the fade), and far outside it.
+            // Points inside the box, in the fade at its walls, and up to a fifth of its size
+            // beyond them.
             let (lo, size) = (m.bounds.min, m.bounds.size());
             for k in 0..20_000u32 {
                 let f = |s: u32| crate::math::pixel_jitter(k, s, 11) * 1.4 - 0.2;
