@@ -9,8 +9,12 @@
 //! from them — their mean radiance, transmittance and cloud depth — when
 //!
 //! - its own ray meets the cloud box (a ray that misses it is known to be clear, exactly),
-//! - every neighbour's ray does too, over a span (box entry to exit, bounded by the terrain)
-//!   within [`SPAN_TOLERANCE`] of its own — so a terrain silhouette or the box's rim is marched,
+//! - every neighbour's ray does too, and their mean span (box entry to exit, bounded by the
+//!   terrain) is within [`SPAN_TOLERANCE`] of its own: the span is interpolated as the pixel
+//!   would be, so a terrain silhouette or the box's rim (a jump or a kink in the span) is
+//!   marched, while across the box's side walls, where spans grow linearly from the bottom
+//!   edge, the pixels are not (comparing each neighbour's span with the pixel's marched 41 %
+//!   more rays at 528 × 450, for 0.03 points less error),
 //! - the neighbours agree: transmittances within `tolerance`, and radiances within
 //!   `tolerance` of the brighter one (per channel; with a floor of [`RADIANCE_FLOOR`] times the
 //!   lattice's mean radiance, so faint differences in dark clouds do not count as edges);
@@ -50,8 +54,8 @@ pub fn adaptive_stride(rows: usize) -> usize {
     1 << k.ilog2()
 }
 
-/// Largest relative difference between a pixel's ray span inside the box and a neighbour's
-/// for the pixel to be interpolated from it.
+/// Largest relative difference between a pixel's ray span inside the box and the mean of its
+/// neighbours' spans for the pixel to be interpolated from them.
 pub const SPAN_TOLERANCE: f32 = 0.05;
 /// Radiance differences below this fraction of the lattice's mean radiance (per channel, times
 /// the tolerance) never count as an edge.
@@ -161,14 +165,19 @@ fn on_lattice(x: usize, spacing: usize) -> bool {
 fn agree(n: &[Px], span: f32, tolerance: f32, radiance_floor: f32, fringe_guard: bool) -> bool {
     let (mut l_lo, mut l_hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     let (mut t_lo, mut t_hi) = (f32::INFINITY, f32::NEG_INFINITY);
+    let mut span_sum = 0.0;
     for p in n {
-        if p.aux.span <= 0.0 || (p.aux.span - span).abs() > SPAN_TOLERANCE * span {
+        if p.aux.span <= 0.0 {
             return false;
         }
+        span_sum += p.aux.span;
         l_lo = l_lo.min(p.pixel.radiance);
         l_hi = l_hi.max(p.pixel.radiance);
         t_lo = t_lo.min(p.pixel.transmittance);
         t_hi = t_hi.max(p.pixel.transmittance);
+    }
+    if (span_sum / n.len() as f32 - span).abs() > SPAN_TOLERANCE * span {
+        return false;
     }
     // Clear neighbours whose rays crossed cells that may hold cloud: a cloud fringe, where a
     // wisp narrower than the spacing can sit between them.
@@ -466,6 +475,13 @@ mod tests {
             true
         ));
         assert!(!agree(&same, 150.0, tol, 0.0, true));
+        // Spans growing linearly across the neighbours (a side wall of the box) agree at the
+        // midpoint, not off it (a kink: the box's rim).
+        let wall = [px(1.0, 0.5, 100.0), px(1.0, 0.5, 200.0)];
+        assert!(agree(&wall, 150.0, tol, 0.0, true));
+        assert!(agree(&wall, 145.0, tol, 0.0, true));
+        assert!(!agree(&wall, 120.0, tol, 0.0, true));
+        assert!(!agree(&wall, 180.0, tol, 0.0, true));
         // Clear neighbours agree only if their rays crossed no cell that may hold cloud.
         let clear = |sampled| Px {
             aux: Aux {
