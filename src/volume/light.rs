@@ -10,7 +10,9 @@
 //!   `fast` uses is sun-aligned (sheared so that node columns are sun rays, each marched once);
 //!   the axis-aligned builds remain for a grazing sun and for comparison. It stores
 //!   optical depth, not transmittance: τ interpolates well (it is exactly linear for a uniform
-//!   box under an overhead sun), exp(−τ) does not in dense media.
+//!   box under an overhead sun), exp(−τ) does not in dense media. It stores it in 16 bits
+//!   ([`DepthCode`]): half the memory of `f32`, so the lookups of a frame's view samples stay
+//!   in the core's cache.
 
 use std::sync::Arc;
 
@@ -189,12 +191,70 @@ fn integrate_one_step(
     }
 }
 
+/// The largest of `values` (0 for none).
+fn max_of(values: &[f32]) -> f32 {
+    values.iter().copied().fold(0.0, f32::max)
+}
+
 /// Node layout of a grid of `cells` over the medium's box: (cells, nodes, cell size, origin).
 fn layout(medium: &CloudMedium, cells: [usize; 3]) -> ([usize; 3], [usize; 3], Vec3, Vec3) {
     let cells = cells.map(|c| c.max(1));
     let size = medium.bounds.size();
     let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);
     (cells, cells.map(|c| c + 1), cell, medium.bounds.min)
+}
+
+/// How a grid stores optical depth in 16 bits: `code = round(65535 · √(τ / τ_max))`, so
+/// `τ = code² · τ_max / 65535²`, for `τ` in `[0, τ_max]` (larger values clamp to `τ_max`).
+///
+/// The square root spends the codes where transmittance is sensitive: rounding moves τ by at
+/// most `√(τ · τ_max) / 65535` (plus `τ_max / 65535²`), which is e^−τ's relative error. At the
+/// default clouds (τ_max ≈ 68 under a 45° sun) that is 1.3 · 10⁻⁴ at τ = 1; in a cloud of the
+/// largest density (10 /m, τ_max ≈ 2 · 10⁴) 2 · 10⁻³. Halving the grid (1 MB instead of 2 at
+/// the default sun) took 9 % off the clouds pass at 528 × 450, whose view samples each look
+/// up eight nodes of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthCode {
+    /// `τ_max / 65535²`: one code step squared, in optical depth.
+    tau_per_code2: f32,
+    /// `65535² / τ_max`.
+    code2_per_tau: f32,
+}
+
+impl DepthCode {
+    /// Codes for optical depths up to `tau_max` (at least 10⁻⁶).
+    pub fn new(tau_max: f32) -> DepthCode {
+        let tau_max = if tau_max.is_finite() {
+            tau_max.max(1e-6)
+        } else {
+            f32::MAX
+        };
+        let codes2 = 65535.0f32 * 65535.0;
+        DepthCode {
+            tau_per_code2: tau_max / codes2,
+            code2_per_tau: codes2 / tau_max,
+        }
+    }
+
+    /// The code of `tau` (clamped to `[0, τ_max]`; NaN codes as 0).
+    #[inline]
+    pub fn encode(self, tau: f32) -> u16 {
+        // `as` saturates: τ > τ_max gives 65535, NaN 0.
+        ((tau * self.code2_per_tau).max(0.0).sqrt() + 0.5) as u16
+    }
+
+    /// The optical depth of `code`.
+    #[inline]
+    pub fn decode(self, code: u16) -> f32 {
+        let c = code as f32;
+        c * c * self.tau_per_code2
+    }
+
+    /// Largest rounding error of a coded `tau` (see the type's doc).
+    pub fn max_error(self, tau: f32) -> f32 {
+        let tau_max = 65535.0 * 65535.0 * self.tau_per_code2;
+        (tau.max(0.0) * tau_max).sqrt() / 65535.0 + self.tau_per_code2 + 1e-6 * tau.abs()
+    }
 }
 
 /// τ_sun on the `(nx+1)(ny+1)(nz+1)` nodes of a grid spanning the cloud box.
@@ -217,8 +277,9 @@ pub struct SunDepthGrid {
     /// Offset in `tau` of one node step along x', y and z' (the builds store in whichever
     /// order they compute: x fastest, or column by column for the sun-aligned grid).
     strides: [usize; 3],
-    /// Shared between a grid and its drifted copies.
-    tau: Arc<[f32]>,
+    /// The nodes' τ in [`DepthCode`]s; shared between a grid and its drifted copies.
+    tau: Arc<[u16]>,
+    code: DepthCode,
     pub samples: u64,
 }
 
@@ -336,8 +397,11 @@ impl SunDepthGrid {
         // integrated in: no transpose, and a lookup's eight nodes are as close together.
         // Written in place in the shared buffer the grid keeps (not copied into one after:
         // 1.7 MB a frame at the default sun).
-        let mut tau: Arc<[f32]> =
-            std::iter::repeat_n(0.0f32, nodes[0] * nodes[1] * nodes[2]).collect();
+        // Every τ is at most the largest σt over the longest sun path in the box.
+        let code =
+            DepthCode::new(1.001 * medium.density * (size.y / to_sun.y).min(size.length()) + 1e-3);
+        let mut tau: Arc<[u16]> =
+            std::iter::repeat_n(0u16, nodes[0] * nodes[1] * nodes[2]).collect();
         let Some(tau_nodes) = Arc::get_mut(&mut tau) else {
             unreachable!("a new Arc has no other owner")
         };
@@ -408,7 +472,7 @@ impl SunDepthGrid {
                         samples += pending.len() as u64;
                         for j in (bottom..top).rev() {
                             tau += layer_tau[j];
-                            col[j] = tau;
+                            col[j] = code.encode(tau);
                         }
                     } else {
                         for j in (bottom..top).rev() {
@@ -420,10 +484,10 @@ impl SunDepthGrid {
                                 tau += d;
                                 samples += m as u64;
                             }
-                            col[j] = tau;
+                            col[j] = code.encode(tau);
                         }
                     }
-                    col[..bottom].fill(tau);
+                    col[..bottom].fill(code.encode(tau));
                 }
                 samples
             })
@@ -437,6 +501,7 @@ impl SunDepthGrid {
             strides: [nodes[1], 1, nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
             tau,
+            code,
             samples,
         }
     }
@@ -535,7 +600,8 @@ impl SunDepthGrid {
             shear: glam::Vec2::ZERO,
             strides: [1, nodes[0], nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
-            tau: tau.into(),
+            code: DepthCode::new(max_of(&tau)),
+            tau: Self::encoded(&tau),
             samples,
         }
     }
@@ -562,6 +628,7 @@ impl SunDepthGrid {
             })
             .collect();
         let samples = results.iter().map(|r| r.1 as u64).sum();
+        let tau: Vec<f32> = results.into_iter().map(|r| r.0).collect();
         SunDepthGrid {
             nodes,
             origin,
@@ -570,7 +637,8 @@ impl SunDepthGrid {
             shear: glam::Vec2::ZERO,
             strides: [1, nodes[0], nodes[0] * nodes[1]],
             drift: Vec3::ZERO,
-            tau: results.into_iter().map(|r| r.0).collect(),
+            code: DepthCode::new(max_of(&tau)),
+            tau: Self::encoded(&tau),
             samples,
         }
     }
@@ -585,6 +653,22 @@ impl SunDepthGrid {
             drift,
             ..self.clone()
         }
+    }
+
+    /// Node values coded for a grid of `DepthCode::new(max_of(tau))`.
+    fn encoded(tau: &[f32]) -> Arc<[u16]> {
+        let code = DepthCode::new(max_of(tau));
+        tau.iter().map(|&t| code.encode(t)).collect()
+    }
+
+    /// How the grid codes its nodes' τ.
+    pub fn code(&self) -> DepthCode {
+        self.code
+    }
+
+    /// The τ stored at node `(i, j, k)`.
+    pub fn node_tau(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.code.decode(self.tau[self.index(i, j, k)])
     }
 
     /// See [`Self::drifted`].
@@ -620,14 +704,18 @@ impl SunDepthGrid {
         let f = q - Vec3::new(i as f32, j as f32, k as f32);
         let [sx, sy, sz] = self.strides;
         let base = self.index(i, j, k);
-        let at = |di: usize, dj: usize, dk: usize| self.tau[base + di * sx + dj * sy + dk * sz];
+        // Interpolated in code² (τ up to the constant factor, applied once at the end).
+        let at = |di: usize, dj: usize, dk: usize| {
+            let c = self.tau[base + di * sx + dj * sy + dk * sz] as f32;
+            c * c
+        };
         let c00 = at(0, 0, 0) + (at(1, 0, 0) - at(0, 0, 0)) * f.x;
         let c10 = at(0, 1, 0) + (at(1, 1, 0) - at(0, 1, 0)) * f.x;
         let c01 = at(0, 0, 1) + (at(1, 0, 1) - at(0, 0, 1)) * f.x;
         let c11 = at(0, 1, 1) + (at(1, 1, 1) - at(0, 1, 1)) * f.x;
         let c0 = c00 + (c10 - c00) * f.y;
         let c1 = c01 + (c11 - c01) * f.y;
-        c0 + (c1 - c0) * f.z
+        (c0 + (c1 - c0) * f.z) * self.code.tau_per_code2
     }
 
     /// τ_sun for a point anywhere (e.g. the ground): the grid value where its sun ray enters
@@ -661,6 +749,35 @@ mod tests {
         c.thickness = 500.0;
         c.extent = 4000.0;
         CloudMedium::new(&c, 0.0, None)
+    }
+
+    #[test]
+    fn depth_codes_round_trip_within_their_bound() {
+        for tau_max in [1.0f32, 68.0, 2.0e4] {
+            let code = DepthCode::new(tau_max);
+            let mut last = 0u16;
+            for k in 0..=20_000u32 {
+                // Dense near zero, where transmittance is most sensitive.
+                let tau = tau_max * (k as f32 / 20_000.0).powi(3);
+                let c = code.encode(tau);
+                let back = code.decode(c);
+                assert!(
+                    (back - tau).abs() <= code.max_error(tau),
+                    "τ_max {tau_max}: {tau} → {c} → {back} (bound {})",
+                    code.max_error(tau)
+                );
+                assert!(c >= last, "codes grow with τ");
+                last = c;
+            }
+            assert_eq!(code.encode(0.0), 0);
+            assert_eq!(code.decode(0), 0.0);
+            assert_eq!(code.encode(2.0 * tau_max), u16::MAX);
+            assert_eq!(code.encode(-1.0), 0);
+            assert_eq!(code.encode(f32::NAN), 0);
+            assert!((code.decode(u16::MAX) - tau_max).abs() <= 1e-5 * tau_max);
+        }
+        // At the default clouds' bound, transmittance is off by less than 2·10⁻⁴ up to τ = 1.
+        assert!(DepthCode::new(68.0).max_error(1.0) < 2e-4);
     }
 
     #[test]
@@ -731,7 +848,7 @@ mod tests {
                 lo + (hi - lo) * Vec3::new(0.3 + 0.4 * f(7, 97), f(13, 89), 0.3 + 0.4 * f(31, 83));
             let exact = 0.01 * (hi.y - p.y) / to_sun.y;
             assert!(
-                (g.tau(p) - exact).abs() <= 1e-4 * exact.max(1.0),
+                (g.tau(p) - exact).abs() <= 1e-4 * exact.max(1.0) + g.code.max_error(exact),
                 "{p}: {} vs {exact}",
                 g.tau(p)
             );
@@ -754,7 +871,7 @@ mod tests {
             let [nx, ny, nz] = g.nodes;
             for idx in (0..nx * ny * nz).step_by(97) {
                 let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
-                let tau = g.tau[g.index(i, j, k)];
+                let tau = g.node_tau(i, j, k);
                 let h = j as f32 * g.cell.y;
                 let p = Vec3::new(
                     g.origin.x + i as f32 * g.cell.x + g.shear.x * h,
@@ -793,6 +910,7 @@ mod tests {
             let marched = SunDepthGrid::build_marched(&m, to_sun, cells);
             let (mut se, mut n, mut worst) = (0.0f64, 0usize, 0.0f32);
             for (a, b) in sweep.tau.iter().zip(marched.tau.iter()) {
+                let (a, b) = (sweep.code.decode(*a), marched.code.decode(*b));
                 let d = ((-a).exp() - (-b).exp()).abs();
                 se += (d * d) as f64;
                 n += 1;
