@@ -112,6 +112,12 @@ impl Frame<'_> {
     }
 
     /// The ray segment of a pixel, if it meets the box.
+    ///
+    /// Always inlined: as a call it returned the segment through memory, its two depths
+    /// stored as two 4-byte words and read back as one 8-byte load, which the CPU cannot
+    /// forward from the stores (the refinement's hottest instruction was the one after that
+    /// load): clouds B/A 0.94 at 528 × 450 (12 alternating runs), identical frames.
+    #[inline(always)]
     fn segment(&self, i: usize, j: usize) -> Option<PixelSegment> {
         if !self.inside(i, j) {
             return None;
