@@ -267,7 +267,7 @@ impl MarchContext<'_> {
         let q_first = grid.to_cells(ray.at(t0 + jitter * dt));
         let q_step = Vec3A::from(ray.dir * (dt * grid.inv_cell));
         let steps = if self.medium.skip_empty {
-            occupied_steps(grid, ray, t0, dt, jitter, n)
+            occupied_steps(grid, ray.origin.into(), ray.dir.into(), t0, dt, jitter, n)
         } else {
             0..n
         };
@@ -387,10 +387,14 @@ impl MarchContext<'_> {
 /// occupied majorant cell: those inside the bounds of the occupied cells
 /// ([`MajorantGrid::occupied_bounds`]), one step of margin either side. The others are in
 /// empty cells for certain, so skipping them changes nothing but the time (fair-weather
-/// cumulus leave the top third of the layer empty).
+/// cumulus leave the top third of the layer empty). The ray comes in SIMD lanes: read back
+/// from the `Ray` the march had just stored, its origin was one 16-byte load over a 12-byte
+/// store, which cannot be forwarded (a tenth of the march's samples sat on the instruction
+/// after it; clouds B/A 0.955 at 528 × 450).
 fn occupied_steps(
     grid: &MajorantGrid,
-    ray: &Ray,
+    origin: Vec3A,
+    dir: Vec3A,
     t0: f32,
     dt: f32,
     jitter: f32,
@@ -398,7 +402,7 @@ fn occupied_steps(
 ) -> std::ops::Range<u32> {
     let Some((ta, tb)) = grid
         .occupied_bounds()
-        .and_then(|b| b.intersect(ray, f32::INFINITY))
+        .and_then(|b| b.intersect_lanes(origin, dir, f32::INFINITY))
     else {
         return 0..0;
     };
@@ -498,7 +502,7 @@ mod tests {
             };
             let n = 1 + (next() * 100.0) as u32;
             let (dt, jitter) = ((t1 - t0) / n as f32, next());
-            let kept = occupied_steps(grid, &ray, 0.0, dt, jitter, n);
+            let kept = occupied_steps(grid, ray.origin.into(), ray.dir.into(), 0.0, dt, jitter, n);
             let q_first = grid.to_cells(ray.at(jitter * dt));
             let q_step = Vec3A::from(ray.dir * (dt * grid.inv_cell));
             for k in (0..n).filter(|k| !kept.contains(k)) {
