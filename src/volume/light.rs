@@ -411,9 +411,9 @@ impl SunDepthGrid {
             .map(|(k, row)| {
                 let mut samples = 0u64;
                 // Per row of columns, reused by each: the layers' optical depths, and the
-                // midpoint samples to take (layer, length, point).
+                // midpoint samples to take (layer, length, ray parameter).
                 let mut layer_tau = vec![0.0f32; cells_y];
-                let mut pending: Vec<(usize, f32, Vec3)> = Vec::with_capacity(cells_y);
+                let mut pending: Vec<(usize, f32, f32)> = Vec::with_capacity(cells_y);
                 for (i, col) in row.chunks_exact_mut(nodes[1]).enumerate() {
                     // The column's sun ray from its bottom node; layer j spans
                     // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box
@@ -458,13 +458,25 @@ impl SunDepthGrid {
                                 let len = t1 - t0;
                                 let t = t0 + 0.5 * len;
                                 if cells.may_hold_medium(medium, t) {
-                                    pending.push((j, len, ray.at(t)));
+                                    pending.push((j, len, t));
                                 }
                             }
                         }
                         for group in pending.chunks(4) {
+                            // The points `ray.at(t)` made in lanes (the same products and
+                            // sums per lane), not as four `Vec3` transposed into lanes:
+                            // read back from the stack, those were one 16-byte load over
+                            // stores of 8 and 4 bytes, which cannot be forwarded.
                             let at = |l: usize| group[l.min(group.len() - 1)].2;
-                            let sigma = medium.sigma_t4([at(0), at(1), at(2), at(3)]);
+                            let ts = glam::Vec4::new(at(0), at(1), at(2), at(3));
+                            let along =
+                                |o: f32, d: f32| glam::Vec4::splat(o) + glam::Vec4::splat(d) * ts;
+                            let (o, d) = (ray.origin, ray.dir);
+                            let sigma = medium.sigma_t_lanes(
+                                along(o.x, d.x),
+                                along(o.y, d.y),
+                                along(o.z, d.z),
+                            );
                             for (&(j, len, _), s) in group.iter().zip(sigma) {
                                 layer_tau[j] = s * len;
                             }
