@@ -243,6 +243,7 @@ pub(super) fn march_adaptive(
         &mut pixels,
         &mut aux,
         w,
+        frame.footprint,
         s0,
         cancel,
         |i, _| on_lattice(i, s0),
@@ -270,6 +271,7 @@ pub(super) fn march_adaptive(
             &mut pixels,
             &mut aux,
             w,
+            frame.footprint,
             s,
             cancel,
             |i, j| !on_lattice(i, 2 * s) || !on_lattice(j, 2 * s),
@@ -313,12 +315,14 @@ fn coarse(pixels: &[CloudPixel], aux: &[Aux], w: usize, step: usize) -> (Vec<Px>
 
 /// One pass over the pixels `(i, j)` with `i` and `j` multiples of `s` that `pick` selects:
 /// `f` computes each (rows in parallel; `f` reads only what earlier passes wrote) and it is
-/// stored in place. Returns the pass's (view rays, density samples, light samples,
-/// interpolated pixels).
+/// stored in place. Pixels outside `footprint` (`[x0, x1, y0, y1]`, where no ray meets the
+/// box) are left as they are, clear. Returns the pass's (view rays, density samples, light
+/// samples, interpolated pixels).
 fn pass(
     pixels: &mut [CloudPixel],
     aux: &mut [Aux],
     w: usize,
+    footprint: [u32; 4],
     s: usize,
     cancel: &AtomicBool,
     pick: impl Fn(usize, usize) -> bool + Sync,
@@ -332,10 +336,12 @@ fn pass(
         .map(|(r, (row, aux_row))| {
             let j = r * s;
             let mut c = [0u64; 4];
-            if cancel.load(Ordering::Relaxed) {
+            let [x0, x1, y0, y1] = footprint.map(|v| v as usize);
+            if cancel.load(Ordering::Relaxed) || !(y0..y1).contains(&j) {
                 return c;
             }
-            for i in (0..w).step_by(s).filter(|&i| pick(i, j)) {
+            let first = x0 / s * s;
+            for i in (first..x1.min(w)).step_by(s).filter(|&i| pick(i, j)) {
                 let (p, how) = f(i, j);
                 row[i] = p.pixel;
                 aux_row[i] = p.aux;
