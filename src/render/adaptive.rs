@@ -249,7 +249,7 @@ pub(super) fn march_adaptive(
         |i, _| on_lattice(i, s0),
         |i, j| frame.trace(i, j),
     );
-    let mut coarser = coarse(&pixels, &aux, w, s0);
+    let mut coarser = coarse(&pixels, &aux, w, s0, frame.footprint);
     let (sum, hits) = coarser
         .0
         .iter()
@@ -264,7 +264,7 @@ pub(super) fn march_adaptive(
     let mut s = s0 / 2;
     while s >= 1 {
         if 2 * s < s0 {
-            coarser = coarse(&pixels, &aux, w, 2 * s);
+            coarser = coarse(&pixels, &aux, w, 2 * s, frame.footprint);
         }
         let coarse = &coarser;
         let c = pass(
@@ -294,19 +294,29 @@ pub(super) fn march_adaptive(
 
 /// The pixels at multiples of `step` in both axes of the layer under construction, row by
 /// row, and how many there are per row: what a level reads while it writes the pixels between
-/// them.
-fn coarse(pixels: &[CloudPixel], aux: &[Aux], w: usize, step: usize) -> (Vec<Px>, usize) {
+/// them. Only those inside `footprint` are copied: the passes write no pixel outside it, so
+/// there the layer and the copy are both clear.
+fn coarse(
+    pixels: &[CloudPixel],
+    aux: &[Aux],
+    w: usize,
+    step: usize,
+    footprint: [u32; 4],
+) -> (Vec<Px>, usize) {
     let cw = w.div_ceil(step);
-    let mut out = vec![CLEAR; cw * (pixels.len() / w).div_ceil(step)];
+    let [x0, x1, y0, y1] = footprint.map(|v| v as usize);
+    let columns = x0.div_ceil(step)..x1.min(w).div_ceil(step);
+    let mut out = filled(CLEAR, cw * (pixels.len() / w).div_ceil(step));
     out.par_chunks_mut(cw)
         .zip(pixels.par_chunks(w).step_by(step))
         .zip(aux.par_chunks(w).step_by(step))
-        .for_each(|((out, row), aux_row)| {
-            let from = row.iter().zip(aux_row).step_by(step);
-            for (o, (pixel, aux)) in out.iter_mut().zip(from) {
-                *o = Px {
-                    pixel: *pixel,
-                    aux: *aux,
+        .enumerate()
+        .filter(|(r, _)| (y0..y1).contains(&(r * step)))
+        .for_each(|(_, ((out, row), aux_row))| {
+            for c in columns.clone() {
+                out[c] = Px {
+                    pixel: row[c * step],
+                    aux: aux_row[c * step],
                 };
             }
         });
