@@ -413,7 +413,7 @@ impl SunDepthGrid {
                 // Per row of columns, reused by each: the layers' optical depths, and the
                 // midpoint samples to take (layer, length, ray parameter).
                 let mut layer_tau = vec![0.0f32; cells_y];
-                let mut pending: Vec<(usize, f32, f32)> = Vec::with_capacity(cells_y);
+                let mut pending = vec![(0usize, 0.0f32, 0.0f32); cells_y];
                 for (i, col) in row.chunks_exact_mut(nodes[1]).enumerate() {
                     // The column's sun ray from its bottom node; layer j spans
                     // [j·seg_len, (j+1)·seg_len] along it, and only the part inside the box
@@ -450,18 +450,18 @@ impl SunDepthGrid {
                         // of the others: they are taken four at a time (`sigma_t4`, the same
                         // values), then summed from the top down as the loop below does.
                         layer_tau[bottom..top].fill(0.0);
-                        pending.clear();
+                        // Each layer's sample is written and kept by advancing the count
+                        // (no branch on the occupancy, which the sweep could not predict).
+                        let mut n_pending = 0;
                         for j in (bottom..top).rev() {
                             let t0 = t_in.max(j as f32 * seg_len);
                             let t1 = t_out.min((j + 1) as f32 * seg_len);
-                            if t1 > t0 {
-                                let len = t1 - t0;
-                                let t = t0 + 0.5 * len;
-                                if cells.may_hold_medium(medium, t) {
-                                    pending.push((j, len, t));
-                                }
-                            }
+                            let len = t1 - t0;
+                            let t = t0 + 0.5 * len;
+                            pending[n_pending] = (j, len, t);
+                            n_pending += usize::from(t1 > t0 && cells.may_hold_medium(medium, t));
                         }
+                        let pending = &pending[..n_pending];
                         for group in pending.chunks(4) {
                             // The points `ray.at(t)` made in lanes (the same products and
                             // sums per lane), not as four `Vec3` transposed into lanes:
