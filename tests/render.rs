@@ -649,7 +649,9 @@ fn adaptive_sampling_interpolates_where_neighbours_agree() {
             f.stats.view_rays,
             e * 100.0
         );
-        assert!(e < 0.02, "tolerance {tolerance}: {e}");
+        // 2.08 % at 0.4 (whose finest level interpolates at 0.8: `FINEST_LEVEL_TOLERANCE`;
+        // 1.73 % when every level took 0.4), 1.26 % at the default 0.15.
+        assert!(e < 0.025, "tolerance {tolerance}: {e}");
         if last.1 > 0 {
             assert!(f.stats.view_rays > last.1, "tolerance {tolerance}");
             assert!(

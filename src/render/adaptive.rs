@@ -17,7 +17,9 @@
 //!   more rays at 528 × 450, for 0.03 points less error),
 //! - the neighbours agree: transmittances within `tolerance`, and radiances within
 //!   `tolerance` of the brighter one (per channel; with a floor of [`RADIANCE_FLOOR`] times the
-//!   lattice's mean radiance, so faint differences in dark clouds do not count as edges);
+//!   lattice's mean radiance, so faint differences in dark clouds do not count as edges); at
+//!   the finest level, whose pixels no later level reads, within [`FINEST_LEVEL_TOLERANCE`]
+//!   times `tolerance`;
 //! - and, at the first level (neighbours a lattice spacing apart), where the neighbours are all
 //!   clear, none of their rays crossed a cell of non-zero majorant (a cloud fringe, where a
 //!   wisp narrower than the spacing may sit between them);
@@ -57,6 +59,14 @@ pub fn adaptive_stride(rows: usize) -> usize {
 /// Largest relative difference between a pixel's ray span inside the box and the mean of its
 /// neighbours' spans for the pixel to be interpolated from them.
 pub const SPAN_TOLERANCE: f32 = 0.05;
+/// The finest level (neighbours two pixels apart) takes the tolerance times this. A pixel
+/// interpolated there is read by no later level, so what it gets wrong stays in that one
+/// pixel; at a coarser level it would spread to the pixels interpolated from it. Measured on
+/// the default scene against the reference: at 1056 × 900 twice the tolerance there marched
+/// 20 % fewer density samples for 0.004 points more error (1.694 → 1.698 %), at 528 × 450
+/// 17 % fewer for 0.08 points (1.73 → 1.80 %); raising it at every level instead cost 0.24
+/// points for the same 17 %.
+pub const FINEST_LEVEL_TOLERANCE: f32 = 2.0;
 /// Radiance differences below this fraction of the lattice's mean radiance (per channel, times
 /// the tolerance) never count as an edge.
 pub const RADIANCE_FLOOR: f32 = 0.25;
@@ -242,8 +252,7 @@ pub(super) fn march_adaptive(
     let mut counts = pass(
         &mut pixels,
         &mut aux,
-        w,
-        frame.footprint,
+        &frame,
         s0,
         cancel,
         |i, _| on_lattice(i, s0),
@@ -267,11 +276,15 @@ pub(super) fn march_adaptive(
             coarser = coarse(&pixels, &aux, w, 2 * s, frame.footprint);
         }
         let coarse = &coarser;
+        let tolerance = if s == 1 {
+            tolerance * FINEST_LEVEL_TOLERANCE
+        } else {
+            tolerance
+        };
         let c = pass(
             &mut pixels,
             &mut aux,
-            w,
-            frame.footprint,
+            &frame,
             s,
             cancel,
             |i, j| !on_lattice(i, 2 * s) || !on_lattice(j, 2 * s),
@@ -325,19 +338,19 @@ fn coarse(
 
 /// One pass over the pixels `(i, j)` with `i` and `j` multiples of `s` that `pick` selects:
 /// `f` computes each (rows in parallel; `f` reads only what earlier passes wrote) and it is
-/// stored in place. Pixels outside `footprint` (`[x0, x1, y0, y1]`, where no ray meets the
-/// box) are left as they are, clear. Returns the pass's (view rays, density samples, light
-/// samples, interpolated pixels).
+/// stored in place. Pixels outside the frame's footprint (where no ray meets the box) are left
+/// as they are, clear. Returns the pass's (view rays, density samples, light samples,
+/// interpolated pixels).
 fn pass(
     pixels: &mut [CloudPixel],
     aux: &mut [Aux],
-    w: usize,
-    footprint: [u32; 4],
+    frame: &Frame<'_>,
     s: usize,
     cancel: &AtomicBool,
     pick: impl Fn(usize, usize) -> bool + Sync,
     f: impl Fn(usize, usize) -> (Px, How) + Sync,
 ) -> [u64; 4] {
+    let w = frame.w;
     pixels
         .par_chunks_mut(w)
         .zip(aux.par_chunks_mut(w))
@@ -346,7 +359,7 @@ fn pass(
         .map(|(r, (row, aux_row))| {
             let j = r * s;
             let mut c = [0u64; 4];
-            let [x0, x1, y0, y1] = footprint.map(|v| v as usize);
+            let [x0, x1, y0, y1] = frame.footprint.map(|v| v as usize);
             if cancel.load(Ordering::Relaxed) || !(y0..y1).contains(&j) {
                 return c;
             }

@@ -463,7 +463,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             render.adaptive_tolerance,
             Range::closed(0.0, 1.0),
             "",
-            "`fast`: march the clouds on a lattice of every 8th pixel of every 8th row (at 900 rows; every 4th at 450; every pixel below 224 rows), then fill in the rest level by level, interpolating a pixel from its neighbours where they agree within this relative tolerance and its ray spans the same depth, and marching it where they do not; 0 marches every pixel. The viewer refines to 0 once the camera stops."
+            "`fast`: march the clouds on a lattice of every 8th pixel of every 8th row (at 900 rows; every 4th at 450; every pixel below 224 rows), then fill in the rest level by level, interpolating a pixel from its neighbours where they agree within this relative tolerance (twice it at the finest level, whose pixels no later level reads) and its ray spans the same depth, and marching it where they do not; 0 marches every pixel. The viewer refines to 0 once the camera stops."
         ),
         float!(
             "render.exposure",
