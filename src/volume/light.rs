@@ -211,8 +211,8 @@ fn layout(medium: &CloudMedium, cells: [usize; 3]) -> ([usize; 3], [usize; 3], V
 /// most `√(τ · τ_max) / 65535` (plus `τ_max / 65535²`), which is e^−τ's relative error. At the
 /// default clouds (τ_max ≈ 68 under a 45° sun) that is 1.3 · 10⁻⁴ at τ = 1; in a cloud of the
 /// largest density (10 /m, τ_max ≈ 2 · 10⁴) 2 · 10⁻³. Halving the grid (1 MB instead of 2 at
-/// the default sun) took 9 % off the clouds pass at 528 × 450, whose view samples each look
-/// up eight nodes of it.
+/// the default sun) took 4 % off the clouds at 528 × 450 (B/A 0.96), whose view samples each
+/// look up eight nodes of it: those lookups' cache misses had been about 12 % of the clouds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthCode {
     /// `τ_max / 65535²`: one code step squared, in optical depth.
