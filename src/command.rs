@@ -2,8 +2,10 @@
 //! a scene, rendering — is a [`Command`] executed by the [`Facade`], which works through three
 //! managers. The CLI, the viewer and the tests only build commands.
 //!
-//! - [`SceneManager`]: sun, clouds, terrain, sky, render settings (a validated [`Scene`]).
-//! - [`CameraManager`]: the orbit camera, and the scene's camera to reset to.
+//! - [`SceneManager`](crate::command::SceneManager): sun, clouds, terrain, sky, render settings
+//!   (a validated [`Scene`]).
+//! - [`CameraManager`](crate::command::CameraManager): the orbit camera, and the scene's camera
+//!   to reset to.
 //! - [`RenderManager`]: framebuffer caches (mesh, noise textures, sky) and the passes.
 
 use crate::camera::{PITCH_LIMIT_DEG, orbit};

@@ -12,10 +12,10 @@
 //! cracks and no pixel drawn twice. Edge functions are exact `i64` arithmetic.
 //!
 //! Output: a visibility buffer — per pixel the mesh triangle drawn there and the
-//! perspective-correct weights of its three vertices — which [`resolve`] turns into Gouraud
-//! colours from per-vertex colours. The raster depends only on the camera and the mesh, so a
-//! frame whose vertex colours changed (the clouds' shadows moved) but whose camera did not
-//! reuses it and only resolves.
+//! perspective-correct weights of its three vertices — which
+//! [`resolve`](crate::raster::resolve) turns into Gouraud colours from per-vertex colours. The
+//! raster depends only on the camera and the mesh, so a frame whose vertex colours changed (the
+//! clouds' shadows moved) but whose camera did not reuses it and only resolves.
 //!
 //! Depth: the buffer holds `1 / w` (w = view depth in metres), which interpolates linearly in
 //! screen space; larger is nearer, 0 is empty. Ties keep the earlier triangle (deterministic).

@@ -1,9 +1,9 @@
 //! The scene: everything a picture depends on, as validated plain data.
 //!
-//! A [`Scene`] is built once at the edge — from a TOML file ([`parse`]), from `--set KEY=VALUE`
-//! overrides, or from viewer commands — and every value in it has passed the range check of its
-//! key in the [`params`] registry, so the renderer never sees a NaN or an out-of-range number
-//! ("parse, don't validate"). The registry is the one place that names the keys, their units,
+//! A [`Scene`] is built once at the edge — from a TOML file ([`parse`](crate::scene::parse)),
+//! from `--set KEY=VALUE` overrides, or from viewer commands — and every value in it has passed
+//! the range check of its key in the [`params`](mod@crate::scene::params) registry, so the
+//! renderer never sees a NaN or an out-of-range number ("parse, don't validate"). The registry is the one place that names the keys, their units,
 //! ranges and defaults; the README's scene reference is generated from it.
 //!
 //! Conventions (stated once, pinned by tests in `camera` and `sun`):
