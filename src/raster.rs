@@ -408,8 +408,9 @@ struct BandTarget<'a> {
 }
 
 /// Draws an indexed triangle mesh into a visibility buffer (which triangle, which vertex
-/// weights, which depth per pixel). The target is cleared first (`NO_TRIANGLE`, zero weights
-/// and depth), band by band as it is drawn, so a buffer can be reused as it is.
+/// weights, which depth per pixel). The target is cleared first (`NO_TRIANGLE` and zero depth),
+/// band by band as it is drawn, so a buffer can be reused as it is. The weights of a pixel no
+/// triangle covers are left as they were: nothing reads them ([`resolve`] skips the pixel).
 pub fn rasterize_visibility(
     view: &View,
     positions: &[Vec3],
@@ -490,7 +491,6 @@ pub fn rasterize_visibility(
         .enumerate()
         .map(|(band, ((triangle, weights), inv_depth))| {
             triangle.fill(NO_TRIANGLE);
-            weights.fill(Vec3::ZERO);
             inv_depth.fill(0.0);
             let mut written = 0;
             for (screen, bins) in &chunks {
