@@ -6,10 +6,10 @@
 //!    layer; only the setup caches are kept), samples per pixel, and the error against the
 //!    `reference` integrator of the same frame.
 //! 2. **Interactive**: a scripted orbit with the wind on through the viewer's own path (a
-//!    `Quality::Preview` frame at [`PREVIEW_SCALE`](crate::render::PREVIEW_SCALE) of the size on a persistent
-//!    `RenderManager`, tone-mapped like the viewer's worker), median and p95 frame time, and the
-//!    error of the displayed (stretched) frame against a reference of the same camera and time
-//!    at `checks` frames spread over the orbit.
+//!    `Quality::Preview` frame at [`PREVIEW_SCALE`](crate::render::PREVIEW_SCALE) of the size
+//!    on a persistent `RenderManager`, tone-mapped like the viewer's worker), median and p95
+//!    frame time, and the error of the displayed (stretched) frame against a reference of the
+//!    same camera and time at `checks` frames spread over the orbit.
 //! 3. **Scaling**: time against pixel count and thread count.
 //! 4. **Skips and caches**: what each saves on the default and preset scenes.
 //!

@@ -447,8 +447,8 @@ impl SunDepthGrid {
                     let mut tau = 0.0f32;
                     if one_step_per_layer {
                         // Each layer is one midpoint sample (`integrate_one_step`), independent
-                        // of the others: they are taken four at a time (`sigma_t4`, the same
-                        // values), then summed from the top down as the loop below does.
+                        // of the others: they are taken four at a time (`sigma_t_lanes`, the
+                        // same values), then summed from the top down as the loop below does.
                         layer_tau[bottom..top].fill(0.0);
                         // Each layer's sample is written and kept by advancing the count
                         // (no branch on the occupancy, which the sweep could not predict).

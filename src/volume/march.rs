@@ -274,7 +274,7 @@ impl MarchContext<'_> {
         // The majorant cells are about one step wide: one lookup per step decides, and a
         // sample in an empty cell is skipped (its σt is zero exactly). The densities do not
         // depend on what the ray gathered before them, so they are taken four at a time
-        // (`sigma_t4`, the same values) and accumulated in order; those past an early
+        // (`sigma_t_lanes`, the same values) and accumulated in order; those past an early
         // termination are not counted.
         let skip_empty = self.medium.skip_empty;
         let mut occupied =

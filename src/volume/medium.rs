@@ -487,20 +487,13 @@ impl CloudMedium {
         }
     }
 
-    /// σt at four points, bit-identical to four [`Self::sigma_t`] calls (each lane takes the
-    /// same operations in the same order): the procedural field's arithmetic in SIMD lanes,
-    /// its texture reads one by one. A lane whose profile or base value already gives zero
-    /// reads what the others need and is masked out. Marches whose samples do not depend on
-    /// each other (the sun-depth grid's layers, a view ray's samples before accumulation)
+    /// σt at the four points `(x[k], y[k], z[k])`, given in lanes (points along a ray made in
+    /// lanes need no transpose), bit-identical to four [`Self::sigma_t`] calls (each lane takes
+    /// the same operations in the same order): the procedural field's arithmetic in SIMD
+    /// lanes, its texture reads one by one. A lane whose profile or base value already gives
+    /// zero reads what the others need and is masked out. Marches whose samples do not depend
+    /// on each other (the sun-depth grid's layers, a view ray's samples before accumulation)
     /// take them four at a time.
-    #[inline]
-    pub fn sigma_t4(&self, p: [Vec3; 4]) -> [f32; 4] {
-        let lanes = |a: usize| Vec4::new(p[0][a], p[1][a], p[2][a], p[3][a]);
-        self.sigma_t_lanes(lanes(0), lanes(1), lanes(2))
-    }
-
-    /// [`Self::sigma_t4`] of the points `(x[k], y[k], z[k])`, given in lanes (points along a
-    /// ray computed in lanes need no transpose).
     #[inline]
     pub fn sigma_t_lanes(&self, x: Vec4, y: Vec4, z: Vec4) -> [f32; 4] {
         let Field::Worley {
@@ -956,7 +949,8 @@ mod tests {
                     let l = l as u32 * 3;
                     lo + size * Vec3::new(f(l), f(l + 1), f(l + 2))
                 });
-                let lanes = m.sigma_t4(p);
+                let lane = |a: usize| Vec4::new(p[0][a], p[1][a], p[2][a], p[3][a]);
+                let lanes = m.sigma_t_lanes(lane(0), lane(1), lane(2));
                 for (q, s4) in p.iter().zip(lanes) {
                     let s1 = m.sigma_t(*q);
                     assert_eq!(s4.to_bits(), s1.to_bits(), "at {q}: {s4} against {s1}");
@@ -969,7 +963,8 @@ mod tests {
         clouds.shape = crate::scene::CloudShape::Uniform;
         let m = CloudMedium::new(&clouds, 0.0, None);
         let p = m.bounds.min + 0.5 * m.bounds.size();
-        assert_eq!(m.sigma_t4([p; 4]), [m.sigma_t(p); 4]);
+        let (x, y, z) = (Vec4::splat(p.x), Vec4::splat(p.y), Vec4::splat(p.z));
+        assert_eq!(m.sigma_t_lanes(x, y, z), [m.sigma_t(p); 4]);
     }
 
     #[test]
