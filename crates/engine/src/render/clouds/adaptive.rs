@@ -37,9 +37,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::{CloudLayer, CloudPixel, PixelSegment, filled};
+use super::layer::{CloudLayer, CloudPixel};
+use super::march::PixelSegment;
 use crate::camera::View;
 use crate::math::pixel_jitter;
+use crate::render::filled;
 use crate::volume::march::MarchContext;
 
 /// Spacing (pixels) of the first marched lattice at 900 rows and more; a power of two.
@@ -227,7 +229,7 @@ fn mean(n: &[Px], span: f32) -> Px {
 
 /// The cloud layer by adaptive sampling (see the module doc) with a lattice of spacing
 /// `stride` (a power of two, > 1) and `tolerance` > 0.
-pub(super) fn march_adaptive(
+pub(in crate::render) fn march_adaptive(
     view: &View,
     ctx: &MarchContext<'_>,
     inv_depth: &[f32],

@@ -415,7 +415,8 @@ fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
-    use cloudscape::study::{default_settings, markdown, run, write_outputs};
+    use crate::study_plot::write_outputs;
+    use cloudscape::study::{default_settings, markdown, run};
     let scene = a.source.load()?;
     if a.repeats == 0 || a.repeats > 1000 {
         bail!(

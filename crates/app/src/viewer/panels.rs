@@ -444,7 +444,9 @@ impl StatsPanel {
                 row("render fps", format!("{render_fps:.1}"));
                 row("UI fps", format!("{ui_fps:.0}"));
                 if !s.passes_skipped.is_empty() {
-                    row("skipped", s.passes_skipped.join(", "));
+                    let skipped: Vec<String> =
+                        s.passes_skipped.iter().map(ToString::to_string).collect();
+                    row("skipped", skipped.join(", "));
                 }
                 let caches: Vec<String> =
                     s.caches.iter().map(|(k, v)| format!("{k}: {v}")).collect();

@@ -23,7 +23,7 @@ use serde::Serialize;
 
 use crate::command::{Command, Facade};
 use crate::output::{ImageError, compare, resample_bilinear, tonemap_bytes};
-use crate::render::{PREVIEW_SCALE, preview_scene};
+use crate::render::{Cache, CacheEvent, PREVIEW_SCALE, Skip, preview_scene};
 use crate::scene::{Integrator, Scene};
 use crate::{Frame, FrameStats, Quality, RenderManager};
 
@@ -187,7 +187,7 @@ pub struct SkipRow {
     pub view_rays_no_skip: u64,
     pub density_samples: u64,
     pub density_samples_no_skip: u64,
-    pub passes_skipped: Vec<String>,
+    pub passes_skipped: Vec<Skip>,
 }
 
 /// The whole bench (also the `--json` file).
@@ -446,8 +446,7 @@ fn orbit(
         drifted += u32::from(
             f.stats
                 .caches
-                .iter()
-                .any(|(k, v)| k == "sun_depth_grid" && v == "drifted"),
+                .contains(&(Cache::SunDepthGrid, CacheEvent::Drifted)),
         );
         if check_at.contains(&k) {
             let shown = resample_bilinear(

@@ -21,7 +21,7 @@ pub use params::{ParamSpec, ParamValue, params};
 pub use parse::{SceneError, parse_scene, scene_to_toml};
 
 /// The bundled default scene, embedded in the binary (also at `assets/scenes/default.toml`).
-pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/scenes/default.toml");
+pub const DEFAULT_SCENE_TOML: &str = include_str!("../../../../assets/scenes/default.toml");
 
 /// Default of `render.adaptive_tolerance`.
 pub const DEFAULT_ADAPTIVE_TOLERANCE: f64 = 0.15;
@@ -31,12 +31,15 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("Fair-weather cumulus (default)", DEFAULT_SCENE_TOML),
     (
         "Overcast",
-        include_str!("../../assets/scenes/overcast.toml"),
+        include_str!("../../../../assets/scenes/overcast.toml"),
     ),
-    ("Sunset", include_str!("../../assets/scenes/sunset.toml")),
+    (
+        "Sunset",
+        include_str!("../../../../assets/scenes/sunset.toml"),
+    ),
     (
         "Towering cumulus, low sun behind",
-        include_str!("../../assets/scenes/towering.toml"),
+        include_str!("../../../../assets/scenes/towering.toml"),
     ),
 ];
 

@@ -1,5 +1,6 @@
 //! Whole-frame behaviour: physics through the full pipeline, determinism, skipped passes.
 
+use cloudscape::render::{Cache, CacheEvent, Skip};
 use cloudscape::scene::parse::apply_override;
 use cloudscape::scene::{Integrator, Scene};
 use cloudscape::volume::phase::henyey_greenstein;
@@ -134,7 +135,7 @@ fn rebuilt(f: &Frame) -> Vec<&str> {
     f.stats
         .caches
         .iter()
-        .filter(|(_, v)| v == "rebuilt")
+        .filter(|(_, v)| *v == CacheEvent::Rebuilt)
         .map(|(k, _)| k.as_str())
         .collect()
 }
@@ -143,7 +144,13 @@ fn rebuilt(f: &Frame) -> Vec<&str> {
 fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     let mut r = RenderManager::new();
     let first = r.render(&scene(&[]));
-    assert!(first.stats.caches.iter().all(|(_, v)| v == "rebuilt"));
+    assert!(
+        first
+            .stats
+            .caches
+            .iter()
+            .all(|(_, v)| *v == CacheEvent::Rebuilt)
+    );
     assert_eq!(first.stats.caches.len(), 9, "{:?}", first.stats.caches);
     // A camera move re-renders (the terrain raster, the sky background and the cloud layer are
     // the frame itself) but rebuilds no other cache and takes no light samples.
@@ -217,7 +224,7 @@ fn terrain_colour_change_reuses_the_cloud_layer() {
             second
                 .stats
                 .caches
-                .contains(&("cloud_layer".into(), "hit".into()))
+                .contains(&(Cache::CloudLayer, CacheEvent::Hit))
         );
         assert_ne!(first.radiance, second.radiance);
         let fresh = RenderManager::new().render_with(&recoloured, quality);
@@ -348,18 +355,12 @@ fn off_screen_passes_are_skipped() {
     assert_eq!(f.stats.view_rays, 0);
     assert_eq!(f.stats.triangles_drawn, 0);
     assert!(
-        f.stats
-            .passes_skipped
-            .iter()
-            .any(|p| p.starts_with("clouds (cloud box outside")),
+        f.stats.passes_skipped.contains(&Skip::CloudsOutsideFrame),
         "{:?}",
         f.stats.passes_skipped
     );
     assert!(
-        f.stats
-            .passes_skipped
-            .iter()
-            .any(|p| p.starts_with("terrain (outside")),
+        f.stats.passes_skipped.contains(&Skip::TerrainOutsideFrame),
         "{:?}",
         f.stats.passes_skipped
     );
@@ -753,7 +754,7 @@ fn a_moving_camera_reuses_the_raster_buffers_exactly() {
                 moved
                     .stats
                     .caches
-                    .contains(&("terrain_raster".into(), "rebuilt".into()))
+                    .contains(&(Cache::TerrainRaster, CacheEvent::Rebuilt))
             );
             let fresh = RenderManager::new().render_with(&s, quality);
             assert_eq!(moved.radiance, fresh.radiance, "{quality:?}");

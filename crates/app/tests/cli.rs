@@ -279,7 +279,7 @@ fn help_for_every_subcommand_and_scene_dump_round_trips() {
 /// `cloudscape keys`).
 #[test]
 fn readme_documents_every_scene_key() {
-    let readme = include_str!("../README.md");
+    let readme = include_str!("../../../README.md");
     let o = cloudscape(&["keys"]);
     let table = String::from_utf8(o.stdout).unwrap();
     for line in table.lines().skip(2) {

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::camera::View;
-use crate::render::clouds_visible;
+use crate::render::{CloudSource, CloudsToDraw, clouds_to_draw};
 use crate::scene::{CloudShape, Scene, SkyModel};
 use crate::sky::Sky;
 use crate::volume::grid::VolGrid;
@@ -47,15 +47,19 @@ pub struct ExportedView {
 
 /// The cloud medium of a scene at `render.time` (textures baked here), or why there is none.
 pub fn scene_medium(scene: &Scene) -> Result<CloudMedium, String> {
-    let grid = clouds_visible(&scene.clouds)?;
-    Ok(match (grid, scene.clouds.shape) {
-        (Some(g), _) => CloudMedium::from_grid(g),
-        (None, CloudShape::Worley) => CloudMedium::new(
+    let source = match clouds_to_draw(&scene.clouds) {
+        CloudsToDraw::Draw(source) => source,
+        CloudsToDraw::Nothing(why) => return Err(why.to_string()),
+        CloudsToDraw::Unreadable(why) => return Err(why),
+    };
+    Ok(match (source, scene.clouds.shape) {
+        (CloudSource::Grid(g), _) => CloudMedium::from_grid(g),
+        (CloudSource::Procedural, CloudShape::Worley) => CloudMedium::new(
             &scene.clouds,
             scene.render.time,
             Some(Arc::new(CloudTextures::bake(scene.clouds.seed))),
         ),
-        (None, _) => CloudMedium::new(&scene.clouds, scene.render.time, None),
+        (CloudSource::Procedural, _) => CloudMedium::new(&scene.clouds, scene.render.time, None),
     })
 }
 

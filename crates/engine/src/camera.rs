@@ -125,6 +125,60 @@ impl View {
             (1.0 - clip.y * inv_w) * 0.5 * self.height as f32,
         )
     }
+
+    /// Whether the box `[lo, hi]` lies entirely outside the view frustum: all eight corners
+    /// beyond one of its planes (near plane, left, right, top, bottom). Conservative: `false`
+    /// when unsure.
+    pub fn outside_frustum(&self, lo: Vec3, hi: Vec3) -> bool {
+        let corners = box_corners(lo, hi).map(|p| self.clip_from_view(self.to_view(p)));
+        let planes: [fn(Vec3) -> f32; 5] = [
+            |c| c.z - crate::raster::NEAR_M,
+            |c| c.z - c.x,
+            |c| c.z + c.x,
+            |c| c.z - c.y,
+            |c| c.z + c.y,
+        ];
+        planes.iter().any(|d| corners.iter().all(|c| d(*c) < 0.0))
+    }
+
+    /// Pixel rectangle `[x0, x1) × [y0, y1)` outside which no pixel centre's ray can meet the
+    /// box `[lo, hi]`: the bounding rectangle of the projected corners (the projection of a
+    /// convex body in front of the eye is the hull of its projected corners), widened by one
+    /// pixel for rounding. `None` (= the whole frame) when a corner lies behind the near plane.
+    pub fn screen_footprint(&self, lo: Vec3, hi: Vec3) -> Option<[u32; 4]> {
+        let (mut x_lo, mut y_lo) = (f32::INFINITY, f32::INFINITY);
+        let (mut x_hi, mut y_hi) = (f32::NEG_INFINITY, f32::NEG_INFINITY);
+        for p in box_corners(lo, hi) {
+            let clip = self.clip_from_view(self.to_view(p));
+            if clip.z.is_nan() || clip.z <= crate::raster::NEAR_M {
+                return None;
+            }
+            let (x, y) = self.screen_from_clip(clip);
+            x_lo = x_lo.min(x);
+            x_hi = x_hi.max(x);
+            y_lo = y_lo.min(y);
+            y_hi = y_hi.max(y);
+        }
+        let clamp = |v: f32, n: u32| v.clamp(0.0, n as f32) as u32;
+        Some([
+            clamp(x_lo.floor() - 1.0, self.width),
+            clamp(x_hi.ceil() + 1.0, self.width),
+            clamp(y_lo.floor() - 1.0, self.height),
+            clamp(y_hi.ceil() + 1.0, self.height),
+        ])
+    }
+}
+
+/// The eight corners of the box `[lo, hi]`, corner `k` taking `hi` on the axes of its set bits
+/// (x = bit 0, y = bit 1, z = bit 2).
+pub fn box_corners(lo: Vec3, hi: Vec3) -> [Vec3; 8] {
+    std::array::from_fn(|k| {
+        Vec3::new(
+            if k & 1 == 0 { lo.x } else { hi.x },
+            if k & 2 == 0 { lo.y } else { hi.y },
+            if k & 4 == 0 { lo.z } else { hi.z },
+        )
+    })
 }
 
 /// Stepping the orbit: what mouse drags and keys do (used by the viewer's commands).

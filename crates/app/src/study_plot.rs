@@ -1,0 +1,182 @@
+//! The study's files: `study.csv`, `study.md`, `study.json`, the error-against-time plot
+//! (plotters) and the sample frames, each written atomically. The numbers come from
+//! [`cloudscape::study`]; this module only lays them out.
+
+use std::path::Path;
+
+use cloudscape::Frame;
+use cloudscape::output::{save_image, save_text, write_atomic};
+use cloudscape::study::{StudyReport, csv, markdown, pareto_front};
+
+static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+
+/// `error_vs_time.png`: log–log error against time, one curve per integrator and sweep, the
+/// Pareto front marked.
+pub fn plot(r: &StudyReport, path: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    let (w, h) = (1000u32, 700u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ms: Vec<f64> = r.rows.iter().map(|x| x.ms).collect();
+        let err: Vec<f64> = r.rows.iter().map(|x| x.rel_rmse.max(1e-6)).collect();
+        let range = |v: &[f64]| {
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().copied().fold(0.0, f64::max);
+            (lo / 1.5)..(hi * 1.5)
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "Error against frame time, {} × {}, {} threads",
+                    r.width, r.height, r.threads
+                ),
+                ("sans-serif", 26),
+            )
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(range(&ms).log_scale(), range(&err).log_scale())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .configure_mesh()
+            .x_desc("frame time (ms, median)")
+            .y_desc("relative RMSE vs reference")
+            .label_style(("sans-serif", 16))
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{:.1} %", 100.0 * v))
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let curves: [(&str, bool, RGBColor, &str); 3] = [
+            (
+                "seed",
+                true,
+                RGBColor(200, 60, 40),
+                "seed (design), view steps 20–300",
+            ),
+            (
+                "seed",
+                false,
+                RGBColor(230, 150, 40),
+                "seed at 240 view steps, light steps 2–32",
+            ),
+            (
+                "fast",
+                true,
+                RGBColor(40, 90, 200),
+                "fast (default), view steps 8–256",
+            ),
+        ];
+        for (name, view_sweep, color, label) in curves {
+            let mut pts: Vec<(f64, f64, u32)> = r
+                .rows
+                .iter()
+                .filter(|x| {
+                    x.integrator == name
+                        && if view_sweep {
+                            x.light_steps == 8
+                        } else {
+                            x.view_steps == 240
+                        }
+                })
+                .map(|x| {
+                    (
+                        x.ms,
+                        x.rel_rmse.max(1e-6),
+                        if view_sweep {
+                            x.view_steps
+                        } else {
+                            x.light_steps
+                        },
+                    )
+                })
+                .collect();
+            pts.sort_by_key(|p| p.2);
+            chart
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|p| (p.0, p.1)),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(3))
+                });
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|p| Circle::new((p.0, p.1), 4, color.filled())),
+                )
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            chart
+                .draw_series(pts.iter().map(|p| {
+                    Text::new(
+                        format!("{}", p.2),
+                        (p.0, p.1),
+                        ("sans-serif", 13).into_font(),
+                    )
+                }))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
+        let mut front: Vec<(f64, f64)> = pareto_front(&r.rows)
+            .into_iter()
+            .map(|i| (r.rows[i].ms, r.rows[i].rel_rmse.max(1e-6)))
+            .collect();
+        front.sort_by(|a, b| a.0.total_cmp(&b.0));
+        chart
+            .draw_series(LineSeries::new(front.clone(), BLACK.stroke_width(1)))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .label("Pareto front (no setting is both faster and more accurate)")
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        chart
+            .draw_series(
+                front
+                    .iter()
+                    .map(|p| Circle::new(*p, 8, BLACK.stroke_width(2))),
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| anyhow::anyhow!("plot buffer has the wrong size"))?;
+    write_atomic(path, |out| {
+        img.write_to(out, image::ImageFormat::Png)?;
+        Ok(())
+    })
+}
+
+/// Writes every output of a finished study into `dir` (each file atomically).
+pub fn write_outputs(
+    dir: &Path,
+    report: &StudyReport,
+    frames: &[(String, Frame)],
+    exposure: f32,
+) -> anyhow::Result<()> {
+    save_text(&dir.join("study.csv"), &csv(report))?;
+    save_text(&dir.join("study.md"), &markdown(report))?;
+    save_text(
+        &dir.join("study.json"),
+        &(serde_json::to_string_pretty(report)? + "\n"),
+    )?;
+    plot(report, &dir.join("error_vs_time.png"))?;
+    for (name, f) in frames {
+        save_image(
+            &dir.join(format!("{name}.png")),
+            f.width,
+            f.height,
+            &f.radiance,
+            exposure,
+        )?;
+    }
+    Ok(())
+}

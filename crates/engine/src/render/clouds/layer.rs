@@ -1,0 +1,56 @@
+//! The cloud layer: the clouds of one frame, separable from what lies behind them.
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// The clouds of one frame, separable from what lies behind them: a pixel's final radiance is
+/// `radiance + transmittance · background`.
+pub struct CloudLayer {
+    pub(in crate::render) width: usize,
+    /// Per pixel; [`CloudPixel::CLEAR`] where no ray entered the cloud box.
+    pub(in crate::render) pixels: Vec<CloudPixel>,
+    pub(in crate::render) view_rays: u64,
+    /// Pixels taken from the previous preview by reprojection instead of a march.
+    pub(in crate::render) reprojected: u64,
+    /// Pixels interpolated from their neighbours by adaptive sampling instead of a march.
+    pub(in crate::render) interpolated: u64,
+    pub(in crate::render) density_samples: u64,
+    pub(in crate::render) light_samples: u64,
+}
+
+/// One pixel of the cloud layer: what the clouds add in front of the background and how much
+/// of the background they let through.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CloudPixel {
+    /// In-scattered radiance toward the eye (linear RGB).
+    pub radiance: Vec3,
+    pub transmittance: f32,
+    /// Distance from the eye to the cloud along the ray (see
+    /// [`crate::volume::march::RayResult::depth`]); zero where no ray entered the cloud box.
+    pub depth: f32,
+}
+
+impl CloudPixel {
+    /// A pixel whose ray does not meet the clouds.
+    pub const CLEAR: CloudPixel = CloudPixel {
+        radiance: Vec3::ZERO,
+        transmittance: 1.0,
+        depth: 0.0,
+    };
+}
+
+impl CloudLayer {
+    /// `radiance + transmittance · background` per pixel, in place.
+    pub(in crate::render) fn composite_over(&self, background: &mut [Vec3]) {
+        background
+            .par_chunks_mut(self.width)
+            .zip(self.pixels.par_chunks(self.width))
+            .for_each(|(row, cloud)| {
+                for (px, c) in row.iter_mut().zip(cloud) {
+                    if c.transmittance < 1.0 || c.radiance != Vec3::ZERO {
+                        *px = c.radiance + *px * c.transmittance;
+                    }
+                }
+            });
+    }
+}

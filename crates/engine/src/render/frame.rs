@@ -1,0 +1,105 @@
+//! One frame: the passes in pipeline order, each timed, and nothing else.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use glam::Vec3;
+
+use super::{Frame, FrameStats, Quality, RenderManager, filled};
+use crate::camera::View;
+use crate::scene::Scene;
+
+/// What every pass of a frame reads: the scene, its view, the quality and the cancel flag.
+#[derive(Clone, Copy)]
+pub(super) struct FrameContext<'a> {
+    pub scene: &'a Scene,
+    pub view: &'a View,
+    pub quality: Quality,
+    pub cancel: &'a AtomicBool,
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl RenderManager {
+    /// Renders `scene`; the flag says whether `cancel` was set meanwhile (then the frame is
+    /// incomplete and nothing partial entered the caches).
+    pub(super) fn render_frame(
+        &mut self,
+        scene: &Scene,
+        quality: Quality,
+        cancel: &AtomicBool,
+    ) -> (Frame, bool) {
+        let (w, h) = (scene.render.width.max(1), scene.render.height.max(1));
+        let n = w as usize * h as usize;
+        let mut stats = FrameStats {
+            width: w,
+            height: h,
+            integrator: scene.render.integrator.as_str().into(),
+            threads: rayon::current_num_threads() as u64,
+            ..Default::default()
+        };
+        let view = View::new(&scene.camera, w, h);
+        let frame = FrameContext {
+            scene,
+            view: &view,
+            quality,
+            cancel,
+        };
+
+        // 1. Setup: the caches that outlive frames.
+        let t = Instant::now();
+        let setup = self.setup(scene, quality, &mut stats);
+        stats.setup_ms = ms_since(t);
+
+        let t_frame = Instant::now();
+        // 2. Light: the medium at this time, the sun-depth grid.
+        let t = Instant::now();
+        let light = self.light(scene, &setup, quality, &mut stats);
+        let ctx = light.march_context(scene, &setup.sky, quality, self.reference_refinement);
+        stats.light_ms = ms_since(t);
+
+        // The frame's radiance buffer: terrain, then sky, then clouds over them.
+        let mut color = filled(Vec3::ZERO, n);
+
+        // 3. Terrain.
+        let t = Instant::now();
+        let terrain = self.terrain(&frame, &setup, &light, ctx.as_ref(), &mut color, &mut stats);
+        stats.terrain_ms = ms_since(t);
+        // 1 / view depth of the terrain per pixel (0: none), which bounds the view rays.
+        let no_terrain;
+        let inv_depth: &[f32] = match &terrain {
+            Some(v) => &v.inv_depth,
+            None => {
+                no_terrain = vec![0.0f32; n];
+                &no_terrain
+            }
+        };
+
+        // 4. Sky, where no terrain was drawn.
+        let t = Instant::now();
+        self.sky_pass(&frame, &setup.sky, inv_depth, &mut color, &mut stats);
+        stats.sky_ms = ms_since(t);
+
+        // 5. Clouds, composited over terrain and sky.
+        let t = Instant::now();
+        self.cloud_pass(
+            &frame,
+            ctx.as_ref(),
+            &setup.clouds,
+            inv_depth,
+            &mut color,
+            &mut stats,
+        );
+        stats.clouds_ms = ms_since(t);
+        stats.total_ms = ms_since(t_frame);
+        let frame = Frame {
+            width: w,
+            height: h,
+            radiance: color,
+            stats,
+        };
+        (frame, cancel.load(Ordering::Relaxed))
+    }
+}

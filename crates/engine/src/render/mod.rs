@@ -1,0 +1,194 @@
+//! The render manager: caches that outlive frames (terrain mesh, noise textures, sky) and the
+//! passes of one frame, in pipeline order:
+//!
+//! 1. **setup** (cached): terrain mesh, cloud noise textures, sky tables;
+//! 2. **light**: the cloud medium at `render.time` (majorants) and, for `fast`, the τ_sun grid;
+//! 3. **terrain**: per-vertex Gouraud shading `(k_d/π)·color·(max(0, N·L)·E_sun·T_cloud + E_sky)`
+//!    and our rasterizer (depth + colour);
+//! 4. **sky**: background radiance where no terrain was drawn;
+//! 5. **clouds**: per pixel, the view ray through the cloud box bounded by the terrain depth,
+//!    composited as `L_clouds + T_view · background`.
+//!
+//! The output is linear HDR radiance; every per-pixel value depends only on its pixel, so the
+//! image is identical on any thread count.
+//!
+//! One concept per file: `frame.rs` runs the passes in order;
+//! [`setup`](crate::render::setup), [`light`](crate::render::passes::light),
+//! [`terrain`](crate::render::passes::terrain), [`sky`](crate::render::passes::sky) and
+//! [`clouds`](crate::render::passes::clouds) are the passes; [`cache`](crate::render::cache)
+//! holds the cache keys and the typed records of what a frame did;
+//! [`budget`](crate::render::budget) checks a scene's memory and files before anything is
+//! allocated; the cloud layer's machinery (the layer itself, its march, adaptive sampling,
+//! temporal reuse) lives in [`clouds`](crate::render::clouds).
+
+pub mod budget;
+pub mod cache;
+pub mod clouds;
+mod frame;
+pub mod passes;
+pub mod setup;
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use glam::Vec3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::scene::{Scene, Terrain};
+use crate::sky::Sky;
+use crate::terrain::Mesh;
+use crate::volume::light::SunDepthGrid;
+use crate::volume::medium::{CloudMedium, CloudTextures};
+pub use budget::{MEMORY_LIMIT_BYTES, check_memory, check_scene, memory_estimate_bytes};
+pub use cache::{Cache, CacheEvent, NoClouds, Pass, Skip};
+use cache::{
+    CloudLayerKey, MediumKey, ShadingKey, SkyKey, SkyPass, SunGridKey, Visibility, VisibilityKey,
+};
+use clouds::layer::CloudLayer;
+use clouds::temporal::CloudHistory;
+pub use clouds::temporal::{TEMPORAL_MAX_EYE_MOVE, TEMPORAL_MAX_GAP_S};
+pub use passes::light::{PREVIEW_MAX_DRIFT_CELLS, PREVIEW_MAX_VIEW_STEPS};
+pub use passes::sky::PREVIEW_SKY_STRIDE;
+pub use setup::PREVIEW_COARSE_MESH;
+pub use setup::{CloudSource, CloudsToDraw, clouds_to_draw, load_grid};
+
+/// A rendered frame: linear radiance, row 0 on top.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    pub radiance: Vec<Vec3>,
+    pub stats: FrameStats,
+}
+
+/// What a frame cost and what it did (`--stats` JSON).
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct FrameStats {
+    /// The frame: every pass, including per-frame light data; not the cache builds.
+    pub total_ms: f64,
+    /// Builds of caches that outlive the frame (noise textures, terrain mesh, sky tables).
+    pub setup_ms: f64,
+    pub light_ms: f64,
+    pub terrain_ms: f64,
+    pub sky_ms: f64,
+    pub clouds_ms: f64,
+    pub width: u32,
+    pub height: u32,
+    /// The integrator's scene-file name.
+    pub integrator: String,
+    pub view_rays: u64,
+    /// Pixels of a preview taken from the last preview (temporal reuse) instead of marched.
+    pub pixels_reprojected: u64,
+    /// Pixels of the cloud layer interpolated from marched neighbours by adaptive sampling
+    /// (`render.adaptive_tolerance`).
+    pub pixels_interpolated: u64,
+    pub density_samples: u64,
+    pub light_samples: u64,
+    pub triangles_drawn: u64,
+    pub threads: u64,
+    pub passes_run: Vec<Pass>,
+    pub passes_skipped: Vec<Skip>,
+    /// Per cache read: what the frame did with it.
+    pub caches: Vec<(Cache, CacheEvent)>,
+}
+
+/// How much work a frame may take.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Quality {
+    /// The scene's settings as they are.
+    #[default]
+    Full,
+    /// Interactive preview (the viewer while the user drags or the clouds drift): the
+    /// sun-depth grid at half resolution and at most `PREVIEW_MAX_VIEW_STEPS` steps.
+    Preview,
+}
+
+/// The viewer's preview resolution relative to the full image (its default; the viewer
+/// persists the user's choice).
+pub const PREVIEW_SCALE: f32 = 0.5;
+
+/// The scene of an interactive preview frame: the same scene at `scale` of its size (rounded,
+/// at least 1 px), rendered with [`Quality::Preview`] and shown stretched to the full size.
+/// The viewer and `cloudscape bench` both use it.
+pub fn preview_scene(scene: &Scene, scale: f32) -> Scene {
+    let s = scale.clamp(0.1, 1.0);
+    let mut scene = scene.clone();
+    scene.render.width = ((scene.render.width as f32 * s).round() as u32).max(1);
+    scene.render.height = ((scene.render.height as f32 * s).round() as u32).max(1);
+    scene
+}
+
+/// Caches keyed by the parameters they depend on, and the passes.
+#[derive(Default)]
+pub struct RenderManager {
+    /// Divides the `reference` integrator's step bounds (0 or 1 = as documented; 2 = twice as
+    /// fine, used to measure the reference's own convergence; 0.5 = twice as coarse).
+    pub reference_refinement: f32,
+    mesh: Option<(Terrain, Arc<Mesh>)>,
+    /// The preview's terrain mesh (every second vertex), built with the mesh.
+    preview_mesh: Option<Arc<Mesh>>,
+    textures: Option<Arc<CloudTextures>>,
+    sky: Option<(SkyKey, Arc<Sky>)>,
+    medium: Option<(MediumKey, Arc<CloudMedium>)>,
+    sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
+    shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
+    cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
+    /// The last preview's cloud layer, for temporal reuse.
+    history: Option<CloudHistory>,
+    /// The last frame's sky background, for frames from the same camera.
+    sky_pass: Option<SkyPass>,
+    /// The last frame's terrain visibility buffer, for frames from the same camera.
+    visibility: Option<(VisibilityKey, Arc<Visibility>)>,
+    grid_id: Option<usize>,
+}
+
+impl RenderManager {
+    /// A manager with every cache empty.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Drops what belongs to one moment of the scene (cloud medium, sun-depth grid, terrain
+    /// shading, cloud layer, preview history) and keeps the setup caches (mesh, noise textures,
+    /// sky tables) and what depends on the camera only (terrain raster, sky background): the
+    /// next frame costs what a frame at a new time costs. Used to time still frames.
+    pub fn forget_frame_data(&mut self) {
+        self.medium = None;
+        self.sun_grid = None;
+        self.shading = None;
+        self.cloud_layer = None;
+        self.history = None;
+    }
+
+    /// Renders one frame of a validated scene at full quality.
+    pub fn render(&mut self, scene: &Scene) -> Frame {
+        self.render_with(scene, Quality::Full)
+    }
+
+    /// Renders one frame of a validated scene.
+    pub fn render_with(&mut self, scene: &Scene, quality: Quality) -> Frame {
+        self.render_frame(scene, quality, &AtomicBool::new(false)).0
+    }
+
+    /// Renders one frame unless `cancel` is set meanwhile: the long passes (terrain shading
+    /// with marched shadows, the cloud rows) check it, so a frame stops within about one
+    /// row's work. Returns `None` when cancelled; nothing partial enters the caches.
+    pub fn render_cancellable(
+        &mut self,
+        scene: &Scene,
+        quality: Quality,
+        cancel: &AtomicBool,
+    ) -> Option<Frame> {
+        let (frame, cancelled) = self.render_frame(scene, quality, cancel);
+        (!cancelled).then_some(frame)
+    }
+}
+
+/// `n` copies of `value`, written on all threads: a frame allocates a few buffers of some MB
+/// (colour, cloud layer), and a single thread filling them would leave the other idle.
+pub(crate) fn filled<T: Copy + Send + Sync>(value: T, n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    v.par_extend(rayon::iter::repeat_n(value, n));
+    v
+}

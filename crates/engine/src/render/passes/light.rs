@@ -1,0 +1,204 @@
+//! The light pass: the cloud medium at `render.time` (density field and majorants) and, for
+//! `fast`, the optical depth toward the sun on the sun-aligned grid — everything the view rays
+//! and the terrain's shadows read about sunlight in the clouds.
+
+use std::sync::Arc;
+
+use glam::Vec3;
+
+use super::super::cache::{Cache, CacheEvent, MediumKey, Skip, SunGridKey};
+use super::super::setup::{CloudSource, CloudsToDraw, Setup};
+use super::super::{FrameStats, Pass, Quality, RenderManager};
+use crate::scene::{Integrator, Scene};
+use crate::sky::Sky;
+use crate::volume::grid::VolGrid;
+use crate::volume::light::SunDepthGrid;
+use crate::volume::march::MarchContext;
+use crate::volume::medium::{CloudMedium, CloudTextures};
+
+/// Step cap of the preview.
+pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
+
+/// How far (in sun-depth-grid cells, per horizontal axis) a preview may shift the last grid
+/// with the wind before the grid is rebuilt.
+pub const PREVIEW_MAX_DRIFT_CELLS: f32 = 1.0;
+
+/// What the light pass made: the medium (when there are clouds), the sun-depth grid (`fast`,
+/// sun up) and whether the sun lights anything.
+pub(in crate::render) struct Light {
+    pub medium: Option<Arc<CloudMedium>>,
+    pub sun_grid: Option<Arc<SunDepthGrid>>,
+    pub sun_on: bool,
+}
+
+impl Light {
+    /// How the view rays and the shadow rays march through this frame's clouds.
+    pub fn march_context<'a>(
+        &'a self,
+        scene: &Scene,
+        sky: &Sky,
+        quality: Quality,
+        reference_refinement: f32,
+    ) -> Option<MarchContext<'a>> {
+        self.medium.as_deref().map(|m| MarchContext {
+            integrator: scene.render.integrator,
+            medium: m,
+            sun_grid: self.sun_grid.as_deref(),
+            to_sun: sky.light_dir,
+            sun_irradiance: if self.sun_on {
+                sky.sun_irradiance
+            } else {
+                Vec3::ZERO
+            },
+            albedo: scene.clouds.albedo as f32,
+            g: scene.clouds.phase_g as f32,
+            ambient: sky.ambient_radiance * scene.clouds.ambient as f32,
+            multiscatter: scene.clouds.multiscatter,
+            powder: scene.clouds.powder,
+            view_steps: match quality {
+                Quality::Full => scene.render.view_steps,
+                Quality::Preview => scene.render.view_steps.min(PREVIEW_MAX_VIEW_STEPS),
+            },
+            light_steps: scene.render.light_steps,
+            reference_refinement: if reference_refinement > 0.0 {
+                reference_refinement
+            } else {
+                1.0
+            },
+        })
+    }
+}
+
+impl RenderManager {
+    /// The light pass of a frame.
+    pub(in crate::render) fn light(
+        &mut self,
+        scene: &Scene,
+        setup: &Setup,
+        quality: Quality,
+        stats: &mut FrameStats,
+    ) -> Light {
+        let sky = &setup.sky;
+        let medium = match &setup.clouds {
+            CloudsToDraw::Draw(source) => {
+                let grid = match source {
+                    CloudSource::Grid(g) => Some(g.clone()),
+                    CloudSource::Procedural => None,
+                };
+                Some(self.medium(scene, setup.textures.clone(), grid, stats))
+            }
+            _ => None,
+        };
+        let sun_on = sky.sun_irradiance.max_element() > 0.0 && sky.light_dir.y >= 0.0;
+        let sun_grid = match (&medium, scene.render.integrator) {
+            (Some(m), Integrator::Fast) if sun_on => {
+                Some(self.sun_grid(scene, m, sky.light_dir, quality, stats))
+            }
+            (_, Integrator::Fast) => {
+                stats.passes_skipped.push(if medium.is_none() {
+                    Skip::SunGridNoClouds
+                } else {
+                    Skip::SunGridSunDown
+                });
+                None
+            }
+            _ => None,
+        };
+        Light {
+            medium,
+            sun_grid,
+            sun_on,
+        }
+    }
+
+    /// The cloud medium at the scene's time (rebuilt when the cloud shape or the time change).
+    fn medium(
+        &mut self,
+        scene: &Scene,
+        textures: Option<Arc<CloudTextures>>,
+        grid: Option<Arc<VolGrid>>,
+        stats: &mut FrameStats,
+    ) -> Arc<CloudMedium> {
+        let mut key = MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty);
+        key.grid = grid.as_ref().map(|g| Arc::as_ptr(g) as usize);
+        if let Some((k, m)) = &self.medium
+            && *k == key
+        {
+            stats.caches.push((Cache::CloudMedium, CacheEvent::Hit));
+            return m.clone();
+        }
+        let m = match grid {
+            Some(g) => CloudMedium::from_grid(g),
+            None => CloudMedium::new(&scene.clouds, scene.render.time, textures),
+        };
+        let m = Arc::new(m.with_skipping(scene.render.skip_empty));
+        self.medium = Some((key, m.clone()));
+        stats.caches.push((Cache::CloudMedium, CacheEvent::Rebuilt));
+        m
+    }
+
+    /// The τ_sun grid (rebuilt when the medium, the sun or the quality change; a camera move
+    /// reuses it).
+    fn sun_grid(
+        &mut self,
+        scene: &Scene,
+        medium: &CloudMedium,
+        to_sun: Vec3,
+        quality: Quality,
+        stats: &mut FrameStats,
+    ) -> Arc<SunDepthGrid> {
+        let columns = SunDepthGrid::columns_for(scene.render.light_steps);
+        let key = SunGridKey {
+            medium: MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty),
+            to_sun: to_sun.to_array().map(f32::to_bits),
+            quality,
+            columns,
+        };
+        // A full-quality grid of the same medium, sun and resolution also serves a preview.
+        if let Some((k, g)) = &self.sun_grid
+            && k.medium == key.medium
+            && k.to_sun == key.to_sun
+            && k.columns == key.columns
+            && (k.quality == quality || k.quality == Quality::Full)
+        {
+            stats.caches.push((Cache::SunDepthGrid, CacheEvent::Hit));
+            return g.clone();
+        }
+        // A preview at a later moment of clouds that only drift reuses the grid, shifted by
+        // the wind's displacement, while that stays under `PREVIEW_MAX_DRIFT_CELLS` cells.
+        if quality == Quality::Preview
+            && let Some((k, g)) = &self.sun_grid
+            && k.to_sun == key.to_sun
+            && k.columns == key.columns
+            && let Some(drift) = k.medium.drift_to(&key.medium)
+        {
+            let cell = g.cell_size();
+            if drift.x.abs() <= PREVIEW_MAX_DRIFT_CELLS * cell.x
+                && drift.z.abs() <= PREVIEW_MAX_DRIFT_CELLS * cell.z
+            {
+                stats
+                    .caches
+                    .push((Cache::SunDepthGrid, CacheEvent::Drifted));
+                stats.passes_skipped.push(Skip::SunGridDrifted);
+                return Arc::new(g.drifted(drift));
+            }
+        }
+        let columns = match quality {
+            Quality::Full => columns,
+            Quality::Preview => columns.min(SunDepthGrid::PREVIEW_CELLS_XZ),
+        };
+        let g = Arc::new(SunDepthGrid::build_sheared(
+            medium,
+            to_sun,
+            columns,
+            SunDepthGrid::SHEARED_CELLS_Y,
+        ));
+        stats.light_samples += g.samples;
+        stats.passes_run.push(Pass::SunDepthGrid);
+        stats
+            .caches
+            .push((Cache::SunDepthGrid, CacheEvent::Rebuilt));
+        self.sun_grid = Some((key, g.clone()));
+        g
+    }
+}

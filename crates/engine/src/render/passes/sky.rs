@@ -1,0 +1,107 @@
+//! The sky pass: the atmosphere's background radiance where no terrain was drawn. The
+//! background of a pixel depends on its ray and the sky only, so for the same camera, size and
+//! sky the last frame's values are copied (a new moment of the clouds under a still camera).
+
+use std::sync::atomic::Ordering;
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::super::cache::{Cache, CacheEvent, SkyKey, SkyPass, SkyPassKey};
+use super::super::frame::FrameContext;
+use super::super::{FrameStats, Pass, Quality, RenderManager};
+use crate::sky::Sky;
+
+/// Columns between exact sky evaluations in a preview (linear in between): the orbit camera
+/// has no roll, so rows run along the horizon, where the sky varies slowly; the error this
+/// leaves is in `docs/performance.md`, and a test bounds it.
+pub const PREVIEW_SKY_STRIDE: usize = 16;
+
+impl RenderManager {
+    /// Fills `color` with the sky wherever the terrain left it empty (`inv_depth` 0).
+    pub(in crate::render) fn sky_pass(
+        &mut self,
+        frame: &FrameContext<'_>,
+        sky: &Sky,
+        inv_depth: &[f32],
+        color: &mut [Vec3],
+        stats: &mut FrameStats,
+    ) {
+        let FrameContext {
+            scene,
+            view,
+            quality,
+            cancel,
+        } = *frame;
+        let cancelled = || cancel.load(Ordering::Relaxed);
+        let (w, h) = (view.width, view.height);
+        let n = w as usize * h as usize;
+        let sky_key = SkyPassKey {
+            camera: scene.camera.clone(),
+            size: (w, h),
+            sky: SkyKey {
+                sun: scene.sun.clone(),
+                sky: scene.sky.clone(),
+            },
+            quality,
+        };
+        let cached = self.sky_pass.take().filter(|p| p.key == sky_key);
+        let hit = cached.is_some();
+        let mut computed = vec![false; n];
+        color
+            .par_chunks_mut(w as usize)
+            .zip(inv_depth.par_chunks(w as usize))
+            .zip(computed.par_chunks_mut(w as usize))
+            .enumerate()
+            .for_each(|(j, ((row, depth), done))| {
+                let dir = |i: usize| view.ray(i as u32, j as u32).dir;
+                // Preview: the sky's radiance every `PREVIEW_SKY_STRIDE` columns, linear in
+                // between (the orbit camera has no roll, so rows run along the horizon and the
+                // sky varies slowly along them); the sun disk stays exact per pixel.
+                let mut span = (usize::MAX, Vec3::ZERO, Vec3::ZERO, 1.0f32);
+                let mut interpolated = |i: usize| {
+                    let i0 = i / PREVIEW_SKY_STRIDE * PREVIEW_SKY_STRIDE;
+                    if span.0 != i0 {
+                        let i1 = (i0 + PREVIEW_SKY_STRIDE).min(w as usize - 1);
+                        let a = sky.sky_radiance(dir(i0));
+                        let b = if i1 > i0 {
+                            sky.sky_radiance(dir(i1))
+                        } else {
+                            a
+                        };
+                        span = (i0, a, b, (i1 - i0).max(1) as f32);
+                    }
+                    span.1.lerp(span.2, (i - i0) as f32 / span.3)
+                };
+                for (i, (c, d)) in row.iter_mut().zip(depth).enumerate() {
+                    if *d > 0.0 {
+                        continue;
+                    }
+                    let k = j * w as usize + i;
+                    *c = match &cached {
+                        Some(p) if p.computed[k] => p.background[k],
+                        _ if quality == Quality::Preview => interpolated(i) + sky.sun_disk(dir(i)),
+                        _ => sky.background(dir(i)),
+                    };
+                    done[i] = true;
+                }
+            });
+        if hit {
+            stats.caches.push((Cache::SkyPass, CacheEvent::Hit));
+            self.sky_pass = cached;
+        } else {
+            stats.caches.push((Cache::SkyPass, CacheEvent::Rebuilt));
+            if !cancelled() {
+                // Copied on both threads: a few MB a frame while the camera moves.
+                let mut background = Vec::with_capacity(color.len());
+                background.par_extend(color.par_iter().copied());
+                self.sky_pass = Some(SkyPass {
+                    key: sky_key,
+                    background,
+                    computed,
+                });
+            }
+        }
+        stats.passes_run.push(Pass::Sky);
+    }
+}

@@ -1,0 +1,192 @@
+//! The terrain pass: Gouraud vertex colours (Lambert diffuse, sky ambient, the clouds'
+//! Beer–Lambert shadow), our rasterizer's visibility buffer, and its resolve into the frame.
+//! The raster (which triangle, which weights, which depth per pixel) depends on the camera and
+//! the mesh only, and the vertex colours on everything but the camera, so each is cached apart.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use glam::Vec3;
+use rayon::prelude::*;
+
+use super::super::cache::{
+    Cache, CacheEvent, MediumKey, ShadingKey, Skip, SkyKey, Visibility, VisibilityKey, mesh_key,
+};
+use super::super::frame::FrameContext;
+use super::super::setup::Setup;
+use super::super::{FrameStats, Pass, RenderManager};
+use super::light::Light;
+use crate::raster::{NO_TRIANGLE, VisibilityTarget, rasterize_visibility, resolve};
+use crate::sky::Sky;
+use crate::terrain::Mesh;
+use crate::volume::march::MarchContext;
+
+impl RenderManager {
+    /// Draws the terrain into `color`; returns its visibility buffer (whose depths bound the
+    /// view rays), or `None` when no terrain was drawn.
+    pub(in crate::render) fn terrain(
+        &mut self,
+        frame: &FrameContext<'_>,
+        setup: &Setup,
+        light: &Light,
+        ctx: Option<&MarchContext<'_>>,
+        color: &mut [Vec3],
+        stats: &mut FrameStats,
+    ) -> Option<Arc<Visibility>> {
+        let FrameContext {
+            scene,
+            view,
+            cancel,
+            ..
+        } = *frame;
+        let cancelled = || cancel.load(Ordering::Relaxed);
+        let sky: &Sky = &setup.sky;
+        let (w, h) = (view.width, view.height);
+        let n = w as usize * h as usize;
+        let mut terrain_vis = None;
+        let terrain_culled = scene.render.skip_empty
+            && setup.mesh.as_ref().is_some_and(|m| {
+                let (lo, hi) = m.bounds();
+                view.outside_frustum(lo, hi)
+            });
+        match &setup.mesh {
+            Some(_) if terrain_culled => stats.passes_skipped.push(Skip::TerrainOutsideFrame),
+            Some(mesh) => {
+                let albedo = Vec3::from_array(scene.terrain.color.map(|c| c as f32))
+                    * (scene.terrain.diffuse as f32 / std::f32::consts::PI);
+                let key = ShadingKey {
+                    terrain: scene.terrain.clone(),
+                    sky: SkyKey {
+                        sun: scene.sun.clone(),
+                        sky: scene.sky.clone(),
+                    },
+                    medium: light.medium.as_ref().map(|_| {
+                        MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty)
+                    }),
+                    integrator: scene.render.integrator,
+                    light_steps: scene.render.light_steps,
+                    reference_refinement: self.reference_refinement.to_bits(),
+                    sun_grid: light.sun_grid.clone(),
+                    vertices: mesh.positions.len(),
+                };
+                let vertex_colors = match &self.shading {
+                    Some((k, c)) if *k == key => {
+                        stats.caches.push((Cache::TerrainShading, CacheEvent::Hit));
+                        c.clone()
+                    }
+                    _ => {
+                        let (c, light_samples) =
+                            shade_vertices(mesh, albedo, sky, light.sun_on, ctx, cancel);
+                        stats.light_samples += light_samples;
+                        stats
+                            .caches
+                            .push((Cache::TerrainShading, CacheEvent::Rebuilt));
+                        let c = Arc::new(c);
+                        if !cancelled() {
+                            self.shading = Some((key, c.clone()));
+                        }
+                        c
+                    }
+                };
+                // The raster (which triangle, which weights, which depth per pixel) depends on
+                // the camera and the mesh only: a new moment seen from a still camera resolves
+                // the new vertex colours through the last frame's visibility buffer.
+                let vis_key = VisibilityKey {
+                    camera: scene.camera.clone(),
+                    size: (w, h),
+                    mesh: mesh_key(&scene.terrain),
+                    vertices: mesh.positions.len(),
+                };
+                let vis = match self.visibility.take() {
+                    Some((k, v)) if k == vis_key => {
+                        stats.caches.push((Cache::TerrainRaster, CacheEvent::Hit));
+                        self.visibility = Some((k, v.clone()));
+                        v
+                    }
+                    old => {
+                        // The last frame's buffers when nothing else holds them (a moving
+                        // camera rebuilds the raster every frame: no fresh pages; the raster
+                        // clears them as it draws).
+                        let recycled = old
+                            .and_then(|(_, v)| Arc::try_unwrap(v).ok())
+                            .filter(|v| v.triangle.len() == n);
+                        let mut v = match recycled {
+                            Some(v) => v,
+                            None => Visibility {
+                                triangle: vec![NO_TRIANGLE; n],
+                                weights: vec![Vec3::ZERO; n],
+                                inv_depth: vec![0.0; n],
+                                triangles_drawn: 0,
+                            },
+                        };
+                        let rs = rasterize_visibility(
+                            view,
+                            &mesh.positions,
+                            &mesh.indices,
+                            VisibilityTarget {
+                                width: w as usize,
+                                height: h as usize,
+                                triangle: &mut v.triangle,
+                                weights: &mut v.weights,
+                                inv_depth: &mut v.inv_depth,
+                            },
+                        );
+                        v.triangles_drawn = rs.triangles_drawn;
+                        let v = Arc::new(v);
+                        self.visibility = Some((vis_key, v.clone()));
+                        stats
+                            .caches
+                            .push((Cache::TerrainRaster, CacheEvent::Rebuilt));
+                        v
+                    }
+                };
+                resolve(
+                    &mesh.indices,
+                    &vertex_colors,
+                    &vis.triangle,
+                    &vis.weights,
+                    color,
+                );
+                stats.triangles_drawn = vis.triangles_drawn;
+                terrain_vis = Some(vis);
+                stats.passes_run.push(Pass::Terrain);
+            }
+            None => stats.passes_skipped.push(Skip::TerrainDisabled),
+        }
+        terrain_vis
+    }
+}
+
+/// Gouraud vertex colours: `albedo/π·(max(0, N·L)·E_sun·T_cloud + E_sky·(1 + N_y)/2)`, where
+/// `albedo` already includes 1/π. Returns the colours and the light samples taken.
+fn shade_vertices(
+    mesh: &Mesh,
+    albedo_over_pi: Vec3,
+    sky: &Sky,
+    sun_on: bool,
+    ctx: Option<&MarchContext<'_>>,
+    cancel: &AtomicBool,
+) -> (Vec<Vec3>, u64) {
+    let shaded: Vec<(Vec3, u32)> = mesh
+        .positions
+        .par_iter()
+        .zip(mesh.normals.par_iter())
+        .map(|(p, nrm)| {
+            let ambient = sky.ambient_irradiance * (0.5 * (1.0 + nrm.y));
+            let cos = nrm.dot(sky.light_dir).max(0.0);
+            let (t_cloud, samples) = match ctx {
+                _ if cancel.load(Ordering::Relaxed) => (0.0, 0),
+                Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(*p),
+                _ => (1.0, 0),
+            };
+            let direct = if sun_on {
+                sky.sun_irradiance * (cos * t_cloud)
+            } else {
+                Vec3::ZERO
+            };
+            (albedo_over_pi * (direct + ambient), samples)
+        })
+        .collect();
+    let samples = shaded.iter().map(|s| s.1 as u64).sum();
+    (shaded.into_iter().map(|s| s.0).collect(), samples)
+}

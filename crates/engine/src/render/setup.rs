@@ -1,0 +1,172 @@
+//! Setup: what outlives frames and is built once per setting — the terrain mesh (and its
+//! coarse preview copy), the baked cloud noise textures, the sky tables — and what the cloud
+//! pass has to draw at all.
+
+use std::sync::Arc;
+
+use super::cache::{Cache, CacheEvent, NoClouds, SkyKey, mesh_key};
+use super::{FrameStats, Quality, RenderManager};
+use crate::scene::{CloudShape, Clouds, Scene, Terrain};
+use crate::sky::Sky;
+use crate::terrain::Mesh;
+use crate::volume::grid::{VolGrid, load_cached};
+use crate::volume::medium::CloudTextures;
+
+/// Whether previews draw the terrain on every second vertex.
+pub const PREVIEW_COARSE_MESH: bool = true;
+
+/// Where a frame's cloud density comes from.
+#[derive(Clone, Debug)]
+pub enum CloudSource {
+    /// The procedural field (`worley` or `uniform`).
+    Procedural,
+    /// A static σt grid (`shape = "grid"`), read once through a cache.
+    Grid(Arc<VolGrid>),
+}
+
+/// What the cloud pass has to draw.
+#[derive(Clone, Debug)]
+pub enum CloudsToDraw {
+    /// Clouds from this source.
+    Draw(CloudSource),
+    /// Nothing, for this ordinary reason.
+    Nothing(NoClouds),
+    /// The density grid could not be read (the message names the key and the file).
+    Unreadable(String),
+}
+
+impl CloudsToDraw {
+    /// The grid, when the clouds come from one.
+    pub fn grid(&self) -> Option<&Arc<VolGrid>> {
+        match self {
+            CloudsToDraw::Draw(CloudSource::Grid(g)) => Some(g),
+            _ => None,
+        }
+    }
+}
+
+/// What the cloud pass of `c` draws; for `shape = "grid"` the grid is read through a cache, so
+/// a file is read once.
+pub fn clouds_to_draw(c: &Clouds) -> CloudsToDraw {
+    if !c.enabled {
+        return CloudsToDraw::Nothing(NoClouds::Disabled);
+    }
+    if c.shape == CloudShape::Grid {
+        return match load_grid(c) {
+            Err(e) => CloudsToDraw::Unreadable(e),
+            Ok(grid) if grid.max() <= 0.0 => CloudsToDraw::Nothing(NoClouds::EmptyGrid),
+            Ok(grid) => CloudsToDraw::Draw(CloudSource::Grid(grid)),
+        };
+    }
+    if c.density <= 0.0 {
+        return CloudsToDraw::Nothing(NoClouds::ZeroDensity);
+    }
+    if c.shape == CloudShape::Worley && c.coverage <= 0.0 {
+        return CloudsToDraw::Nothing(NoClouds::ZeroCoverage);
+    }
+    CloudsToDraw::Draw(CloudSource::Procedural)
+}
+
+/// The `.vol` grid of `clouds.grid`, or an error naming the key.
+pub fn load_grid(c: &Clouds) -> Result<Arc<VolGrid>, String> {
+    if c.grid.is_empty() {
+        return Err("clouds.shape = \"grid\" needs clouds.grid = \"FILE.vol\"".into());
+    }
+    load_cached(std::path::Path::new(&c.grid)).map_err(|e| format!("clouds.grid: {e}"))
+}
+
+/// The setup caches a frame reads.
+pub(super) struct Setup {
+    pub clouds: CloudsToDraw,
+    /// The mesh to draw (the coarse copy in a preview), when the terrain is on.
+    pub mesh: Option<Arc<Mesh>>,
+    /// The noise textures, for procedural Worley clouds.
+    pub textures: Option<Arc<CloudTextures>>,
+    pub sky: Arc<Sky>,
+}
+
+impl RenderManager {
+    /// The setup caches for `scene`, built where missing or stale.
+    pub(super) fn setup(
+        &mut self,
+        scene: &Scene,
+        quality: Quality,
+        stats: &mut FrameStats,
+    ) -> Setup {
+        let clouds = clouds_to_draw(&scene.clouds);
+        // A grid file replaced on disk is a new medium: nothing derived from the old one stays.
+        let grid_id = clouds.grid().map(|g| Arc::as_ptr(g) as usize);
+        if grid_id.is_some() && grid_id != self.grid_id {
+            self.forget_frame_data();
+        }
+        self.grid_id = grid_id;
+        let mesh = scene.terrain.enabled.then(|| {
+            let full = self.mesh(&scene.terrain, stats);
+            match (&self.preview_mesh, quality) {
+                // A preview draws the mesh on every second vertex (a quarter of the triangles).
+                (Some(coarse), Quality::Preview) if PREVIEW_COARSE_MESH => coarse.clone(),
+                _ => full,
+            }
+        });
+        let textures = match (&clouds, scene.clouds.shape) {
+            (CloudsToDraw::Draw(_), CloudShape::Worley) => {
+                Some(self.textures(scene.clouds.seed, stats))
+            }
+            _ => None,
+        };
+        let sky = self.sky(scene, stats);
+        Setup {
+            clouds,
+            mesh,
+            textures,
+            sky,
+        }
+    }
+
+    fn mesh(&mut self, t: &Terrain, stats: &mut FrameStats) -> Arc<Mesh> {
+        let key = mesh_key(t);
+        if let Some((k, m)) = &self.mesh
+            && *k == key
+        {
+            stats.caches.push((Cache::TerrainMesh, CacheEvent::Hit));
+            return m.clone();
+        }
+        let m = Arc::new(Mesh::terrain(t));
+        self.preview_mesh = m.coarsened(t.resolution as usize).map(Arc::new);
+        self.mesh = Some((key, m.clone()));
+        stats.caches.push((Cache::TerrainMesh, CacheEvent::Rebuilt));
+        m
+    }
+
+    fn textures(&mut self, seed: u32, stats: &mut FrameStats) -> Arc<CloudTextures> {
+        if let Some(t) = &self.textures
+            && t.seed == seed
+        {
+            stats.caches.push((Cache::NoiseTextures, CacheEvent::Hit));
+            return t.clone();
+        }
+        let t = Arc::new(CloudTextures::bake(seed));
+        self.textures = Some(t.clone());
+        stats
+            .caches
+            .push((Cache::NoiseTextures, CacheEvent::Rebuilt));
+        t
+    }
+
+    fn sky(&mut self, scene: &Scene, stats: &mut FrameStats) -> Arc<Sky> {
+        let key = SkyKey {
+            sun: scene.sun.clone(),
+            sky: scene.sky.clone(),
+        };
+        if let Some((k, s)) = &self.sky
+            && *k == key
+        {
+            stats.caches.push((Cache::Sky, CacheEvent::Hit));
+            return s.clone();
+        }
+        let s = Arc::new(Sky::new(&scene.sun, scene.sky.model, scene.sky.haze));
+        self.sky = Some((key, s.clone()));
+        stats.caches.push((Cache::Sky, CacheEvent::Rebuilt));
+        s
+    }
+}
