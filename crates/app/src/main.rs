@@ -8,9 +8,8 @@ mod viewer;
 use std::process::ExitCode;
 
 /// mimalloc keeps freed pages for reuse: a frame's large buffers (tens of MB per frame) are not
-/// page-faulted and zeroed afresh every frame as with glibc's `mmap` threshold. The scripted
-/// orbit ran 5–10 % faster with it (median 33.4 / 36.0 ms against 40.0 / 37.6 ms, alternating
-/// runs).
+/// page-faulted and zeroed afresh every frame as with glibc's `mmap` threshold, which the
+/// interactive orbit felt.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -316,14 +316,13 @@ struct StillRuns {
 
 /// Still frames of several scenes alternated round by round — one warm-up each, then `runs`
 /// rounds of `per_round[k]` frames of scene `k`, each at a new moment (setup caches kept) — so
-/// that a slow or fast phase of the machine falls on every scene alike and their ratio holds.
-/// A scene whose frames are much shorter takes more per round: a frame of 90 ms is easily hit
-/// by a burst of other work that a frame of 1.4 s averages out, and its median then rests on
-/// more frames. Each scene's frames in a round follow one untimed frame of it: the first frame
-/// after switching from another scene ran 5–10 % slower (measured at 528 × 450: the default's
-/// first frame after a `seed` frame 23.1 ms, the next five 21.4–22.6 ms, medians of 8 rounds),
-/// which would charge the switch to whichever scene comes second.
-fn still_runs_alternating(
+/// that a drift in the machine's speed falls on every scene alike and their ratio holds.
+/// A scene whose frames are much shorter takes more per round: a short frame is easily hit by
+/// a burst of other work that a long frame averages out, and its median then rests on more
+/// frames. Each scene's frames in a round follow one untimed frame of it: the first frame after
+/// switching from another scene runs slower (its caches are cold), which would charge the
+/// switch to whichever scene comes second.
+fn still_runs_interleaved(
     r: &mut RenderManager,
     scenes: &[&Scene],
     per_round: &[u32],
@@ -635,7 +634,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     );
     let seed_s = seed_scene(scene);
     // The default's frames are an order of magnitude shorter than seed's: three per round.
-    let runs = still_runs_alternating(&mut r, &[scene, &seed_s], &[3, 1], cfg.runs);
+    let runs = still_runs_interleaved(&mut r, &[scene, &seed_s], &[3, 1], cfg.runs);
     let default_render_peak_rss_mib = peak_rss_mib();
     let default = still_result(&default_name, scene, &runs[0], &reference.radiance);
     let seed = still_result(

@@ -1,4 +1,5 @@
-//! The command facade (the design's §2.3): every change — a parameter, a camera move, loading
+//! The command facade (the original design's architecture: a facade over scene, camera and
+//! render managers): every change — a parameter, a camera move, loading
 //! a scene, rendering — is a [`Command`] executed by the [`Facade`], which works through three
 //! managers. The CLI, the viewer and the tests only build commands.
 //!

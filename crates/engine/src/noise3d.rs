@@ -36,8 +36,8 @@ impl Texture3 {
     }
 
     /// Trilinear sample at `uvw` in texture periods (any real value: the texture repeats).
-    /// Always inlined: as a call it cost the cloud pass 7 % (at 528 × 450, medians of 8
-    /// alternating runs).
+    /// Always inlined: the cloud march calls it for every sample, and as a call it is
+    /// measurably slower.
     #[inline(always)]
     pub fn sample(&self, uvw: Vec3) -> f32 {
         let n = self.n as f32;

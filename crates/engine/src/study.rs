@@ -68,9 +68,9 @@ pub struct StudyReport {
 /// A setting to measure: (integrator, view steps, light steps).
 pub type Setting = (Integrator, u32, u32);
 
-/// The default sweeps: `seed` view steps 20…300 at 8 light steps (the design's table 4.1)
-/// and light steps 2…32 at 240 view steps (table 4.2); `fast` view steps 8…256 (48 is the
-/// default).
+/// The default sweeps: `seed` view steps 20…300 at 8 light steps (the sweep the original
+/// course design timed and scored for realism) and light steps 2…32 at 240 view steps;
+/// `fast` view steps 8…256.
 pub fn default_settings() -> Vec<Setting> {
     let mut s: Vec<Setting> = (1..=15).map(|k| (Integrator::Seed, 20 * k, 8)).collect();
     s.extend([2, 4, 16, 32].map(|l| (Integrator::Seed, 240, l)));

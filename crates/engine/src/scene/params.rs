@@ -391,7 +391,7 @@ macro_rules! choice {
 }
 
 /// Largest image side (pixels). With the per-pixel buffers (~40 bytes) a 16384² frame needs
-/// about 11 GB, within the 24 GiB machine.
+/// about 11 GB; the memory estimate (`render::budget`) decides what is refused.
 pub const MAX_IMAGE_SIDE: f64 = 16384.0;
 /// Largest terrain grid (quads per side): 2049² vertices, 8.4 M triangles, ~0.5 GB.
 pub const MAX_TERRAIN_RESOLUTION: f64 = 2048.0;
@@ -568,7 +568,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             clouds.coverage,
             Range::closed(0.0, 1.0),
             "",
-            "How much of the layer is cloud (the design's кучность)."
+            "How much of the layer is cloud: 0 clear sky, 1 overcast."
         ),
         float!(
             "clouds.density",

@@ -210,9 +210,8 @@ fn layout(medium: &CloudMedium, cells: [usize; 3]) -> ([usize; 3], [usize; 3], V
 /// The square root spends the codes where transmittance is sensitive: rounding moves τ by at
 /// most `√(τ · τ_max) / 65535` (plus `τ_max / 65535²`), which is e^−τ's relative error. At the
 /// default clouds (τ_max ≈ 68 under a 45° sun) that is 1.3 · 10⁻⁴ at τ = 1; in a cloud of the
-/// largest density (10 /m, τ_max ≈ 2 · 10⁴) 2 · 10⁻³. Halving the grid (1 MB instead of 2 at
-/// the default sun) took 4 % off the clouds at 528 × 450 (B/A 0.96), whose view samples each
-/// look up eight nodes of it: those lookups' cache misses had been about 12 % of the clouds.
+/// largest density (10 /m, τ_max ≈ 2 · 10⁴) 2 · 10⁻³. Half the memory of `f32` nodes matters
+/// because every view sample looks up eight nodes, and those lookups miss the cache.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DepthCode {
     /// `τ_max / 65535²`: one code step squared, in optical depth.
@@ -322,10 +321,9 @@ impl SunDepthGrid {
     /// for a sun 80° from the zenith within [`Self::SHEARED_MAX_NODES`].
     pub const MAX_COLUMNS: usize = 256;
 
-    /// Horizontal cells of the sun-aligned grid per box width, and its layers. Measured on the
-    /// default scene (48 view steps, adaptive sampling; error against the reference): 192
-    /// columns 1.18 %, 160 columns 1.29 %, 128 columns 1.57 % at less than half the build time
-    /// of 192 (25 against 58 ms); 48 layers instead of 24 changed the error by 0.07 points.
+    /// Horizontal cells of the sun-aligned grid per box width, and its layers: finer columns
+    /// buy accuracy across sun rays (where shadow edges are) at a build time that grows with
+    /// their square, while more layers change little (`cloudscape study` measures both).
     pub const SHEARED_CELLS_XZ: usize = 128;
     pub const SHEARED_CELLS_Y: usize = 24;
     /// Columns of the preview's grid (half of the former 192-column grid: the orbit's error

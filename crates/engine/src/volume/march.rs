@@ -389,8 +389,7 @@ impl MarchContext<'_> {
 /// empty cells for certain, so skipping them changes nothing but the time (fair-weather
 /// cumulus leave the top third of the layer empty). The ray comes in SIMD lanes: read back
 /// from the `Ray` the march had just stored, its origin was one 16-byte load over a 12-byte
-/// store, which cannot be forwarded (a tenth of the march's samples sat on the instruction
-/// after it; clouds B/A 0.955 at 528 × 450).
+/// store, which cannot be forwarded, and the march stalled on the instruction after it.
 fn occupied_steps(
     grid: &MajorantGrid,
     origin: Vec3A,

@@ -128,7 +128,7 @@ impl Frame<'_> {
     /// Always inlined: as a call it returned the segment through memory, its two depths
     /// stored as two 4-byte words and read back as one 8-byte load, which the CPU cannot
     /// forward from the stores (the refinement's hottest instruction was the one after that
-    /// load): clouds B/A 0.94 at 528 × 450 (12 alternating runs), identical frames.
+    /// load).
     #[inline(always)]
     fn segment(&self, i: usize, j: usize) -> Option<PixelSegment> {
         if !self.inside(i, j) {
