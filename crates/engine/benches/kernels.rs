@@ -12,9 +12,9 @@ use cloudscape::math::pixel_jitter;
 use cloudscape::raster::{RasterTarget, rasterize};
 use cloudscape::scene::{Integrator, Scene};
 use cloudscape::terrain::Mesh;
-use cloudscape::volume::light::{SunDepthGrid, march_equal_steps};
+use cloudscape::volume::density::{CloudMedium, CloudTextures};
 use cloudscape::volume::march::MarchContext;
-use cloudscape::volume::medium::{CloudMedium, CloudTextures};
+use cloudscape::volume::sun::{SunDepthGrid, march_equal_steps};
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::Vec3;
 
@@ -90,7 +90,11 @@ fn kernels(c: &mut Criterion) {
     let view = View::new(&fx.scene.camera, w, h);
     for (name, integrator, steps) in [
         ("cloud_row fast 64 (1056 px)", Integrator::Fast, 64),
-        ("cloud_row seed 240/8 (1056 px)", Integrator::Seed, 240),
+        (
+            "cloud_row seed 240/8 (1056 px)",
+            Integrator::EqualSteps,
+            240,
+        ),
     ] {
         let ctx = MarchContext {
             integrator,

@@ -262,7 +262,7 @@ fn ms_since(t: Instant) -> f64 {
 /// The `seed` 240/8 variant of a scene.
 pub fn seed_scene(scene: &Scene) -> Scene {
     let mut s = scene.clone();
-    s.render.integrator = Integrator::Seed;
+    s.render.integrator = Integrator::EqualSteps;
     s.render.view_steps = SEED_VIEW_STEPS;
     s.render.light_steps = SEED_LIGHT_STEPS;
     s

@@ -12,8 +12,8 @@ use crate::camera::View;
 use crate::render::{CloudSource, CloudsToDraw, clouds_to_draw};
 use crate::scene::{CloudShape, Scene, SkyModel};
 use crate::sky::Sky;
+use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::grid::VolGrid;
-use crate::volume::medium::{CloudMedium, CloudTextures};
 
 /// Default and largest export resolution per axis.
 pub const DEFAULT_RES: usize = 128;

@@ -11,10 +11,10 @@ use crate::math::{Aabb, Ray};
 use crate::render::{Frame, RenderManager};
 use crate::scene::parse::apply_override;
 use crate::scene::{CloudShape, Integrator, Scene, parse_scene};
-use crate::volume::light::{FineMarch, SunDepthGrid, march_fine};
+use crate::volume::density::CloudMedium;
 use crate::volume::march::MarchContext;
-use crate::volume::medium::CloudMedium;
 use crate::volume::phase::henyey_greenstein;
+use crate::volume::sun::{FineMarch, SunDepthGrid, march_fine};
 
 /// One row of the report.
 #[derive(Clone, Debug, Serialize)]

@@ -72,8 +72,10 @@ pub type Setting = (Integrator, u32, u32);
 /// course design timed and scored for realism) and light steps 2…32 at 240 view steps;
 /// `fast` view steps 8…256.
 pub fn default_settings() -> Vec<Setting> {
-    let mut s: Vec<Setting> = (1..=15).map(|k| (Integrator::Seed, 20 * k, 8)).collect();
-    s.extend([2, 4, 16, 32].map(|l| (Integrator::Seed, 240, l)));
+    let mut s: Vec<Setting> = (1..=15)
+        .map(|k| (Integrator::EqualSteps, 20 * k, 8))
+        .collect();
+    s.extend([2, 4, 16, 32].map(|l| (Integrator::EqualSteps, 240, l)));
     s.extend([8, 16, 32, 48, 64, 128, 256].map(|v| (Integrator::Fast, v, 8)));
     s
 }
@@ -147,8 +149,8 @@ pub fn run(
     let (w, h) = (scene.render.width, scene.render.height);
     let pixels = scene.pixel_count().max(1) as f64;
     let keep = [
-        (Integrator::Seed, 240, 8),
-        (Integrator::Seed, 40, 8),
+        (Integrator::EqualSteps, 240, 8),
+        (Integrator::EqualSteps, 40, 8),
         (Integrator::Fast, 64, 8),
         (Integrator::Fast, 8, 8),
     ];

@@ -11,7 +11,7 @@ use serde::{Serialize, Serializer};
 
 use super::Quality;
 use crate::scene::{CloudShape, Clouds, Integrator, Scene, Sun, Terrain};
-use crate::volume::light::SunDepthGrid;
+use crate::volume::sun::SunDepthGrid;
 
 /// A cache of the render manager, named as `--stats` names it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]

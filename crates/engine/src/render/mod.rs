@@ -38,8 +38,8 @@ use serde::Serialize;
 use crate::scene::{Scene, Terrain};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
-use crate::volume::light::SunDepthGrid;
-use crate::volume::medium::{CloudMedium, CloudTextures};
+use crate::volume::density::{CloudMedium, CloudTextures};
+use crate::volume::sun::SunDepthGrid;
 pub use budget::{MEMORY_LIMIT_BYTES, check_memory, check_scene, memory_estimate_bytes};
 pub use cache::{Cache, CacheEvent, NoClouds, Pass, Skip};
 use cache::{

@@ -9,8 +9,8 @@ use super::{FrameStats, Quality, RenderManager};
 use crate::scene::{CloudShape, Clouds, Scene, Terrain};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
+use crate::volume::density::CloudTextures;
 use crate::volume::grid::{VolGrid, load_cached};
-use crate::volume::medium::CloudTextures;
 
 /// Whether previews draw the terrain on every second vertex.
 pub const PREVIEW_COARSE_MESH: bool = true;

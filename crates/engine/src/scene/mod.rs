@@ -46,8 +46,10 @@ pub const PRESETS: &[(&str, &str)] = &[
 /// Which cloud integrator renders the cloud pass (`render.integrator`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Integrator {
-    /// The original design's marcher: equal steps, Riemann sum, light march at every sample.
-    Seed,
+    /// The original design's marcher (named `seed` in scene files and on the command line, as
+    /// the method the project grew from): equal steps, a Riemann sum, an equal-step light march
+    /// at every sample.
+    EqualSteps,
     /// Converged deterministic ground truth: fine steps bounded by local optical depth.
     Reference,
     /// The default: analytic steps, empty-space skipping, precomputed sun optical depth.
@@ -55,17 +57,20 @@ pub enum Integrator {
 }
 
 impl Integrator {
+    /// The names scene files and the command line accept.
     pub const NAMES: &'static [&'static str] = &["fast", "seed", "reference"];
+    /// The integrator's name in scene files.
     pub fn as_str(self) -> &'static str {
         match self {
-            Integrator::Seed => "seed",
+            Integrator::EqualSteps => "seed",
             Integrator::Reference => "reference",
             Integrator::Fast => "fast",
         }
     }
+    /// The integrator of a scene-file name.
     pub fn from_name(s: &str) -> Option<Self> {
         match s {
-            "seed" => Some(Integrator::Seed),
+            "seed" => Some(Integrator::EqualSteps),
             "reference" => Some(Integrator::Reference),
             "fast" => Some(Integrator::Fast),
             _ => None,

@@ -306,7 +306,7 @@ mod tests {
     fn overrides() {
         let mut s = Scene::default();
         apply_override(&mut s, "render.integrator=seed").unwrap();
-        assert_eq!(s.render.integrator, Integrator::Seed);
+        assert_eq!(s.render.integrator, Integrator::EqualSteps);
         apply_override(&mut s, "render.integrator=\"reference\"").unwrap();
         assert_eq!(s.render.integrator, Integrator::Reference);
         apply_override(&mut s, "camera.pivot=[0,1500,0]").unwrap();

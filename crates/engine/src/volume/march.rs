@@ -21,9 +21,10 @@
 
 use glam::{Vec3, Vec3A};
 
-use super::light::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
-use super::medium::{CloudMedium, MajorantGrid};
+use super::density::CloudMedium;
+use super::majorant::MajorantGrid;
 use super::phase::henyey_greenstein;
+use super::sun::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
 use crate::math::{Ray, smoothstep};
 use crate::scene::Integrator;
 
@@ -103,7 +104,9 @@ impl MarchContext<'_> {
     #[inline]
     fn sun_tau(&self, p: Vec3) -> (f32, u32) {
         match self.integrator {
-            Integrator::Seed => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
+            Integrator::EqualSteps => {
+                march_equal_steps(self.medium, p, self.to_sun, self.light_steps)
+            }
             Integrator::Reference => {
                 march_fine(self.medium, p, self.to_sun, self.reference_light())
             }
@@ -216,7 +219,7 @@ impl MarchContext<'_> {
             };
         }
         let mut out = match self.integrator {
-            Integrator::Seed => self.march_seed(&local, 0.0, len),
+            Integrator::EqualSteps => self.march_seed(&local, 0.0, len),
             Integrator::Fast => self.march_fast(&local, 0.0, len, jitter),
             Integrator::Reference => self.march_reference(&local, 0.0, len),
         };
@@ -469,7 +472,7 @@ mod tests {
     #[test]
     fn steps_outside_the_occupied_bounds_are_all_in_empty_cells() {
         let scene = Scene::bundled_default();
-        let tex = std::sync::Arc::new(crate::volume::medium::CloudTextures::bake(1));
+        let tex = std::sync::Arc::new(crate::volume::density::CloudTextures::bake(1));
         let m = CloudMedium::new(&scene.clouds, 0.0, Some(tex));
         let grid = m.majorants();
         let mut rng = 0x2545_f491_u32;
@@ -545,7 +548,7 @@ mod tests {
     #[test]
     fn seed_overshoots_in_stiff_media() {
         // One step with τ = 5 brightens by τ/(1 − e^{−τ}) ≈ 5 (the design's Riemann sum).
-        let (got, expect) = closed_form_case(Integrator::Seed, 0.005, 1000.0, 0.0, 1);
+        let (got, expect) = closed_form_case(Integrator::EqualSteps, 0.005, 1000.0, 0.0, 1);
         let ratio = got / expect;
         assert!(
             (ratio - 5.0 / (1.0 - (-5.0f32).exp())).abs() < 0.05,

@@ -8,8 +8,9 @@
 //! with `T_view(s) = exp(−∫₀ˢ σt)`, `σs = albedo · σt`, `cos θ = dot(view dir, dir to sun)`
 //! and `T_sun` the Beer–Lambert transmittance from `s` to the box exit toward the sun.
 
+pub mod density;
 pub mod grid;
-pub mod light;
+pub mod majorant;
 pub mod march;
-pub mod medium;
 pub mod phase;
+pub mod sun;

@@ -11,10 +11,10 @@ use super::super::setup::{CloudSource, CloudsToDraw, Setup};
 use super::super::{FrameStats, Pass, Quality, RenderManager};
 use crate::scene::{Integrator, Scene};
 use crate::sky::Sky;
+use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::grid::VolGrid;
-use crate::volume::light::SunDepthGrid;
 use crate::volume::march::MarchContext;
-use crate::volume::medium::{CloudMedium, CloudTextures};
+use crate::volume::sun::SunDepthGrid;
 
 /// Step cap of the preview.
 pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
@@ -187,11 +187,11 @@ impl RenderManager {
             Quality::Full => columns,
             Quality::Preview => columns.min(SunDepthGrid::PREVIEW_CELLS_XZ),
         };
-        let g = Arc::new(SunDepthGrid::build_sheared(
+        let g = Arc::new(SunDepthGrid::build_sun_aligned(
             medium,
             to_sun,
             columns,
-            SunDepthGrid::SHEARED_CELLS_Y,
+            SunDepthGrid::SUN_ALIGNED_CELLS_Y,
         ));
         stats.light_samples += g.samples;
         stats.passes_run.push(Pass::SunDepthGrid);

@@ -1,121 +1,30 @@
-//! Sunlight through the clouds: optical depth τ_sun(p) = ∫ σt along the ray from `p` toward
-//! the sun to the cloud box exit, and T_sun = exp(−τ_sun) (Beer–Lambert).
+//! The sun-depth grid: τ_sun precomputed on the nodes of a grid over the cloud box and
+//! interpolated trilinearly (`fast`, and the terrain's cloud shadows at one lookup per vertex).
 //!
-//! Three ways, one per integrator:
-//! - [`march_equal_steps`]: the design's light march, `n` equal steps to the box exit (`seed`).
-//! - [`march_fine`]: steps bounded by length and by optical depth per step, empty cells skipped
-//!   exactly (`reference`).
-//! - [`SunDepthGrid`]: τ_sun precomputed on the nodes of a grid over the box and interpolated
-//!   trilinearly (`fast`, and the terrain's cloud shadows at one lookup per vertex). The grid
-//!   `fast` uses is sun-aligned (sheared so that node columns are sun rays, each marched once);
-//!   the axis-aligned builds remain for a grazing sun and for comparison. It stores
-//!   optical depth, not transmittance: τ interpolates well (it is exactly linear for a uniform
-//!   box under an overhead sun), exp(−τ) does not in dense media. It stores it in 16 bits
-//!   ([`DepthCode`]): half the memory of `f32`, so the lookups of a frame's view samples stay
-//!   in the core's cache.
+//! The grid `fast` uses is sun-aligned: sheared so that node columns are sun rays, each marched
+//! once from the box top down. A sun too low for the sheared domain falls back to an
+//! axis-aligned grid whose every node is marched to the box exit. The grid stores optical
+//! depth, not transmittance: τ interpolates well (it is exactly linear for a uniform box under
+//! an overhead sun), exp(−τ) does not in dense media. It stores it in 16 bits
+//! ([`DepthCode`]): half the memory of `f32`, so the lookups of a frame's view samples stay in
+//! the core's cache.
 
 use std::sync::Arc;
 
 use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
-use super::medium::CloudMedium;
+use super::depth_code::DepthCode;
+use super::march::{FineMarch, march_fine, sun_segment};
 use crate::math::Ray;
-
-/// Where the ray from `p` toward the sun runs inside the box: (t_enter, t_exit), if it does.
-pub fn sun_segment(medium: &CloudMedium, p: Vec3, to_sun: Vec3) -> Option<(f32, f32)> {
-    medium.bounds.intersect(
-        &Ray {
-            origin: p,
-            dir: to_sun,
-        },
-        f32::INFINITY,
-    )
-}
-
-/// The design's light march: `n` equal steps between the box entry and exit, midpoint samples.
-/// Returns (optical depth, density samples taken).
-pub fn march_equal_steps(medium: &CloudMedium, p: Vec3, to_sun: Vec3, n: u32) -> (f32, u32) {
-    let Some((t0, t1)) = sun_segment(medium, p, to_sun) else {
-        return (0.0, 0);
-    };
-    let dt = (t1 - t0) / n as f32;
-    let mut tau = 0.0;
-    for k in 0..n {
-        let q = p + to_sun * (t0 + (k as f32 + 0.5) * dt);
-        tau += medium.sigma_t(q) * dt;
-    }
-    (tau, n)
-}
-
-/// Settings of the reference light march.
-#[derive(Clone, Copy, Debug)]
-pub struct FineMarch {
-    /// Longest step (m).
-    pub max_step_m: f32,
-    /// Largest optical depth of one step, from the cell's majorant.
-    pub max_step_tau: f32,
-    /// Stop once τ exceeds this (T < e^−40: zero in f32 radiance).
-    pub tau_cutoff: f32,
-}
-
-/// Converged light march: midpoint samples, steps ≤ `max_step_m` and ≤ `max_step_tau / σ_maj`,
-/// cells with a zero majorant skipped exactly. Returns (optical depth, samples).
-pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> (f32, u32) {
-    let Some((t0, t1)) = sun_segment(medium, p, to_sun) else {
-        return (0.0, 0);
-    };
-    // March on a local ray from the box entry (precision independent of where p is).
-    let ray = Ray {
-        origin: p + to_sun * t0,
-        dir: to_sun,
-    };
-    let t1 = t1 - t0;
-    let grid = medium.majorants();
-    let mut t = 0.0f32;
-    let mut tau = 0.0f32;
-    let mut samples = 0;
-    let mut iterations = 0u32;
-    while t < t1 && tau < s.tau_cutoff && iterations < 4_000_000 {
-        iterations += 1;
-        let (maj, t_cell) = grid.cell_at(&ray, t);
-        let t_cell = t_cell.min(t1);
-        if maj <= 0.0 {
-            t = t_cell;
-            continue;
-        }
-        let dt = s
-            .max_step_m
-            .min(s.max_step_tau / maj)
-            .min(t_cell - t)
-            .max((1.0 + t) * 1e-5);
-        let dt = dt.min(t1 - t);
-        tau += medium.sigma_t(ray.at(t + 0.5 * dt)) * dt;
-        samples += 1;
-        t += dt;
-    }
-    (tau, samples)
-}
+use crate::volume::density::CloudMedium;
 
 /// Longest quadrature step of the sun-aligned grid's column marches (m). At the default 45°
-/// sun a layer is 70.7 m of the sun ray, so 75 m is one midpoint sample per layer: the frame's
-/// error against the reference was 1.510 % against 1.568 % with 50 m (two samples per layer)
-/// at two thirds of the light pass's time; earlier, 25 and 12.5 m steps had changed the error
-/// by less than 0.04 points. The grid's node spacing (94 m across, 50 m up) bounds what finer
-/// samples could resolve.
-const SHEARED_MAX_STEP_M: f32 = 75.0;
+/// sun a layer is about 71 m of the sun ray, so 75 m is one midpoint sample per layer; the
+/// grid's node spacing bounds what finer samples could resolve.
+const SUN_ALIGNED_MAX_STEP_M: f32 = 75.0;
 
-/// Layers spanned by one step of the sweep.
-const SWEEP_JUMP: usize = 4;
-
-/// ∫σt over `[t0, t1]` along `ray`: equal midpoint steps at most `max_step` long, samples in
-/// cells with a zero majorant skipped exactly. Returns (optical depth, density samples).
-fn integrate(medium: &CloudMedium, ray: &Ray, t0: f32, t1: f32, max_step: f32) -> (f32, u32) {
-    let cells = RayInCells::new(medium, ray);
-    integrate_in_cells(medium, ray, &cells, t0, t1, 1.0 / max_step)
-}
-
-/// A ray in majorant-cell units ([`MajorantGrid::to_cells`](super::medium::MajorantGrid::to_cells)):
+/// A ray in majorant-cell units ([`MajorantGrid::to_cells`](super::density::MajorantGrid::to_cells)):
 /// the cells of its samples are linear in the ray parameter, so a column march converts the
 /// ray once for all its layers.
 struct RayInCells {
@@ -173,7 +82,7 @@ fn integrate_in_cells(
 /// [`integrate_in_cells`] over a segment no longer than one step: its midpoint sample, with
 /// no step count, division or loop (taking the sun-aligned grid's layers so took a third off
 /// its build time; the grid now takes the same midpoint samples four at a time, in
-/// [`SunDepthGrid::build_sheared`]).
+/// [`SunDepthGrid::build_sun_aligned`]).
 #[inline(always)]
 fn integrate_one_step(
     medium: &CloudMedium,
@@ -196,63 +105,26 @@ fn max_of(values: &[f32]) -> f32 {
     values.iter().copied().fold(0.0, f32::max)
 }
 
-/// Node layout of a grid of `cells` over the medium's box: (cells, nodes, cell size, origin).
-fn layout(medium: &CloudMedium, cells: [usize; 3]) -> ([usize; 3], [usize; 3], Vec3, Vec3) {
-    let cells = cells.map(|c| c.max(1));
-    let size = medium.bounds.size();
-    let cell = size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32);
-    (cells, cells.map(|c| c + 1), cell, medium.bounds.min)
+/// Where the nodes of an axis-aligned grid over the medium's box lie.
+struct GridLayout {
+    /// Nodes per axis (cells + 1).
+    nodes: [usize; 3],
+    /// Cell size (m).
+    cell: Vec3,
+    /// The box's lower corner, node (0, 0, 0).
+    origin: Vec3,
 }
 
-/// How a grid stores optical depth in 16 bits: `code = round(65535 · √(τ / τ_max))`, so
-/// `τ = code² · τ_max / 65535²`, for `τ` in `[0, τ_max]` (larger values clamp to `τ_max`).
-///
-/// The square root spends the codes where transmittance is sensitive: rounding moves τ by at
-/// most `√(τ · τ_max) / 65535` (plus `τ_max / 65535²`), which is e^−τ's relative error. At the
-/// default clouds (τ_max ≈ 68 under a 45° sun) that is 1.3 · 10⁻⁴ at τ = 1; in a cloud of the
-/// largest density (10 /m, τ_max ≈ 2 · 10⁴) 2 · 10⁻³. Half the memory of `f32` nodes matters
-/// because every view sample looks up eight nodes, and those lookups miss the cache.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DepthCode {
-    /// `τ_max / 65535²`: one code step squared, in optical depth.
-    tau_per_code2: f32,
-    /// `65535² / τ_max`.
-    code2_per_tau: f32,
-}
-
-impl DepthCode {
-    /// Codes for optical depths up to `tau_max` (at least 10⁻⁶).
-    pub fn new(tau_max: f32) -> DepthCode {
-        let tau_max = if tau_max.is_finite() {
-            tau_max.max(1e-6)
-        } else {
-            f32::MAX
-        };
-        let codes2 = 65535.0f32 * 65535.0;
-        DepthCode {
-            tau_per_code2: tau_max / codes2,
-            code2_per_tau: codes2 / tau_max,
+impl GridLayout {
+    /// The layout of `cells` cells per axis (at least one) over the medium's box.
+    fn new(medium: &CloudMedium, cells: [usize; 3]) -> GridLayout {
+        let cells = cells.map(|c| c.max(1));
+        let size = medium.bounds.size();
+        GridLayout {
+            nodes: cells.map(|c| c + 1),
+            cell: size / Vec3::new(cells[0] as f32, cells[1] as f32, cells[2] as f32),
+            origin: medium.bounds.min,
         }
-    }
-
-    /// The code of `tau` (clamped to `[0, τ_max]`; NaN codes as 0).
-    #[inline]
-    pub fn encode(self, tau: f32) -> u16 {
-        // `as` saturates: τ > τ_max gives 65535, NaN 0.
-        ((tau * self.code2_per_tau).max(0.0).sqrt() + 0.5) as u16
-    }
-
-    /// The optical depth of `code`.
-    #[inline]
-    pub fn decode(self, code: u16) -> f32 {
-        let c = code as f32;
-        c * c * self.tau_per_code2
-    }
-
-    /// Largest rounding error of a coded `tau` (see the type's doc).
-    pub fn max_error(self, tau: f32) -> f32 {
-        let tau_max = 65535.0 * 65535.0 * self.tau_per_code2;
-        (tau.max(0.0) * tau_max).sqrt() / 65535.0 + self.tau_per_code2 + 1e-6 * tau.abs()
     }
 }
 
@@ -283,34 +155,35 @@ pub struct SunDepthGrid {
 }
 
 impl SunDepthGrid {
-    /// Cells of the grid along x/z and y.
-    pub const CELLS_XZ: usize = 96;
-    pub const CELLS_Y: usize = 24;
+    /// Cells along x/z and y of the axis-aligned grid, the fallback for a sun too low for the
+    /// sun-aligned one.
+    pub const FALLBACK_CELLS_XZ: usize = 96;
+    pub const FALLBACK_CELLS_Y: usize = 24;
 
-    /// The full-quality grid (`CELLS_XZ` × `CELLS_Y` × `CELLS_XZ`): every node marched to the
-    /// box exit (exact up to the march's quadrature).
+    /// The full-quality grid: the sun-aligned grid at [`Self::SUN_ALIGNED_CELLS_XZ`] columns per
+    /// box width and [`Self::SUN_ALIGNED_CELLS_Y`] layers.
     pub fn build(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
-        Self::build_sheared(
+        Self::build_sun_aligned(
             medium,
             to_sun,
-            Self::SHEARED_CELLS_XZ,
-            Self::SHEARED_CELLS_Y,
+            Self::SUN_ALIGNED_CELLS_XZ,
+            Self::SUN_ALIGNED_CELLS_Y,
         )
     }
 
     /// The interactive preview's grid: the sun-aligned grid at `PREVIEW_CELLS_XZ` columns.
     pub fn build_preview(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
-        Self::build_sheared(
+        Self::build_sun_aligned(
             medium,
             to_sun,
             Self::PREVIEW_CELLS_XZ,
-            Self::SHEARED_CELLS_Y,
+            Self::SUN_ALIGNED_CELLS_Y,
         )
     }
 
     /// Columns per box width of the `fast` integrator's grid for `render.light_steps`:
     /// [`Self::COLUMNS_PER_LIGHT_STEP`] per step (the default 8 steps give
-    /// [`Self::SHEARED_CELLS_XZ`]), between 16 and [`Self::MAX_COLUMNS`].
+    /// [`Self::SUN_ALIGNED_CELLS_XZ`]), between 16 and [`Self::MAX_COLUMNS`].
     pub fn columns_for(light_steps: u32) -> usize {
         (Self::COLUMNS_PER_LIGHT_STEP * light_steps as usize).clamp(16, Self::MAX_COLUMNS)
     }
@@ -318,20 +191,19 @@ impl SunDepthGrid {
     /// See [`Self::columns_for`].
     pub const COLUMNS_PER_LIGHT_STEP: usize = 16;
     /// At most this many columns per box width (16 light steps): leaves the sheared domain room
-    /// for a sun 80° from the zenith within [`Self::SHEARED_MAX_NODES`].
+    /// for a sun 80° from the zenith within [`Self::SUN_ALIGNED_MAX_NODES`].
     pub const MAX_COLUMNS: usize = 256;
 
     /// Horizontal cells of the sun-aligned grid per box width, and its layers: finer columns
     /// buy accuracy across sun rays (where shadow edges are) at a build time that grows with
     /// their square, while more layers change little (`cloudscape study` measures both).
-    pub const SHEARED_CELLS_XZ: usize = 128;
-    pub const SHEARED_CELLS_Y: usize = 24;
-    /// Columns of the preview's grid (half of the former 192-column grid: the orbit's error
-    /// budget was measured with it).
+    pub const SUN_ALIGNED_CELLS_XZ: usize = 128;
+    pub const SUN_ALIGNED_CELLS_Y: usize = 24;
+    /// Columns of the preview's grid: coarser, for the half-size preview frames.
     pub const PREVIEW_CELLS_XZ: usize = 96;
     /// Largest node count per horizontal axis of the sun-aligned grid (a low sun widens its
     /// domain); beyond it the axis-aligned marched grid is used.
-    pub const SHEARED_MAX_NODES: usize = 512;
+    pub const SUN_ALIGNED_MAX_NODES: usize = 512;
 
     /// The sun-aligned grid: node columns run along sun rays (a grid sheared by the sun's
     /// slope), so each column is one ray marched once from the box top down, recording τ at
@@ -339,8 +211,8 @@ impl SunDepthGrid {
     /// interpolation enters the build (no numerical diffusion), each column costs one march,
     /// and the resolution across rays — where shadows have their edges — can be twice that of
     /// the axis-aligned grid for less work. Falls back to [`Self::build_marched`] for a sun too
-    /// low for the sheared domain (more than `SHEARED_MAX_NODES` nodes across).
-    pub fn build_sheared(
+    /// low for the sheared domain (more than `SUN_ALIGNED_MAX_NODES` nodes across).
+    pub fn build_sun_aligned(
         medium: &CloudMedium,
         to_sun: Vec3,
         cells_xz: usize,
@@ -352,7 +224,11 @@ impl SunDepthGrid {
             Self::build_marched(
                 medium,
                 to_sun,
-                [Self::CELLS_XZ, Self::CELLS_Y, Self::CELLS_XZ],
+                [
+                    Self::FALLBACK_CELLS_XZ,
+                    Self::FALLBACK_CELLS_Y,
+                    Self::FALLBACK_CELLS_XZ,
+                ],
             )
         };
         if !to_sun.is_finite() || to_sun.y <= 1e-3 {
@@ -376,13 +252,13 @@ impl SunDepthGrid {
         let target = (size.x.max(size.z) / cells_xz.max(1) as f32).max(1e-3);
         let n_x = ((hi.x - lo.x) / target).ceil() as usize;
         let n_z = ((hi.z - lo.z) / target).ceil() as usize;
-        if n_x + 1 > Self::SHEARED_MAX_NODES || n_z + 1 > Self::SHEARED_MAX_NODES {
+        if n_x + 1 > Self::SUN_ALIGNED_MAX_NODES || n_z + 1 > Self::SUN_ALIGNED_MAX_NODES {
             return fallback();
         }
         let (n_x, n_z) = (n_x.max(1), n_z.max(1));
         let cell = Vec3::new((hi.x - lo.x) / n_x as f32, dy, (hi.z - lo.z) / n_z as f32);
         let nodes = [n_x + 1, cells_y + 1, n_z + 1];
-        let max_step = SHEARED_MAX_STEP_M.max(1e-3);
+        let max_step = SUN_ALIGNED_MAX_STEP_M.max(1e-3);
         let seg_len = dy / to_sun.y;
         let grid = medium.majorants();
         let inv_max_step = 1.0 / max_step;
@@ -516,112 +392,16 @@ impl SunDepthGrid {
         }
     }
 
-    /// Precomputes the grid by a sweep of node layers toward the sun's far side.
-    ///
-    /// Layers are taken across the axis `a` along which the sun ray crosses cells fastest
-    /// (largest |L_a| / cell_a), starting at the face where sun rays leave the box. A node `p`
-    /// whose ray leaves the box within one layer spacing gets the direct integral to the exit;
-    /// any other node steps `s = cell_a / |L_a|` toward the sun to the point `q` on the
-    /// previous layer and takes `τ(p) = τ(q) + ∫ₚ^q σt`, with `τ(q)` interpolated bilinearly in
-    /// that layer. Each segment integral uses midpoint samples at most half a cell apart:
-    /// a few samples per node instead of a march to the exit, at the price of a little
-    /// numerical diffusion of the shadow (compared with [`Self::build_marched`] in a test).
-    /// Exact for a uniform medium wherever τ is linear over a cell
-    /// (e.g. an overhead sun).
-    pub fn build_sized(medium: &CloudMedium, to_sun: Vec3, cells: [usize; 3]) -> SunDepthGrid {
-        let (cells, nodes, cell, origin) = layout(medium, cells);
-        let max_step = 0.5 * cell.min_element().max(1e-3);
-        // The sweep axis and the two axes spanning a layer.
-        let rate = |i: usize| to_sun[i].abs() / cell[i].max(1e-6);
-        let a = (0..3)
-            .max_by(|&x, &y| rate(x).total_cmp(&rate(y)))
-            .unwrap_or(1);
-        let (b, c) = ((a + 1) % 3, (a + 2) % 3);
-        let la = to_sun[a];
-        if la == 0.0 || !la.is_finite() {
-            return Self::build_marched(medium, to_sun, cells);
-        }
-        // Each node reaches back SWEEP_JUMP layers at once: fewer re-interpolations (less
-        // diffusion) for a slightly longer segment integral.
-        let jump = SWEEP_JUMP.min(cells[a]).max(1);
-        let s = jump as f32 * cell[a] / la.abs();
-        let index = |n: [usize; 3]| (n[2] * nodes[1] + n[1]) * nodes[0] + n[0];
-        let node = |l: usize, k: usize| {
-            let mut n = [0usize; 3];
-            n[a] = l;
-            n[b] = k % nodes[b];
-            n[c] = k / nodes[b];
-            n
-        };
-        let mut tau = vec![0.0f32; nodes[0] * nodes[1] * nodes[2]];
-        let mut samples = 0u64;
-        // Layer order: from the face where sun rays leave (the max side if L_a > 0) inward.
-        let order: Vec<usize> = if la > 0.0 {
-            (0..nodes[a]).rev().collect()
-        } else {
-            (0..nodes[a]).collect()
-        };
-        for (step, &l) in order.iter().enumerate() {
-            let results: Vec<(f32, u32)> = (0..nodes[b] * nodes[c])
-                .into_par_iter()
-                .map(|k| {
-                    let n = node(l, k);
-                    let p = origin + cell * Vec3::new(n[0] as f32, n[1] as f32, n[2] as f32);
-                    let t_exit = sun_segment(medium, p, to_sun).map_or(0.0, |(_, t1)| t1);
-                    let ray = Ray {
-                        origin: p,
-                        dir: to_sun,
-                    };
-                    if step < jump || t_exit <= s * (1.0 + 1e-4) {
-                        return integrate(medium, &ray, 0.0, t_exit, max_step);
-                    }
-                    let (seg, m) = integrate(medium, &ray, 0.0, s, max_step);
-                    let q = p + to_sun * s;
-                    let u = ((q[b] - origin[b]) / cell[b]).clamp(0.0, cells[b] as f32);
-                    let v = ((q[c] - origin[c]) / cell[c]).clamp(0.0, cells[c] as f32);
-                    let (u0, v0) = (
-                        (u as usize).min(cells[b] - 1),
-                        (v as usize).min(cells[c] - 1),
-                    );
-                    let (fu, fv) = (u - u0 as f32, v - v0 as f32);
-                    let back = order[step - jump];
-                    let at = |ub: usize, vc: usize| {
-                        let mut m = [0usize; 3];
-                        m[a] = back;
-                        m[b] = ub;
-                        m[c] = vc;
-                        tau[index(m)]
-                    };
-                    let t0 = at(u0, v0) + (at(u0 + 1, v0) - at(u0, v0)) * fu;
-                    let t1 = at(u0, v0 + 1) + (at(u0 + 1, v0 + 1) - at(u0, v0 + 1)) * fu;
-                    (seg + t0 + (t1 - t0) * fv, m)
-                })
-                .collect();
-            for (k, (t, m)) in results.into_iter().enumerate() {
-                tau[index(node(l, k))] = t;
-                samples += m as u64;
-            }
-        }
-        SunDepthGrid {
-            nodes,
-            origin,
-            cell,
-            inv_cell: cell.recip(),
-            shear: glam::Vec2::ZERO,
-            strides: [1, nodes[0], nodes[0] * nodes[1]],
-            drift: Vec3::ZERO,
-            code: DepthCode::new(max_of(&tau)),
-            tau: Self::encoded(&tau),
-            samples,
-        }
-    }
-
     /// Precomputes the grid by marching from every node to the box exit with steps of half the
     /// smallest cell side. No optical-depth cutoff and no τ bound on the step: the grid holds ∫σt, whose
     /// accuracy depends on resolving σt's variation, not on τ, and large τ values must stay
     /// exact for the interpolation between a dense node and a clear one.
     pub fn build_marched(medium: &CloudMedium, to_sun: Vec3, cells: [usize; 3]) -> SunDepthGrid {
-        let (_, nodes, cell, origin) = layout(medium, cells);
+        let GridLayout {
+            nodes,
+            cell,
+            origin,
+        } = GridLayout::new(medium, cells);
         let settings = FineMarch {
             max_step_m: 0.5 * cell.min_element().max(1e-3),
             max_step_tau: f32::INFINITY,
@@ -741,10 +521,14 @@ impl SunDepthGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::volume::sun::march::march_equal_steps;
 
     #[test]
     fn light_steps_map_to_grid_columns() {
-        assert_eq!(SunDepthGrid::columns_for(8), SunDepthGrid::SHEARED_CELLS_XZ);
+        assert_eq!(
+            SunDepthGrid::columns_for(8),
+            SunDepthGrid::SUN_ALIGNED_CELLS_XZ
+        );
         assert_eq!(SunDepthGrid::columns_for(1), 16);
         assert_eq!(SunDepthGrid::columns_for(12), 192);
         assert_eq!(SunDepthGrid::columns_for(1000), SunDepthGrid::MAX_COLUMNS);
@@ -759,35 +543,6 @@ mod tests {
         c.thickness = 500.0;
         c.extent = 4000.0;
         CloudMedium::new(&c, 0.0, None)
-    }
-
-    #[test]
-    fn depth_codes_round_trip_within_their_bound() {
-        for tau_max in [1.0f32, 68.0, 2.0e4] {
-            let code = DepthCode::new(tau_max);
-            let mut last = 0u16;
-            for k in 0..=20_000u32 {
-                // Dense near zero, where transmittance is most sensitive.
-                let tau = tau_max * (k as f32 / 20_000.0).powi(3);
-                let c = code.encode(tau);
-                let back = code.decode(c);
-                assert!(
-                    (back - tau).abs() <= code.max_error(tau),
-                    "τ_max {tau_max}: {tau} → {c} → {back} (bound {})",
-                    code.max_error(tau)
-                );
-                assert!(c >= last, "codes grow with τ");
-                last = c;
-            }
-            assert_eq!(code.encode(0.0), 0);
-            assert_eq!(code.decode(0), 0.0);
-            assert_eq!(code.encode(2.0 * tau_max), u16::MAX);
-            assert_eq!(code.encode(-1.0), 0);
-            assert_eq!(code.encode(f32::NAN), 0);
-            assert!((code.decode(u16::MAX) - tau_max).abs() <= 1e-5 * tau_max);
-        }
-        // At the default clouds' bound, transmittance is off by less than 2·10⁻⁴ up to τ = 1.
-        assert!(DepthCode::new(68.0).max_error(1.0) < 2e-4);
     }
 
     #[test]
@@ -848,7 +603,7 @@ mod tests {
     fn sun_aligned_grid_is_exact_in_a_box_and_matches_marches() {
         let m = uniform(0.01);
         let to_sun = Vec3::new(0.3, 0.8, -0.2).normalize();
-        let g = SunDepthGrid::build_sheared(&m, to_sun, 64, 16);
+        let g = SunDepthGrid::build_sun_aligned(&m, to_sun, 64, 16);
         assert!(g.shear != glam::Vec2::ZERO);
         let (lo, hi) = (m.bounds.min, m.bounds.max);
         for k in 0..200 {
@@ -864,7 +619,7 @@ mod tests {
             );
         }
         let clouds = Scene::default().clouds;
-        let tex = std::sync::Arc::new(crate::volume::medium::CloudTextures::bake(clouds.seed));
+        let tex = std::sync::Arc::new(crate::volume::density::CloudTextures::bake(clouds.seed));
         let m = CloudMedium::new(&clouds, 0.0, Some(tex));
         let fine = FineMarch {
             max_step_m: 2.0,
@@ -902,53 +657,8 @@ mod tests {
     }
 
     #[test]
-    fn sweep_matches_marching_every_node() {
-        let clouds = Scene::default().clouds;
-        let tex = std::sync::Arc::new(crate::volume::medium::CloudTextures::bake(clouds.seed));
-        let m = CloudMedium::new(&clouds, 0.0, Some(tex));
-        for to_sun in [
-            Vec3::Y,
-            Vec3::new(0.5, 0.7, 0.3).normalize(),
-            Vec3::new(0.95, 0.12, -0.2).normalize(),
-        ] {
-            let cells = [
-                SunDepthGrid::CELLS_XZ,
-                SunDepthGrid::CELLS_Y,
-                SunDepthGrid::CELLS_XZ,
-            ];
-            let sweep = SunDepthGrid::build_sized(&m, to_sun, cells);
-            let marched = SunDepthGrid::build_marched(&m, to_sun, cells);
-            let (mut se, mut n, mut worst) = (0.0f64, 0usize, 0.0f32);
-            for (a, b) in sweep.tau.iter().zip(marched.tau.iter()) {
-                let (a, b) = (sweep.code.decode(*a), marched.code.decode(*b));
-                let d = ((-a).exp() - (-b).exp()).abs();
-                se += (d * d) as f64;
-                n += 1;
-                worst = worst.max(d);
-            }
-            let rms = (se / n as f64).sqrt();
-            eprintln!(
-                "sun {to_sun}: rms {rms:.4} worst {worst:.3} samples {} vs {}",
-                sweep.samples, marched.samples
-            );
-            assert!(
-                rms < 0.05,
-                "sun {to_sun}: RMS transmittance difference {rms}"
-            );
-            assert!(
-                sweep.samples * 2 < marched.samples,
-                "sweep {} vs marched {}",
-                sweep.samples,
-                marched.samples
-            );
-        }
-    }
-    /// A grid shifted by the wind's displacement serves a later moment: away from the box's
-    /// walls (where the edge fade does not move with the wind) it matches a grid built at that
-    /// moment far better than the unshifted grid does.
-    #[test]
     fn drifted_grid_follows_the_wind() {
-        use crate::volume::medium::CloudTextures;
+        use crate::volume::density::CloudTextures;
         let mut c = Scene::default().clouds;
         c.wind_speed = 30.0;
         c.wind_dir_deg = 60.0;

@@ -1,0 +1,11 @@
+//! Sunlight through the clouds: the optical depth toward the sun by a march per sample
+//! ([`march`]) or looked up on a precomputed grid ([`depth_grid`]) whose nodes hold τ in 16-bit
+//! codes ([`depth_code`]).
+
+pub mod depth_code;
+pub mod depth_grid;
+pub mod march;
+
+pub use depth_code::DepthCode;
+pub use depth_grid::SunDepthGrid;
+pub use march::{FineMarch, march_equal_steps, march_fine, sun_segment};
