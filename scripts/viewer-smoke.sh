@@ -5,7 +5,7 @@
 # changed after the drag. Needs: xvfb, xdotool, imagemagick (import, compare, convert).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=${1:-target/release/cloudscape}
+bin=${1:-${CARGO_TARGET_DIR:-target}/release/cloudscape}
 [ -x "$bin" ] || cargo build --release --quiet
 
 work=$(mktemp -d)

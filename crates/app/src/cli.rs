@@ -263,7 +263,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
                 check_output_path(j, "--json")?;
             }
             let report = cloudscape::stability::run();
-            print!("{}", cloudscape::stability::markdown(&report));
+            print!("{}", crate::report::stability::markdown(&report));
             let failed = report.cases.iter().filter(|c| !c.pass).count();
             println!("{} passed, {failed} failed", report.cases.len() - failed);
             if let Some(j) = &a.json {
@@ -338,7 +338,8 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
-    use cloudscape::bench::{BenchConfig, markdown, run};
+    use crate::report::bench::markdown;
+    use cloudscape::bench::{BenchConfig, run};
     let scene = a.source.load()?;
     if let Some(j) = &a.json {
         check_output_path(j, "--json")?;
@@ -445,8 +446,8 @@ fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
-    use crate::study_plot::write_outputs;
-    use cloudscape::study::{default_settings, markdown, run};
+    use crate::report::study::{markdown, write_outputs};
+    use cloudscape::study::{default_settings, run};
     let scene = a.source.load()?;
     if a.repeats == 0 || a.repeats > 1000 {
         bail!(

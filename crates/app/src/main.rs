@@ -2,7 +2,7 @@
 //! viewer). It only parses arguments and builds commands; all work happens in the library.
 
 mod cli;
-mod study_plot;
+mod report;
 mod viewer;
 
 use std::process::ExitCode;

@@ -7,7 +7,7 @@
 //! row 0 on top, no exposure applied.
 
 use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::{Vec3, Vec3A};
 use image::{ImageFormat, Rgb, Rgb32FImage, RgbImage};
@@ -186,14 +186,49 @@ pub fn resample_bilinear(w: u32, h: u32, radiance: &[Vec3], out_w: u32, out_h: u
     out
 }
 
+/// Why a file could not be read or written. The message names the file and the cause in one
+/// line.
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    /// No temporary file could be made beside the target.
+    #[error("cannot create a temporary file in {}: {cause}", dir.display())]
+    TempFile { dir: PathBuf, cause: std::io::Error },
+    /// Writing or syncing the temporary file failed.
+    #[error("cannot write {}: {cause}", path.display())]
+    Write { path: PathBuf, cause: EncodeError },
+    /// The temporary file could not be renamed over the target.
+    #[error("cannot replace {}: {cause}", path.display())]
+    Replace {
+        path: PathBuf,
+        cause: std::io::Error,
+    },
+    /// An image path whose extension is neither `.png` nor `.exr`.
+    #[error("{}: unknown image type: use .png or .exr", path.display())]
+    UnknownImageType { path: PathBuf },
+    /// An image that could not be read.
+    #[error("cannot read {}: {cause}", path.display())]
+    Read {
+        path: PathBuf,
+        cause: image::ImageError,
+    },
+}
+
+/// What the writer of [`write_atomic`] may fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    Image(#[from] image::ImageError),
+}
+
 /// Writes bytes produced by `write` to `path` atomically: a temporary file in the same
 /// directory, flushed and synced, then renamed over `path`. On any failure the old file is
 /// untouched and the temporary file is removed.
 pub fn write_atomic(
     path: &Path,
-    write: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> anyhow::Result<()>,
-) -> anyhow::Result<()> {
-    use anyhow::Context;
+    write: impl FnOnce(&mut BufWriter<&mut std::fs::File>) -> Result<(), EncodeError>,
+) -> Result<(), FileError> {
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -202,16 +237,22 @@ pub fn write_atomic(
         .prefix(".cloudscape-")
         .suffix(".tmp")
         .tempfile_in(dir)
-        .with_context(|| format!("cannot create a temporary file in {}", dir.display()))?;
+        .map_err(|cause| FileError::TempFile {
+            dir: dir.to_path_buf(),
+            cause,
+        })?;
+    let write_error = |cause: EncodeError| FileError::Write {
+        path: path.to_path_buf(),
+        cause,
+    };
     {
         let mut w = BufWriter::new(tmp.as_file_mut());
-        write(&mut w).with_context(|| format!("cannot write {}", path.display()))?;
-        w.flush()
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        write(&mut w).map_err(write_error)?;
+        w.flush().map_err(|e| write_error(e.into()))?;
     }
     tmp.as_file()
         .sync_all()
-        .with_context(|| format!("cannot write {}", path.display()))?;
+        .map_err(|e| write_error(e.into()))?;
     // Keep the permissions of the file being replaced; a new file gets rw-r--r--, not the
     // temporary file's private mode.
     let perms = std::fs::metadata(path)
@@ -221,8 +262,10 @@ pub fn write_atomic(
     if let Some(perms) = perms {
         let _ = std::fs::set_permissions(tmp.path(), perms);
     }
-    tmp.persist(path)
-        .map_err(|e| anyhow::anyhow!("cannot replace {}: {}", path.display(), e.error))?;
+    tmp.persist(path).map_err(|e| FileError::Replace {
+        path: path.to_path_buf(),
+        cause: e.error,
+    })?;
     Ok(())
 }
 
@@ -245,9 +288,9 @@ pub fn save_image(
     height: u32,
     radiance: &[Vec3],
     exposure: f32,
-) -> anyhow::Result<()> {
-    let kind = OutputKind::from_path(path).ok_or_else(|| {
-        anyhow::anyhow!("{}: unknown image type: use .png or .exr", path.display())
+) -> Result<(), FileError> {
+    let kind = OutputKind::from_path(path).ok_or_else(|| FileError::UnknownImageType {
+        path: path.to_path_buf(),
     })?;
     match kind {
         OutputKind::Png => {
@@ -306,17 +349,19 @@ pub fn compare(a: &[Vec3], reference: &[Vec3], exposure: f32) -> ImageError {
 }
 
 /// Reads an EXR written by [`save_image`] back as linear radiance.
-pub fn load_exr(path: &Path) -> anyhow::Result<(u32, u32, Vec<Vec3>)> {
-    use anyhow::Context;
+pub fn load_exr(path: &Path) -> Result<(u32, u32, Vec<Vec3>), FileError> {
     let img = image::open(path)
-        .with_context(|| format!("cannot read {}", path.display()))?
+        .map_err(|cause| FileError::Read {
+            path: path.to_path_buf(),
+            cause,
+        })?
         .into_rgb32f();
     let (w, h) = img.dimensions();
     Ok((w, h, img.pixels().map(|p| Vec3::from_array(p.0)).collect()))
 }
 
 /// Writes text atomically (scene files, JSON).
-pub fn save_text(path: &Path, text: &str) -> anyhow::Result<()> {
+pub fn save_text(path: &Path, text: &str) -> Result<(), FileError> {
     write_atomic(path, |w| Ok(w.write_all(text.as_bytes())?))
 }
 
@@ -419,7 +464,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.txt");
         save_text(&p, "old").unwrap();
-        let r = write_atomic(&p, |_| anyhow::bail!("disk full"));
+        let r = write_atomic(&p, |_| Err(std::io::Error::other("disk full").into()));
         assert!(r.is_err());
         assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
         assert_eq!(

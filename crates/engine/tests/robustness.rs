@@ -444,7 +444,7 @@ fn failed_write_keeps_the_old_file() {
     let r = cloudscape::output::write_atomic(&path, |w| {
         use std::io::Write;
         w.write_all(b"half of the new cont")?;
-        Err(anyhow::anyhow!("disk full (simulated)"))
+        Err(std::io::Error::other("disk full (simulated)").into())
     });
     assert!(r.is_err());
     assert_eq!(std::fs::read_to_string(&path).unwrap(), "old");

@@ -3,15 +3,11 @@
 #[test]
 fn every_stability_case_passes() {
     let report = cloudscape::stability::run();
-    let table = cloudscape::stability::markdown(&report);
-    eprintln!("{table}");
-    let failed: Vec<&str> = report
-        .cases
-        .iter()
-        .filter(|c| !c.pass)
-        .map(|c| c.name.as_str())
-        .collect();
-    assert!(failed.is_empty(), "failed: {failed:?}\n{table}");
+    for c in &report.cases {
+        eprintln!("{c:?}");
+    }
+    let failed: Vec<_> = report.cases.iter().filter(|c| !c.pass).collect();
+    assert!(failed.is_empty(), "failed: {failed:#?}");
     assert!(report.all_pass);
     assert!(report.cases.len() >= 14);
 }

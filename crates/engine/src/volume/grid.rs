@@ -249,7 +249,7 @@ pub fn read_vol(path: &Path) -> Result<VolGrid, String> {
 }
 
 /// Writes a grid atomically.
-pub fn write_vol(path: &Path, grid: &VolGrid) -> anyhow::Result<()> {
+pub fn write_vol(path: &Path, grid: &VolGrid) -> Result<(), crate::output::FileError> {
     let bytes = grid.to_bytes();
     crate::output::write_atomic(path, |w| {
         w.write_all(&bytes)?;

@@ -6,9 +6,85 @@ use std::path::Path;
 
 use cloudscape::Frame;
 use cloudscape::output::{save_image, save_text, write_atomic};
-use cloudscape::study::{StudyReport, csv, markdown, pareto_front};
+use cloudscape::study::{StudyReport, pareto_front};
 
-static FONT: &[u8] = include_bytes!("../../../assets/fonts/DejaVuSans.ttf");
+/// `study.csv`.
+pub fn csv(r: &StudyReport) -> String {
+    let mut s = String::from(
+        "integrator,view_steps,light_steps,ms,rel_rmse,psnr,ms_min,ms_max,cloud_rel_rmse,max_abs,ssim,density_samples_per_pixel,pareto\n",
+    );
+    let front = pareto_front(&r.rows);
+    for (i, x) in r.rows.iter().enumerate() {
+        s.push_str(&format!(
+            "{},{},{},{:.3},{:.6},{:.3},{:.3},{:.3},{:.6},{:.6},{:.5},{:.3},{}\n",
+            x.integrator,
+            x.view_steps,
+            x.light_steps,
+            x.ms,
+            x.rel_rmse,
+            x.psnr,
+            x.ms_min,
+            x.ms_max,
+            x.cloud_rel_rmse,
+            x.max_abs,
+            x.ssim,
+            x.density_samples_per_pixel,
+            front.contains(&i)
+        ));
+    }
+    s
+}
+
+/// `study.md`.
+pub fn markdown(r: &StudyReport) -> String {
+    let mut s = format!(
+        "Study at {} × {}, {} threads, median of {} frames per setting. Reference: {:.1} s; its change when its step resolution doubles: {:.4} % rel. RMSE.\n\n",
+        r.width,
+        r.height,
+        r.threads,
+        r.repeats,
+        r.reference_ms / 1e3,
+        100.0 * r.reference_self_change
+    );
+    s.push_str("| integrator | view steps | light steps | ms (min–max) | rel. RMSE | clouds only | max error | PSNR dB | SSIM | density samples/px | Pareto |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let front = pareto_front(&r.rows);
+    for (i, x) in r.rows.iter().enumerate() {
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.0} ({:.0}–{:.0}) | {:.2} % | {:.2} % | {:.3} | {:.1} | {:.4} | {:.1} | {} |\n",
+            x.integrator,
+            x.view_steps,
+            x.light_steps,
+            x.ms,
+            x.ms_min,
+            x.ms_max,
+            100.0 * x.rel_rmse,
+            100.0 * x.cloud_rel_rmse,
+            x.max_abs,
+            x.psnr,
+            x.ssim,
+            x.density_samples_per_pixel,
+            if front.contains(&i) { "★" } else { "" }
+        ));
+    }
+    s.push_str("\n| integrator | swept | observed order | time to the error of seed 240/8 |\n|---|---|---|---|\n");
+    for c in &r.convergence {
+        s.push_str(&format!(
+            "| {} | {} | {:.2} | {} |\n",
+            c.integrator,
+            c.knob,
+            c.order,
+            c.ms_to_seed240_error
+                .map_or("not reached".into(), |t| format!("{t:.0} ms"))
+        ));
+    }
+    s.push_str(&format!(
+        "\nseed 240/8 error: {:.2} % rel. RMSE.\n",
+        100.0 * r.seed240_error
+    ));
+    s
+}
+
+static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
 
 /// `error_vs_time.png`: log–log error against time, one curve per integrator and sweep, the
 /// Pareto front marked.
@@ -152,7 +228,8 @@ pub fn plot(r: &StudyReport, path: &Path) -> anyhow::Result<()> {
     write_atomic(path, |out| {
         img.write_to(out, image::ImageFormat::Png)?;
         Ok(())
-    })
+    })?;
+    Ok(())
 }
 
 /// Writes every output of a finished study into `dir` (each file atomically).

@@ -1,257 +1,10 @@
-//! The numerical-stability battery: stiff and extreme cases, each checked with numbers against
-//! a closed form, a converged result or a physical bound. `cloudscape stability` prints the
-//! table; `cargo test` runs the same cases (`tests/stability.rs`).
-//!
-//! Every integrator but `seed` (the design's baseline, kept as it was) must pass every case.
+//! The cases on extreme inputs: sun positions through the horizon, extreme cameras and lenses,
+//! degenerate sizes, huge times, the accepted extremes of every key, and determinism across
+//! thread counts.
 
-use glam::Vec3;
-use serde::Serialize;
+use super::*;
 
-use crate::math::{Aabb, Ray};
-use crate::render::{Frame, RenderManager};
-use crate::scene::parse::apply_override;
-use crate::scene::{CloudShape, Integrator, Scene, parse_scene};
-use crate::volume::density::CloudMedium;
-use crate::volume::march::MarchContext;
-use crate::volume::phase::henyey_greenstein;
-use crate::volume::sun::{FineMarch, SunDepthGrid, march_fine};
-
-/// One row of the report.
-#[derive(Clone, Debug, Serialize)]
-pub struct CaseResult {
-    pub name: String,
-    pub params: String,
-    /// Every value finite (no NaN, no infinity).
-    pub finite: bool,
-    /// Smallest and largest value checked (radiance, or the quantity named in `params`).
-    pub min: f64,
-    pub max: f64,
-    /// Error against the closed form / converged result, where there is one.
-    pub error: Option<f64>,
-    /// The bound the error must stay under.
-    pub bound: Option<f64>,
-    pub pass: bool,
-}
-
-/// The whole battery.
-#[derive(Clone, Debug, Serialize)]
-pub struct Report {
-    pub cases: Vec<CaseResult>,
-    pub all_pass: bool,
-}
-
-struct Case<'a> {
-    name: &'a str,
-    params: String,
-    values: Vec<f64>,
-    error: Option<f64>,
-    bound: Option<f64>,
-    extra_ok: bool,
-}
-
-impl Case<'_> {
-    fn finish(self) -> CaseResult {
-        let finite = self.values.iter().all(|v| v.is_finite());
-        let min = self.values.iter().copied().fold(f64::INFINITY, f64::min);
-        let max = self
-            .values
-            .iter()
-            .copied()
-            .fold(f64::NEG_INFINITY, f64::max);
-        let within = match (self.error, self.bound) {
-            (Some(e), Some(b)) => e.is_finite() && e <= b,
-            _ => true,
-        };
-        CaseResult {
-            name: self.name.to_string(),
-            params: self.params,
-            finite,
-            min: if min.is_finite() { min } else { 0.0 },
-            max: if max.is_finite() { max } else { 0.0 },
-            error: self.error,
-            bound: self.bound,
-            pass: finite && within && self.extra_ok && min >= 0.0,
-        }
-    }
-}
-
-fn frame_values(f: &Frame) -> Vec<f64> {
-    f.radiance
-        .iter()
-        .flat_map(|p| p.to_array())
-        .map(f64::from)
-        .collect()
-}
-
-/// Every pixel finite and non-negative.
-fn physical(f: &Frame) -> bool {
-    f.radiance
-        .iter()
-        .all(|p| p.is_finite() && p.min_element() >= 0.0)
-}
-
-fn small(overrides: &[&str], w: u32, h: u32) -> Scene {
-    let mut s = Scene::bundled_default();
-    s.render.width = w;
-    s.render.height = h;
-    s.terrain.resolution = 64;
-    for o in overrides {
-        // The battery's own overrides are valid by construction.
-        if let Err(e) = apply_override(&mut s, o) {
-            debug_assert!(false, "{e}");
-        }
-    }
-    s
-}
-
-fn render(s: &Scene) -> Frame {
-    RenderManager::new().render(s)
-}
-
-fn render_threads(s: &Scene, threads: usize) -> Option<Frame> {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .ok()
-        .map(|p| p.install(|| render(s)))
-}
-
-fn mean(f: &Frame) -> f64 {
-    f.radiance
-        .iter()
-        .map(|p| p.element_sum() as f64)
-        .sum::<f64>()
-        / (3 * f.radiance.len().max(1)) as f64
-}
-
-fn rel_rmse(a: &Frame, b: &Frame) -> f64 {
-    crate::output::compare(&a.radiance, &b.radiance, 1.0).rel_rmse
-}
-
-/// Uniform box under an overhead sun seen by a horizontal ray at depth `h` below the top over a
-/// path `l`: returns (radiance, transmittance, closed-form radiance).
-fn uniform_ray(integrator: Integrator, sigma: f32, l: f32, h: f32, steps: u32) -> (f32, f32, f32) {
-    let mut c = Scene::default().clouds;
-    c.shape = CloudShape::Uniform;
-    c.density = sigma as f64;
-    c.altitude = 0.0;
-    c.thickness = 1000.0;
-    c.extent = l as f64;
-    let medium = CloudMedium::new(&c, 0.0, None);
-    let grid = SunDepthGrid::build(&medium, Vec3::Y);
-    let (g, albedo, e) = (0.7f32, 0.9f32, 2.0f32);
-    let ctx = MarchContext {
-        integrator,
-        medium: &medium,
-        sun_grid: Some(&grid),
-        to_sun: Vec3::Y,
-        sun_irradiance: Vec3::splat(e),
-        albedo,
-        g,
-        ambient: Vec3::ZERO,
-        multiscatter: false,
-        powder: false,
-        view_steps: steps,
-        light_steps: 8,
-        reference_refinement: 1.0,
-    };
-    let ray = Ray {
-        origin: Vec3::new(-l, 1000.0 - h, 0.0),
-        dir: Vec3::X,
-    };
-    let Some((t0, t1)) = medium.bounds.intersect(&ray, f32::INFINITY) else {
-        return (f32::NAN, f32::NAN, 0.0);
-    };
-    let r = ctx.march(&ray, t0, t1, 0.5);
-    let expect =
-        e * albedo * henyey_greenstein(g, 0.0) * (-sigma * h).exp() * -(-sigma * l).exp_m1();
-    (r.radiance.x, r.transmittance, expect)
-}
-
-fn stiff_media(out: &mut Vec<CaseResult>) {
-    for integrator in [Integrator::Fast, Integrator::Reference] {
-        let steps_list: &[u32] = if integrator == Integrator::Fast {
-            &[1, 3, 64, 10_000]
-        } else {
-            &[1]
-        };
-        let mut values = Vec::new();
-        let mut worst = 0.0f64;
-        let mut monotone = true;
-        for &steps in steps_list {
-            let mut prev: Option<(f32, f32)> = None;
-            for sigma in [1e-6f32, 1e-4, 1e-2, 0.1, 1.0, 10.0] {
-                let (l, t, expect) = uniform_ray(integrator, sigma, 1000.0, 0.05, steps);
-                values.push(l as f64);
-                values.push(t as f64);
-                let rel = ((l - expect) / expect).abs() as f64;
-                worst = worst.max(if rel.is_finite() { rel } else { f64::INFINITY });
-                // Denser: never more transmissive, never brighter behind (T · background).
-                if let Some((_, pt)) = prev {
-                    monotone &= t <= pt;
-                }
-                // Bound: single scattering with T_sun ≤ 1 can never exceed E·albedo·p.
-                monotone &= l <= 2.0 * 0.9 * henyey_greenstein(0.7, 0.0) * 1.0001;
-                prev = Some((l, t));
-            }
-        }
-        out.push(
-            Case {
-                name: "stiff media: uniform box, closed form",
-                params: format!(
-                    "{}; σt 1e-6…10 /m over 1 km; view_steps {:?} (τ per step 1e-7…1e4)",
-                    integrator.as_str(),
-                    steps_list
-                ),
-                values,
-                error: Some(worst),
-                bound: Some(0.01),
-                extra_ok: monotone,
-            }
-            .finish(),
-        );
-    }
-}
-
-fn phase_function(out: &mut Vec<CaseResult>) {
-    let mut worst = 0.0f64;
-    let mut values = Vec::new();
-    for g in [-0.9999f32, -0.999, -0.9, -0.5, 0.0, 0.5, 0.9, 0.999, 0.9999] {
-        let n = 400_000;
-        let (mut m0, mut m1) = (0.0f64, 0.0f64);
-        for k in 0..n {
-            let (u0, u1) = (k as f64 / n as f64, (k + 1) as f64 / n as f64);
-            let (a, b) = (1.0 - 2.0 * u0.powi(3), 1.0 - 2.0 * u1.powi(3));
-            let (a, b) = if g < 0.0 { (-a, -b) } else { (a, b) };
-            let mu = 0.5 * (a + b);
-            let p = henyey_greenstein(g, mu as f32) as f64;
-            values.push(p);
-            m0 += 2.0 * std::f64::consts::PI * p * (a - b).abs();
-            m1 += 2.0 * std::f64::consts::PI * p * mu * (a - b).abs();
-        }
-        if g.abs() <= 0.999 {
-            worst = worst.max((m0 - 1.0).abs()).max((m1 - g as f64).abs());
-        }
-    }
-    let parse = |g: &str| parse_scene(&format!("[clouds]\nphase_g = {g}\n"), "case").is_ok();
-    let contract =
-        !parse("1.0") && !parse("-1.0") && !parse("1.5") && parse("0.9999") && parse("-0.9999");
-    out.push(
-        Case {
-            name: "phase function: HG normalised, mean cosine g",
-            params:
-                "g −0.9999…0.9999; |∫p dΩ − 1| and |⟨cos⟩ − g| for |g| ≤ 0.999; g = ±1, 1.5 refused"
-                    .into(),
-            values,
-            error: Some(worst),
-            bound: Some(1e-3),
-            extra_ok: contract,
-        }
-        .finish(),
-    );
-}
-
-fn sun_positions(out: &mut Vec<CaseResult>) {
+pub(super) fn sun_positions(out: &mut Vec<CaseResult>) {
     for integrator in ["fast", "reference"] {
         let (w, h) = if integrator == "reference" {
             (16, 12)
@@ -400,7 +153,7 @@ fn sun_positions(out: &mut Vec<CaseResult>) {
     );
 }
 
-fn cameras(out: &mut Vec<CaseResult>) {
+pub(super) fn cameras(out: &mut Vec<CaseResult>) {
     let cases: &[(&str, &[&str])] = &[
         (
             "inside the cloud box",
@@ -514,7 +267,7 @@ fn cameras(out: &mut Vec<CaseResult>) {
     );
 }
 
-fn sizes_and_geometry(out: &mut Vec<CaseResult>) {
+pub(super) fn sizes_and_geometry(out: &mut Vec<CaseResult>) {
     let mut values = Vec::new();
     let mut ok = true;
     for (w, h) in [(1, 1), (1, 4000), (4000, 1)] {
@@ -583,7 +336,7 @@ fn sizes_and_geometry(out: &mut Vec<CaseResult>) {
     );
 }
 
-fn time(out: &mut Vec<CaseResult>) {
+pub(super) fn time(out: &mut Vec<CaseResult>) {
     // Wind 10 m/s toward +X; base period 5300 m, detail 1000 m: both wrap every 5300 s.
     let o = [
         "clouds.wind_speed=10",
@@ -618,104 +371,7 @@ fn time(out: &mut Vec<CaseResult>) {
     );
 }
 
-fn convergence(out: &mut Vec<CaseResult>) {
-    let reference = render(&small(&["render.integrator=reference"], 32, 24));
-    let steps = [8u32, 16, 32, 64];
-    let errors: Vec<f64> = steps
-        .iter()
-        .map(|n| {
-            rel_rmse(
-                &render(&small(&[&format!("render.view_steps={n}")], 32, 24)),
-                &reference,
-            )
-        })
-        .collect();
-    // Observed order: least-squares slope of log error against log steps.
-    let (xs, ys): (Vec<f64>, Vec<f64>) = steps
-        .iter()
-        .zip(&errors)
-        .map(|(n, e)| ((*n as f64).ln(), e.max(1e-12).ln()))
-        .unzip();
-    let (mx, my) = (xs.iter().sum::<f64>() / 4.0, ys.iter().sum::<f64>() / 4.0);
-    let slope = xs
-        .iter()
-        .zip(&ys)
-        .map(|(x, y)| (x - mx) * (y - my))
-        .sum::<f64>()
-        / xs.iter().map(|x| (x - mx).powi(2)).sum::<f64>();
-    let never_worse = errors.windows(2).all(|w| w[1] <= w[0] * 1.05);
-    out.push(
-        Case {
-            name: "convergence of `fast` toward `reference`",
-            params: format!(
-                "view_steps {steps:?}: rel. RMSE {:?}; observed order {:.2}",
-                errors
-                    .iter()
-                    .map(|e| (e * 1e4).round() / 1e4)
-                    .collect::<Vec<_>>(),
-                -slope
-            ),
-            values: errors.clone(),
-            error: errors.last().copied(),
-            bound: Some(0.05),
-            extra_ok: never_worse,
-        }
-        .finish(),
-    );
-    // Stiff case: refining never makes it worse.
-    let stiff: Vec<f64> = [1u32, 4, 16, 64]
-        .iter()
-        .map(|n| {
-            let (l, _, e) = uniform_ray(Integrator::Fast, 1.0, 1000.0, 3.0, *n);
-            ((l - e) / e).abs() as f64
-        })
-        .collect();
-    out.push(
-        Case {
-            name: "convergence: refining a stiff case never hurts",
-            params: format!(
-                "fast, σt = 1 /m, steps 1, 4, 16, 64: rel. errors {:?}",
-                stiff.iter().map(|e| format!("{e:.1e}")).collect::<Vec<_>>()
-            ),
-            values: stiff.clone(),
-            error: stiff.iter().copied().reduce(f64::max),
-            bound: Some(0.01),
-            extra_ok: stiff.windows(2).all(|w| w[1] <= w[0] + 1e-6),
-        }
-        .finish(),
-    );
-}
-
-fn reference_convergence(out: &mut Vec<CaseResult>) {
-    let s = small(&["render.integrator=reference"], 16, 12);
-    let at = |r: f32| {
-        let mut m = RenderManager::new();
-        m.reference_refinement = r;
-        m.render(&s)
-    };
-    let (f1, f2, f4) = (at(1.0), at(2.0), at(4.0));
-    let (d1, d2) = (rel_rmse(&f1, &f4), rel_rmse(&f2, &f4));
-    let order = if d2 > 0.0 && d1 > 0.0 {
-        (d1 / d2).log2()
-    } else {
-        f64::INFINITY
-    };
-    out.push(
-        Case {
-            name: "convergence of `reference` under step refinement",
-            params: format!(
-                "steps ÷1, ÷2 vs ÷4: rel. RMSE {d1:.2e}, {d2:.2e}; observed order {order:.2}"
-            ),
-            values: frame_values(&f1),
-            error: Some(d1),
-            bound: Some(1e-3),
-            extra_ok: d2 <= d1 * 1.05,
-        }
-        .finish(),
-    );
-}
-
-fn accepted_extremes(out: &mut Vec<CaseResult>) {
+pub(super) fn accepted_extremes(out: &mut Vec<CaseResult>) {
     let overrides: &[&str] = &[
         "clouds.density=1e-6",
         "clouds.density=10",
@@ -752,7 +408,7 @@ fn accepted_extremes(out: &mut Vec<CaseResult>) {
     );
 }
 
-fn determinism(out: &mut Vec<CaseResult>) {
+pub(super) fn determinism(out: &mut Vec<CaseResult>) {
     let scenes = [
         small(&["camera.pivot=[0,2000,0]", "camera.distance=50"], 32, 24),
         small(&["sun.zenith_deg=89.9", "render.time=1e7"], 32, 24),
@@ -785,43 +441,4 @@ fn determinism(out: &mut Vec<CaseResult>) {
         }
         .finish(),
     );
-}
-
-/// Runs every case.
-pub fn run() -> Report {
-    let mut cases = Vec::new();
-    stiff_media(&mut cases);
-    phase_function(&mut cases);
-    sun_positions(&mut cases);
-    cameras(&mut cases);
-    sizes_and_geometry(&mut cases);
-    time(&mut cases);
-    convergence(&mut cases);
-    reference_convergence(&mut cases);
-    accepted_extremes(&mut cases);
-    determinism(&mut cases);
-    let all_pass = cases.iter().all(|c| c.pass);
-    Report { cases, all_pass }
-}
-
-/// The report as a Markdown table.
-pub fn markdown(report: &Report) -> String {
-    let mut s = String::from(
-        "| case | parameters | finite | min | max | error | bound | pass |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    let num = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2e}"));
-    for c in &report.cases {
-        s.push_str(&format!(
-            "| {} | {} | {} | {:.3e} | {:.3e} | {} | {} | {} |\n",
-            c.name.replace('|', "\\|"),
-            c.params.replace('|', "\\|"),
-            if c.finite { "yes" } else { "NO" },
-            c.min,
-            c.max,
-            num(c.error),
-            num(c.bound),
-            if c.pass { "pass" } else { "FAIL" }
-        ));
-    }
-    s
 }

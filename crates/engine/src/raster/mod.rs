@@ -20,6 +20,9 @@
 //! Depth: the buffer holds `1 / w` (w = view depth in metres), which interpolates linearly in
 //! screen space; larger is nearer, 0 is empty. Ties keep the earlier triangle (deterministic).
 
+mod clip;
+
+use clip::{CLIP_PLANES, ClipVertex, FRUSTUM, Polygon, clip_polygon, inside_clip_planes};
 use glam::Vec3;
 use rayon::prelude::*;
 
@@ -38,23 +41,6 @@ const BAND_ROWS: usize = 16;
 /// Mesh triangles per parallel task of triangle setup (clipped into fewer than 2^16 screen
 /// triangles: a bin stores an index in the chunk in 16 bits).
 const SETUP_CHUNK: usize = 4096;
-
-/// A vertex in clip space with its weights over the mesh triangle's three vertices (a unit
-/// vector for a mesh vertex; clipping makes new vertices on the triangle's edges).
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct ClipVertex {
-    clip: Vec3,
-    bary: Vec3,
-}
-
-impl ClipVertex {
-    fn lerp(self, other: ClipVertex, t: f32) -> ClipVertex {
-        ClipVertex {
-            clip: self.clip + (other.clip - self.clip) * t,
-            bary: self.bary + (other.bary - self.bary) * t,
-        }
-    }
-}
 
 /// A triangle ready to rasterize: fixed-point screen positions, 1/w, vertex weights / w, and
 /// the mesh triangle it belongs to.
@@ -103,120 +89,36 @@ pub struct RasterStats {
     pub fragments: u64,
 }
 
-/// Plane `a·x + b·y + c·w ≥ 0` in clip space.
-#[derive(Clone, Copy)]
-struct Plane(f32, f32, f32, f32);
-
-impl Plane {
-    fn dist(&self, v: Vec3) -> f32 {
-        self.0 * v.x + self.1 * v.y + self.2 * v.z + self.3
-    }
+/// A vertex on screen.
+#[derive(Clone, Copy, Debug)]
+struct Projected {
+    /// Fixed-point screen position (`SUBPIXEL` units per pixel).
+    x: i64,
+    y: i64,
+    /// `1 / w`, w the view depth.
+    inv_w: f32,
+    /// The vertex weights over the mesh triangle, divided by w.
+    bary_over_w: Vec3,
 }
 
-const CLIP_PLANES: [Plane; 5] = [
-    Plane(0.0, 0.0, 1.0, -NEAR_M), // w ≥ near
-    Plane(-1.0, 0.0, GUARD, 0.0),  // x ≤ G w
-    Plane(1.0, 0.0, GUARD, 0.0),   // x ≥ −G w
-    Plane(0.0, -1.0, GUARD, 0.0),  // y ≤ G w
-    Plane(0.0, 1.0, GUARD, 0.0),   // y ≥ −G w
-];
-
-/// Real frustum planes, for trivial rejection (all three vertices outside one plane).
-const FRUSTUM: [Plane; 5] = [
-    Plane(0.0, 0.0, 1.0, -NEAR_M),
-    Plane(-1.0, 0.0, 1.0, 0.0),
-    Plane(1.0, 0.0, 1.0, 0.0),
-    Plane(0.0, -1.0, 1.0, 0.0),
-    Plane(0.0, 1.0, 1.0, 0.0),
-];
-
-/// A convex polygon of at most [`Polygon::CAPACITY`] vertices, on the stack.
-#[derive(Clone, Copy)]
-struct Polygon {
-    v: [ClipVertex; Polygon::CAPACITY],
-    len: usize,
-}
-
-impl Default for Polygon {
-    fn default() -> Self {
-        let zero = ClipVertex {
-            clip: Vec3::ZERO,
-            bary: Vec3::ZERO,
-        };
-        Polygon {
-            v: [zero; Polygon::CAPACITY],
-            len: 0,
-        }
-    }
-}
-
-impl Polygon {
-    /// A triangle clipped by `n` planes has at most `3 + n` vertices; twice that leaves room
-    /// for rounding that makes a clipped polygon slightly non-convex.
-    const CAPACITY: usize = 2 * (3 + CLIP_PLANES.len());
-
-    fn from_triangle(tri: [ClipVertex; 3]) -> Polygon {
-        let mut p = Polygon::default();
-        p.v[..3].copy_from_slice(&tri);
-        p.len = 3;
-        p
-    }
-
-    fn as_slice(&self) -> &[ClipVertex] {
-        &self.v[..self.len]
-    }
-
-    /// Drops the vertex when full (only a degenerate sliver could get there).
-    fn push(&mut self, v: ClipVertex) {
-        if let Some(slot) = self.v.get_mut(self.len) {
-            *slot = v;
-            self.len += 1;
-        }
-    }
-}
-
-/// Sutherland–Hodgman clipping of a convex polygon against one plane. The intersection of an
-/// edge is computed from its endpoints in a canonical order, so an edge shared by two
-/// triangles is clipped to bit-identical points (no cracks along clipped edges).
-fn clip_polygon(input: &[ClipVertex], plane: Plane, out: &mut Polygon) {
-    out.len = 0;
-    for k in 0..input.len() {
-        let a = input[k];
-        let b = input[(k + 1) % input.len()];
-        let (da, db) = (plane.dist(a.clip), plane.dist(b.clip));
-        if da >= 0.0 {
-            out.push(a);
-        }
-        if (da >= 0.0) != (db >= 0.0) {
-            let canonical = (a.clip.x, a.clip.y, a.clip.z) < (b.clip.x, b.clip.y, b.clip.z);
-            let (p, q, dp, dq) = if canonical {
-                (a, b, da, db)
-            } else {
-                (b, a, db, da)
-            };
-            out.push(p.lerp(q, dp / (dp - dq)));
-        }
-    }
-}
-
-/// A vertex on screen: fixed-point x and y, 1/w, vertex weights/w.
-type Projected = (i64, i64, f32, Vec3);
-
-/// Whether a clip-space vertex lies inside every clipping plane (its triangles need no
-/// clipping if all three do).
-fn inside_clip_planes(v: &ClipVertex) -> bool {
-    CLIP_PLANES.iter().all(|p| p.dist(v.clip) >= 0.0)
+impl Projected {
+    const ZERO: Projected = Projected {
+        x: 0,
+        y: 0,
+        inv_w: 0.0,
+        bary_over_w: Vec3::ZERO,
+    };
 }
 
 fn to_screen(view: &View, v: &ClipVertex) -> Projected {
     let (sx, sy) = view.screen_from_clip(v.clip);
     let inv_w = 1.0 / v.clip.z;
-    (
-        (sx * SUBPIXEL).round() as i64,
-        (sy * SUBPIXEL).round() as i64,
+    Projected {
+        x: (sx * SUBPIXEL).round() as i64,
+        y: (sy * SUBPIXEL).round() as i64,
         inv_w,
-        v.bary * inv_w,
-    )
+        bary_over_w: v.bary * inv_w,
+    }
 }
 
 /// Clips and projects one triangle (not trivially outside the frustum) into zero or more
@@ -233,7 +135,7 @@ fn setup_triangle(
         // Inside every clip plane: the vertices' projections, computed once per vertex (their
         // weights are the unit vectors).
         for (k, v) in p.iter_mut().enumerate() {
-            v.3 = Vec3::AXES[k] * v.2;
+            v.bary_over_w = Vec3::AXES[k] * v.inv_w;
         }
         emit_fan(&p, width, height, tri_index, out);
         return;
@@ -248,7 +150,7 @@ fn setup_triangle(
             return;
         }
     }
-    let mut s = [(0i64, 0i64, 0.0f32, Vec3::ZERO); Polygon::CAPACITY];
+    let mut s = [Projected::ZERO; Polygon::CAPACITY];
     for (dst, v) in s.iter_mut().zip(poly.as_slice()) {
         *dst = to_screen(view, v);
     }
@@ -260,8 +162,8 @@ fn setup_triangle(
 fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<ScreenTriangle>) {
     for k in 1..s.len() - 1 {
         let v = [s[0], s[k], s[k + 1]];
-        let ys = per_vertex(|k| v[k].1);
-        let xs = per_vertex(|k| v[k].0);
+        let ys = per_vertex(|k| v[k].y);
+        let xs = per_vertex(|k| v[k].x);
         let (ymin, ymax) = (ys[0].min(ys[1]).min(ys[2]), ys[0].max(ys[1]).max(ys[2]));
         let (xmin, xmax) = (xs[0].min(xs[1]).min(xs[2]), xs[0].max(xs[1]).max(xs[2]));
         // Rows (columns) whose centre j + 0.5 lies in [ymin, ymax] ([xmin, xmax]).
@@ -275,8 +177,8 @@ fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<Sc
         out.push(ScreenTriangle {
             x: xs,
             y: ys,
-            inv_w: per_vertex(|k| v[k].2),
-            bary_over_w: per_vertex(|k| v[k].3),
+            inv_w: per_vertex(|k| v[k].inv_w),
+            bary_over_w: per_vertex(|k| v[k].bary_over_w),
             tri,
             row_min: row_min as usize,
             row_max: row_max as usize,

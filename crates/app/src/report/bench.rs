@@ -1,0 +1,183 @@
+//! `cloudscape bench` as Markdown tables.
+
+use cloudscape::bench::BenchReport;
+
+/// The report as Markdown tables (what `cloudscape bench` prints).
+pub fn markdown(r: &BenchReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "## Still frame, {} × {}, {} threads ({})\n",
+        r.width, r.height, r.threads, r.machine
+    );
+    let _ = writeln!(
+        s,
+        "| integrator | total ms (min–max) | light | terrain | sky | clouds | composite | density samples/px | light samples/px | rel. RMSE | PSNR dB |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
+    for x in &r.still {
+        let _ = writeln!(
+            s,
+            "| {} | {:.0} ({:.0}–{:.0}) | {:.0} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} % | {:.1} |",
+            x.name,
+            x.total_ms.median,
+            x.total_ms.min,
+            x.total_ms.max,
+            x.light_ms.median,
+            x.terrain_ms.median,
+            x.sky_ms.median,
+            x.clouds_ms.median,
+            x.composite_ms.median,
+            x.density_samples_per_pixel,
+            x.light_samples_per_pixel,
+            100.0 * x.error.rel_rmse,
+            x.error.psnr_db
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nspeedup over the design's method: {:.1}× per frame, {:.1}× in the cloud pass (clouds + light). \
+         Reference: {:.1} s; the orbit checks' reference (steps ×{:.0}) differs from it by {:.4} % rel. RMSE.\n",
+        r.speedup,
+        r.cloud_speedup,
+        r.reference_ms / 1e3,
+        1.0 / r.check_refinement.max(1e-3),
+        100.0 * r.check_reference_error
+    );
+    let i = &r.interactive;
+    let _ = writeln!(
+        s,
+        "## Interactive orbit: {} frames, {}°/frame, {:.3} s of wind/frame, preview {} × {} shown at {} × {}\n",
+        i.frames,
+        i.deg_per_frame,
+        i.seconds_per_frame,
+        i.preview_width,
+        i.preview_height,
+        r.width,
+        r.height
+    );
+    let _ = writeln!(
+        s,
+        "| path | frame ms median | p95 | min–max | error mean | error max | pixels reprojected | sun grid shifted, not rebuilt |\n|---|---|---|---|---|---|---|---|"
+    );
+    for (name, i) in [
+        ("viewer (temporal reuse on)", &r.interactive),
+        ("temporal reuse off", &r.interactive_without_temporal_reuse),
+    ] {
+        let errors: Vec<f64> = i.checks.iter().map(|c| c.1).collect();
+        let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        let max = errors.iter().copied().fold(0.0, f64::max);
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % | {:.0} % | {} of {} frames |",
+            name,
+            i.frame_ms.median,
+            i.frame_ms_p95,
+            i.frame_ms.min,
+            i.frame_ms.max,
+            100.0 * mean,
+            100.0 * max,
+            100.0 * i.reprojected_share,
+            i.drifted_sun_grids,
+            i.frames
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nmedian pass times per frame (ms):\n\n| path | sun-depth grid | terrain | sky | clouds | tone map |\n|---|---|---|---|---|---|"
+    );
+    for (name, i) in [
+        ("viewer (temporal reuse on)", &r.interactive),
+        ("temporal reuse off", &r.interactive_without_temporal_reuse),
+    ] {
+        let p = &i.pass_ms;
+        let _ = writeln!(
+            s,
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            name, p.light, p.terrain, p.sky, p.clouds, p.tonemap
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\ntemporal reuse: {:.2}× faster median frame\n",
+        r.interactive_without_temporal_reuse.frame_ms.median
+            / r.interactive.frame_ms.median.max(1e-9)
+    );
+    if !r.scaling.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Scaling\n\n| integrator | size | threads | total ms | clouds ms | cloud pass ms (clouds + light) | ns per pixel·thread |\n|---|---|---|---|---|---|---|"
+        );
+        for x in &r.scaling {
+            let _ = writeln!(
+                s,
+                "| {} | {} × {} | {} | {:.0} | {:.0} | {:.1} | {:.0} |",
+                x.integrator,
+                x.width,
+                x.height,
+                x.threads,
+                x.total_ms,
+                x.clouds_ms,
+                x.cloud_pass_ms,
+                x.ns_per_pixel_thread
+            );
+        }
+        let _ = writeln!(s);
+        // The ratios at each size both integrators ran at, with the most threads.
+        for x in r.scaling.iter().filter(|x| x.integrator == "seed") {
+            let fast = r.scaling.iter().find(|y| {
+                y.integrator != "seed"
+                    && (y.width, y.height, y.threads) == (x.width, x.height, x.threads)
+            });
+            if let Some(y) =
+                fast.filter(|_| Some(x.threads) == r.scaling.iter().map(|z| z.threads).max())
+            {
+                let _ = writeln!(
+                    s,
+                    "{} × {}, {} threads: {} {:.1}× faster per frame, {:.1}× in the cloud pass (three frames each, not alternated)",
+                    x.width,
+                    x.height,
+                    x.threads,
+                    y.integrator,
+                    x.total_ms / y.total_ms.max(1e-9),
+                    x.cloud_pass_ms / y.cloud_pass_ms.max(1e-9)
+                );
+            }
+        }
+        let _ = writeln!(s);
+    }
+    if !r.skips.is_empty() {
+        let _ = writeln!(
+            s,
+            "## Skips and caches (ms, medians)\n\n| scene | frame | skips off | saved by skips | camera move | terrain colour | setup (once) | view rays on / off | density samples on / off |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        for x in &r.skips {
+            let _ = writeln!(
+                s,
+                "| {} | {:.0} | {:.0} | {:.0} ({:.1}×) | {:.0} | {:.0} | {:.0} | {} / {} | {} / {} |",
+                x.scene,
+                x.frame_ms,
+                x.no_skip_ms,
+                x.no_skip_ms - x.frame_ms,
+                x.no_skip_ms / x.frame_ms.max(1e-9),
+                x.camera_move_ms,
+                x.terrain_colour_ms,
+                x.setup_ms,
+                x.view_rays,
+                x.view_rays_no_skip,
+                x.density_samples,
+                x.density_samples_no_skip
+            );
+        }
+        let _ = writeln!(s);
+    }
+    if let Some(m) = r.default_render_peak_rss_mib {
+        let _ = writeln!(
+            s,
+            "peak resident memory after the still frames (default and seed): {m:.0} MiB"
+        );
+    }
+    let _ = writeln!(s, "bench time: {:.0} s", r.bench_seconds);
+    s
+}
