@@ -363,7 +363,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
     if a.no_scaling {
         cfg.scaling_threads.clear();
     } else {
-        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
         cfg.scaling_threads = if cores >= 2 { vec![1, 2] } else { vec![1] };
     }
     if !a.no_skips {

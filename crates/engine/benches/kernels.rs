@@ -63,16 +63,16 @@ fn kernels(c: &mut Criterion) {
                 sum += fx.medium.sigma_t(black_box(*p));
             }
             sum
-        })
+        });
     });
     c.bench_function("light_march seed 8 steps (4096 points)", |b| {
         b.iter(|| {
             let mut sum = 0.0f32;
             for p in &fx.points {
-                sum += march_equal_steps(&fx.medium, black_box(*p), fx.to_sun, 8).0;
+                sum += march_equal_steps(&fx.medium, black_box(*p), fx.to_sun, 8).tau;
             }
             sum
-        })
+        });
     });
     let grid = SunDepthGrid::build(&fx.medium, fx.to_sun);
     c.bench_function("light_grid lookup (4096 points)", |b| {
@@ -82,7 +82,7 @@ fn kernels(c: &mut Criterion) {
                 sum += grid.tau(black_box(*p));
             }
             sum
-        })
+        });
     });
 
     // One row through the middle of the default frame (1056 px), `fast` and `seed`.
@@ -122,17 +122,17 @@ fn kernels(c: &mut Criterion) {
                     }
                 }
                 sum
-            })
+            });
         });
     }
 
     let mut slow = c.benchmark_group("light_pass");
     slow.sample_size(10);
     slow.bench_function("sun_depth_grid build (sun-aligned, full)", |b| {
-        b.iter(|| SunDepthGrid::build(&fx.medium, fx.to_sun).samples)
+        b.iter(|| SunDepthGrid::build(&fx.medium, fx.to_sun).samples);
     });
     slow.bench_function("sun_depth_grid build_preview (sun-aligned, half)", |b| {
-        b.iter(|| SunDepthGrid::build_preview(&fx.medium, fx.to_sun).samples)
+        b.iter(|| SunDepthGrid::build_preview(&fx.medium, fx.to_sun).samples);
     });
     slow.finish();
 
@@ -157,7 +157,7 @@ fn kernels(c: &mut Criterion) {
                 },
             )
             .triangles_drawn
-        })
+        });
     });
 }
 

@@ -16,14 +16,21 @@ pub const PITCH_LIMIT_DEG: f64 = 89.9;
 /// A camera resolved for one image size: eye, orthonormal basis and the pixel mapping.
 #[derive(Clone, Copy, Debug)]
 pub struct View {
+    /// The eye position (world, m).
     pub eye: Vec3,
+    /// Unit view direction.
     pub forward: Vec3,
+    /// Unit vector to the image's right.
     pub right: Vec3,
+    /// Unit vector to the image's top.
     pub up: Vec3,
     /// tan(fov_y / 2).
     pub tan_half_fov_y: f32,
+    /// Width over height of the image.
     pub aspect: f32,
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
     /// Image plane position (at unit forward distance, in `right` and `up` units) of image
     /// position `(px, py)`: `px · pixel_scale.x + pixel_origin.x`, `py · pixel_scale.y +
@@ -188,6 +195,7 @@ pub mod orbit {
     /// Clamp range of `camera.distance`.
     pub const DISTANCE_RANGE: (f64, f64) = (1.0, 1.0e6);
 
+    /// Turns the orbit camera by yaw and pitch (degrees); pitch is clamped to ±`PITCH_LIMIT_DEG`.
     pub fn rotate(cam: &mut CameraSettings, d_yaw_deg: f64, d_pitch_deg: f64) {
         if d_yaw_deg.is_finite() {
             cam.yaw_deg = (cam.yaw_deg + d_yaw_deg).rem_euclid(360.0);

@@ -10,8 +10,8 @@
 //! - [`RenderManager`]: framebuffer caches (mesh, noise textures, sky) and the passes.
 
 use crate::camera::{PITCH_LIMIT_DEG, orbit};
-use crate::render::{Frame, RenderManager, check_scene};
-use crate::scene::params::{self, ParamValue};
+use crate::render::{Frame, RenderManager, SceneCheckError, check_scene};
+use crate::scene::params::{self, ParamValue, ValueError};
 use crate::scene::parse::apply_override;
 use crate::scene::{CameraSettings, Scene, SceneError};
 
@@ -21,19 +21,42 @@ pub enum Command {
     /// Replace the whole scene (from a file, a preset or a test); the camera resets to it.
     LoadScene(Box<Scene>),
     /// Set one scene key (validated against the registry).
-    SetParam { key: String, value: ParamValue },
+    SetParam {
+        /// The dotted key, e.g. `clouds.density`.
+        key: String,
+        /// Its new value.
+        value: ParamValue,
+    },
     /// Set one key from `KEY=VALUE` text, exactly like `--set`.
     Override(String),
     /// Rotate the orbit camera (degrees); pitch is clamped.
-    Orbit { d_yaw_deg: f64, d_pitch_deg: f64 },
+    Orbit {
+        /// Yaw change (degrees).
+        d_yaw_deg: f64,
+        /// Pitch change (degrees).
+        d_pitch_deg: f64,
+    },
     /// Multiply the camera distance (clamped to its range).
-    Zoom { factor: f64 },
+    Zoom {
+        /// Multiplies the distance.
+        factor: f64,
+    },
     /// Move the pivot in the view plane (metres).
-    Pan { right_m: f64, up_m: f64 },
+    Pan {
+        /// Along the image's right (m).
+        right_m: f64,
+        /// Along the image's up (m).
+        up_m: f64,
+    },
     /// Restore the scene's camera.
     ResetCamera,
     /// Set the image size.
-    Resize { width: u32, height: u32 },
+    Resize {
+        /// Image width (px).
+        width: u32,
+        /// Image height (px).
+        height: u32,
+    },
     /// Set the animation time (s).
     SetTime(f64),
     /// Advance the animation time (s).
@@ -43,8 +66,13 @@ pub enum Command {
 /// Errors of commands: a scene value that failed validation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CommandError {
-    #[error("{0}")]
-    Invalid(String),
+    /// A value refused for its key.
+    #[error(transparent)]
+    Value(#[from] ValueError),
+    /// A scene that cannot be rendered (memory, grid file).
+    #[error(transparent)]
+    Check(#[from] SceneCheckError),
+    /// A scene file or an override that could not be read.
     #[error(transparent)]
     Scene(#[from] SceneError),
 }
@@ -70,6 +98,7 @@ pub struct Facade {
 }
 
 impl Facade {
+    /// A facade over `scene`, its camera as the home camera, and empty render caches.
     pub fn new(scene: Scene) -> Facade {
         Facade {
             camera: CameraManager {
@@ -96,6 +125,7 @@ impl Facade {
         s
     }
 
+    /// The orbit camera as it is now.
     pub fn camera(&self) -> &CameraSettings {
         &self.camera.camera
     }
@@ -104,12 +134,12 @@ impl Facade {
     pub fn execute(&mut self, cmd: Command) -> Result<(), CommandError> {
         match cmd {
             Command::LoadScene(scene) => {
-                check_scene(&scene).map_err(CommandError::Invalid)?;
-                self.load(*scene)
+                check_scene(&scene)?;
+                self.load(*scene);
             }
             Command::SetParam { key, value } => {
                 let mut s = self.scene();
-                params::set(&mut s, &key, value).map_err(CommandError::Invalid)?;
+                params::set(&mut s, &key, value)?;
                 self.commit(s, key.starts_with("camera."))?;
             }
             Command::Override(text) => {
@@ -126,17 +156,14 @@ impl Facade {
             Command::ResetCamera => self.camera.camera = self.camera.home.clone(),
             Command::Resize { width, height } => {
                 let mut s = self.scene();
-                params::set(&mut s, "render.width", ParamValue::Int(width as u64))
-                    .and_then(|_| {
-                        params::set(&mut s, "render.height", ParamValue::Int(height as u64))
-                    })
-                    .map_err(CommandError::Invalid)?;
+                params::set(&mut s, "render.width", ParamValue::Int(width as u64)).and_then(
+                    |_| params::set(&mut s, "render.height", ParamValue::Int(height as u64)),
+                )?;
                 self.commit(s, false)?;
             }
             Command::SetTime(t) => {
                 let mut s = self.scene();
-                params::set(&mut s, "render.time", ParamValue::Float(t))
-                    .map_err(CommandError::Invalid)?;
+                params::set(&mut s, "render.time", ParamValue::Float(t))?;
                 self.commit(s, false)?;
             }
             Command::AdvanceTime(dt) => {
@@ -157,7 +184,7 @@ impl Facade {
     /// Stores an edited scene (refused if its render would not fit in memory); a camera key
     /// also moves the home camera.
     fn commit(&mut self, s: Scene, camera_key: bool) -> Result<(), CommandError> {
-        check_scene(&s).map_err(CommandError::Invalid)?;
+        check_scene(&s)?;
         self.camera.camera = s.camera.clone();
         if camera_key {
             self.camera.home = s.camera.clone();

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::camera::View;
-use crate::render::{CloudSource, CloudsToDraw, clouds_to_draw};
+use crate::render::{CloudSource, CloudsToDraw, GridError, NoClouds, clouds_to_draw};
 use crate::scene::{CloudShape, Scene, SkyModel};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
@@ -17,22 +17,31 @@ use crate::volume::grid::VolGrid;
 
 /// Default and largest export resolution per axis.
 pub const DEFAULT_RES: usize = 128;
+/// Largest export resolution per axis.
 pub const MAX_RES: usize = 512;
 
 /// The camera and light of a scene in world coordinates (`scene.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct ExportedView {
+    /// Eye position (world, m).
     pub origin: [f32; 3],
+    /// The point looked at (the pivot).
     pub target: [f32; 3],
+    /// Image up direction.
     pub up: [f32; 3],
+    /// Vertical field of view (degrees).
     pub fov_y_deg: f64,
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
     /// Unit vector from the scene toward the sun.
     pub sun_dir_to_light: [f32; 3],
     /// Sunlight reaching the clouds (linear RGB irradiance).
     pub sun_irradiance: [f32; 3],
+    /// Single-scattering albedo σs/σt.
     pub albedo: f64,
+    /// Henyey–Greenstein asymmetry.
     pub g: f64,
     /// Background radiance: zeros for the black sky; for the atmosphere, its mean radiance
     /// (a constant stand-in for the sky).
@@ -41,16 +50,29 @@ pub struct ExportedView {
     pub sigma_t_scale: f64,
     /// The grid's bbox (world metres) and resolution, for convenience.
     pub bbox_min: [f32; 3],
+    /// Upper corner of the grid's bbox (world, m).
     pub bbox_max: [f32; 3],
+    /// Cells per axis.
     pub res: [usize; 3],
 }
 
+/// Why a scene has no cloud medium to export.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum NoMedium {
+    /// Nothing to draw, for an ordinary reason.
+    #[error("{0}")]
+    NoClouds(NoClouds),
+    /// The scene's density grid could not be read.
+    #[error(transparent)]
+    Grid(#[from] GridError),
+}
+
 /// The cloud medium of a scene at `render.time` (textures baked here), or why there is none.
-pub fn scene_medium(scene: &Scene) -> Result<CloudMedium, String> {
+pub fn scene_medium(scene: &Scene) -> Result<CloudMedium, NoMedium> {
     let source = match clouds_to_draw(&scene.clouds) {
         CloudsToDraw::Draw(source) => source,
-        CloudsToDraw::Nothing(why) => return Err(why.to_string()),
-        CloudsToDraw::Unreadable(why) => return Err(why),
+        CloudsToDraw::Nothing(why) => return Err(NoMedium::NoClouds(why)),
+        CloudsToDraw::Unreadable(why) => return Err(NoMedium::Grid(why)),
     };
     Ok(match (source, scene.clouds.shape) {
         (CloudSource::Grid(g), _) => CloudMedium::from_grid(g),

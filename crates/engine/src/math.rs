@@ -6,11 +6,14 @@ use glam::{Vec3, Vec3A};
 /// A ray `origin + t · dir` in world space; `dir` is unit length.
 #[derive(Clone, Copy, Debug)]
 pub struct Ray {
+    /// Start point.
     pub origin: Vec3,
+    /// Direction (unit length where the callers need distances).
     pub dir: Vec3,
 }
 
 impl Ray {
+    /// The point at parameter `t`: `origin + t · dir`.
     pub fn at(&self, t: f32) -> Vec3 {
         self.origin + self.dir * t
     }
@@ -19,19 +22,24 @@ impl Ray {
 /// An axis-aligned box in world space.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Aabb {
+    /// Lower corner.
     pub min: Vec3,
+    /// Upper corner.
     pub max: Vec3,
 }
 
 impl Aabb {
+    /// The box `[min, max]`.
     pub fn new(min: Vec3, max: Vec3) -> Self {
         Aabb { min, max }
     }
 
+    /// `max − min`.
     pub fn size(&self) -> Vec3 {
         self.max - self.min
     }
 
+    /// Whether `p` lies inside or on the box.
     pub fn contains(&self, p: Vec3) -> bool {
         p.cmpge(self.min).all() && p.cmple(self.max).all()
     }

@@ -19,6 +19,7 @@ use crate::math::hash_u32;
 pub struct Texture3 {
     /// Side in texels; a power of two.
     pub n: usize,
+    /// `n³` texels, x fastest.
     pub data: Vec<f32>,
 }
 
@@ -160,7 +161,9 @@ impl Texture3 {
 /// One octave of the Worley fBm: `cells` feature cells per period, weighted by `weight`.
 #[derive(Clone, Copy, Debug)]
 pub struct WorleyOctave {
+    /// Cells per texture period along each axis.
     pub cells: u32,
+    /// Weight of this octave in the sum.
     pub weight: f32,
 }
 

@@ -19,11 +19,14 @@ pub struct SrgbImage(pub RgbImage);
 /// The output file kinds, chosen by extension.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum OutputKind {
+    /// Tone-mapped 8-bit sRGB.
     Png,
+    /// Linear float32 radiance.
     Exr,
 }
 
 impl OutputKind {
+    /// The kind a file name asks for, from its extension; `None` for any other.
     pub fn from_path(path: &Path) -> Option<OutputKind> {
         match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
             "png" => Some(OutputKind::Png),
@@ -192,23 +195,40 @@ pub fn resample_bilinear(w: u32, h: u32, radiance: &[Vec3], out_w: u32, out_h: u
 pub enum FileError {
     /// No temporary file could be made beside the target.
     #[error("cannot create a temporary file in {}: {cause}", dir.display())]
-    TempFile { dir: PathBuf, cause: std::io::Error },
+    TempFile {
+        /// The target's directory.
+        dir: PathBuf,
+        /// What the system reported.
+        cause: std::io::Error,
+    },
     /// Writing or syncing the temporary file failed.
     #[error("cannot write {}: {cause}", path.display())]
-    Write { path: PathBuf, cause: EncodeError },
+    Write {
+        /// The target file.
+        path: PathBuf,
+        /// What failed.
+        cause: EncodeError,
+    },
     /// The temporary file could not be renamed over the target.
     #[error("cannot replace {}: {cause}", path.display())]
     Replace {
+        /// The target file.
         path: PathBuf,
+        /// What the rename reported.
         cause: std::io::Error,
     },
     /// An image path whose extension is neither `.png` nor `.exr`.
     #[error("{}: unknown image type: use .png or .exr", path.display())]
-    UnknownImageType { path: PathBuf },
+    UnknownImageType {
+        /// The path given.
+        path: PathBuf,
+    },
     /// An image that could not be read.
     #[error("cannot read {}: {cause}", path.display())]
     Read {
+        /// The image file.
         path: PathBuf,
+        /// What the decoder reported.
         cause: image::ImageError,
     },
 }
@@ -217,8 +237,10 @@ pub enum FileError {
 #[derive(Debug, thiserror::Error)]
 pub enum EncodeError {
     #[error(transparent)]
+    /// A write failed.
     Io(#[from] std::io::Error),
     #[error(transparent)]
+    /// Encoding the image failed.
     Image(#[from] image::ImageError),
 }
 

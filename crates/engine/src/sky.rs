@@ -52,6 +52,7 @@ const SUN_STEPS: usize = 12;
 /// The sky for one sun position.
 #[derive(Clone, Debug)]
 pub struct Sky {
+    /// The sky model of the scene.
     pub model: SkyModel,
     /// Unit vector toward the sun's centre (sky, sun disk).
     pub sun_dir: Vec3,

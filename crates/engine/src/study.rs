@@ -19,26 +19,36 @@ use crate::{Frame, RenderManager};
 /// One measured setting.
 #[derive(Clone, Debug, Serialize)]
 pub struct StudyRow {
+    /// The integrator's scene-file name.
     pub integrator: String,
+    /// `render.view_steps`.
     pub view_steps: u32,
+    /// `render.light_steps`.
     pub light_steps: u32,
     /// Median frame time (`total_ms`) and its spread.
     pub ms: f64,
+    /// Fastest frame (ms).
     pub ms_min: f64,
+    /// Slowest frame (ms).
     pub ms_max: f64,
+    /// Relative RMSE of linear radiance against the reference, over the frame.
     pub rel_rmse: f64,
     /// Relative RMSE over the pixels the clouds change.
     pub cloud_rel_rmse: f64,
+    /// Largest absolute difference of linear radiance.
     pub max_abs: f64,
+    /// PSNR of the tone-mapped image (dB).
     pub psnr: f64,
     /// Mean SSIM (8 × 8 windows) of the tone-mapped images, from the `image-compare` crate.
     pub ssim: f64,
+    /// Density samples per pixel.
     pub density_samples_per_pixel: f64,
 }
 
 /// Fitted behaviour of one integrator.
 #[derive(Clone, Debug, Serialize)]
 pub struct Convergence {
+    /// The integrator's scene-file name.
     pub integrator: String,
     /// What was swept.
     pub knob: String,
@@ -52,39 +62,65 @@ pub struct Convergence {
 /// The whole study.
 #[derive(Clone, Debug, Serialize)]
 pub struct StudyReport {
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
+    /// Worker threads.
     pub threads: usize,
+    /// Frames timed per setting.
     pub repeats: u32,
+    /// Time of the reference frame (ms).
     pub reference_ms: f64,
     /// The reference against itself with steps twice as long (rel. RMSE): the change when its
     /// resolution doubles.
     pub reference_self_change: f64,
+    /// The error of `seed` at 240/8, the original design's setting.
     pub seed240_error: f64,
+    /// One row per setting.
     pub rows: Vec<StudyRow>,
+    /// Per integrator and sweep, the observed order of convergence.
     pub convergence: Vec<Convergence>,
 }
 
-/// A setting to measure: (integrator, view steps, light steps).
-pub type Setting = (Integrator, u32, u32);
+/// A setting to measure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Setting {
+    /// The integrator.
+    pub integrator: Integrator,
+    /// `render.view_steps`.
+    pub view_steps: u32,
+    /// `render.light_steps`.
+    pub light_steps: u32,
+}
+
+impl Setting {
+    fn new(integrator: Integrator, view_steps: u32, light_steps: u32) -> Setting {
+        Setting {
+            integrator,
+            view_steps,
+            light_steps,
+        }
+    }
+}
 
 /// The default sweeps: `seed` view steps 20…300 at 8 light steps (the sweep the original
 /// course design timed and scored for realism) and light steps 2…32 at 240 view steps;
 /// `fast` view steps 8…256.
 pub fn default_settings() -> Vec<Setting> {
     let mut s: Vec<Setting> = (1..=15)
-        .map(|k| (Integrator::EqualSteps, 20 * k, 8))
+        .map(|k| Setting::new(Integrator::EqualSteps, 20 * k, 8))
         .collect();
-    s.extend([2, 4, 16, 32].map(|l| (Integrator::EqualSteps, 240, l)));
-    s.extend([8, 16, 32, 48, 64, 128, 256].map(|v| (Integrator::Fast, v, 8)));
+    s.extend([2, 4, 16, 32].map(|l| Setting::new(Integrator::EqualSteps, 240, l)));
+    s.extend([8, 16, 32, 48, 64, 128, 256].map(|v| Setting::new(Integrator::Fast, v, 8)));
     s
 }
 
-fn with_setting(scene: &Scene, (integrator, view, light): Setting) -> Scene {
+fn with_setting(scene: &Scene, setting: Setting) -> Scene {
     let mut s = scene.clone();
-    s.render.integrator = integrator;
-    s.render.view_steps = view;
-    s.render.light_steps = light;
+    s.render.integrator = setting.integrator;
+    s.render.view_steps = setting.view_steps;
+    s.render.light_steps = setting.light_steps;
     s
 }
 
@@ -149,15 +185,20 @@ pub fn run(
     let (w, h) = (scene.render.width, scene.render.height);
     let pixels = scene.pixel_count().max(1) as f64;
     let keep = [
-        (Integrator::EqualSteps, 240, 8),
-        (Integrator::EqualSteps, 40, 8),
-        (Integrator::Fast, 64, 8),
-        (Integrator::Fast, 8, 8),
+        Setting::new(Integrator::EqualSteps, 240, 8),
+        Setting::new(Integrator::EqualSteps, 40, 8),
+        Setting::new(Integrator::Fast, 64, 8),
+        Setting::new(Integrator::Fast, 8, 8),
     ];
     let mut frames = vec![("reference".to_string(), reference.clone())];
     let mut rows = Vec::new();
     for (k, setting) in settings.iter().enumerate() {
-        let label = format!("{} {}/{}", setting.0.as_str(), setting.1, setting.2);
+        let label = format!(
+            "{} {}/{}",
+            setting.integrator.as_str(),
+            setting.view_steps,
+            setting.light_steps
+        );
         progress(3 + k as u64, total, &label);
         let s = with_setting(scene, *setting);
         let (runs, _) = still_frames(&mut r, &s, repeats);
@@ -168,9 +209,9 @@ pub fn run(
         };
         let e = compare(&last.radiance, &reference.radiance, exposure);
         rows.push(StudyRow {
-            integrator: setting.0.as_str().into(),
-            view_steps: setting.1,
-            light_steps: setting.2,
+            integrator: setting.integrator.as_str().into(),
+            view_steps: setting.view_steps,
+            light_steps: setting.light_steps,
             ms: stat.median,
             ms_min: stat.min,
             ms_max: stat.max,

@@ -13,8 +13,11 @@ use crate::scene::Terrain;
 /// A triangle mesh with per-vertex normals, counter-clockwise seen from above (+Y).
 #[derive(Clone, Debug, Default)]
 pub struct Mesh {
+    /// Vertex positions (world, m).
     pub positions: Vec<Vec3>,
+    /// Unit vertex normals, averaged over the adjacent triangles.
     pub normals: Vec<Vec3>,
+    /// Counter-clockwise triangles (seen from above) as vertex indices.
     pub indices: Vec<[u32; 3]>,
 }
 

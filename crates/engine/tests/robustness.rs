@@ -343,7 +343,7 @@ fn fuzz_corpus_replays_cleanly() {
         if path.extension().is_some_and(|e| e == "vol") {
             match read_vol(&path) {
                 Ok(g) => assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0)),
-                Err(e) => assert!(!e.contains('\n'), "{}: {e}", path.display()),
+                Err(e) => assert!(!e.message().contains('\n'), "{}: {e}", path.display()),
             }
         } else {
             match load_scene_file(&path) {
@@ -484,7 +484,10 @@ fn fuzzed_vol_files_never_panic() {
             assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0));
             assert_eq!(g.values.len(), g.res.iter().product::<usize>());
         }
-        Err(e) => assert!(e.starts_with("f.vol: ") && !e.contains('\n'), "{e}"),
+        Err(e) => assert!(
+            e.message().starts_with("f.vol: ") && !e.message().contains('\n'),
+            "{e}"
+        ),
     };
     let mut runner = TestRunner::new(config.clone());
     runner

@@ -302,7 +302,7 @@ impl ViewerApp {
         match &mut self.texture {
             Some(t) => t.set(image, egui::TextureOptions::LINEAR),
             None => {
-                self.texture = Some(ctx.load_texture("frame", image, egui::TextureOptions::LINEAR))
+                self.texture = Some(ctx.load_texture("frame", image, egui::TextureOptions::LINEAR));
             }
         }
         while let Some((id, key)) = self.in_flight.pop_front() {
@@ -438,7 +438,7 @@ impl ViewerApp {
                                 preview,
                                 ui_fps,
                                 render_fps,
-                            )
+                            );
                         });
                 });
             });

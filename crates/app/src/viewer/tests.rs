@@ -172,7 +172,11 @@ fn requests_while_a_render_is_in_flight_never_block_the_ui() {
     // A slow reference render is in flight while the user keeps moving a slider.
     let mut h = harness(small_scene(&["render.integrator=reference"]));
     h.step();
-    step_until(&mut h, "the worker to start", |a| a.render_in_flight());
+    step_until(
+        &mut h,
+        "the worker to start",
+        super::ViewerApp::render_in_flight,
+    );
     let mut longest = Duration::ZERO;
     let mut steps_while_busy = 0;
     for k in 0..30 {

@@ -61,7 +61,9 @@ pub const NO_TRIANGLE: u32 = u32::MAX;
 
 /// The visibility buffer, row-major, row 0 on top.
 pub struct VisibilityTarget<'a> {
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
     /// Index of the mesh triangle drawn; [`NO_TRIANGLE`] where none.
     pub triangle: &'a mut [u32],
@@ -73,8 +75,11 @@ pub struct VisibilityTarget<'a> {
 
 /// The frame's colour and depth buffers, row-major, row 0 on top.
 pub struct RasterTarget<'a> {
+    /// Image width (px).
     pub width: usize,
+    /// Image height (px).
     pub height: usize,
+    /// Linear radiance per pixel, row 0 on top.
     pub color: &'a mut [Vec3],
     /// 1 / view depth; 0 where nothing was drawn.
     pub inv_depth: &'a mut [f32],

@@ -1,7 +1,7 @@
 //! What a scene needs before anything is allocated: an estimate of a frame's memory against
 //! [`MEMORY_LIMIT_BYTES`], and for `shape = "grid"` a readable, valid grid file.
 
-use super::setup::load_grid;
+use super::setup::{GridError, load_grid};
 use crate::scene::{CloudShape, Scene};
 
 /// Memory a frame may need (estimate, see [`memory_estimate_bytes`]): half of a 24 GiB
@@ -31,28 +31,57 @@ pub fn memory_estimate_bytes(scene: &Scene) -> u64 {
     FIXED_BYTES + scene.pixel_count() * BYTES_PER_PIXEL + quads * BYTES_PER_QUAD
 }
 
+/// Why a scene cannot be rendered although every key is in range.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SceneCheckError {
+    /// The frame would need more memory than [`MEMORY_LIMIT_BYTES`].
+    #[error(
+        "render.width × render.height = {width} × {height} (and terrain.resolution = \
+         {resolution}) need an estimated {:.1} GiB, more than the limit of {:.0} GiB: lower the \
+         image size",
+        gib(*need_bytes),
+        gib(*limit_bytes)
+    )]
+    Memory {
+        /// `render.width`.
+        width: u32,
+        /// `render.height`.
+        height: u32,
+        /// `terrain.resolution`.
+        resolution: u32,
+        /// The estimate (bytes).
+        need_bytes: u64,
+        /// [`MEMORY_LIMIT_BYTES`].
+        limit_bytes: u64,
+    },
+    /// `shape = "grid"` without a readable, valid grid.
+    #[error(transparent)]
+    Grid(#[from] GridError),
+}
+
+fn gib(bytes: u64) -> f64 {
+    bytes as f64 / (1u64 << 30) as f64
+}
+
 /// Refuses a scene whose render would need more than [`MEMORY_LIMIT_BYTES`], before anything
 /// is allocated; the message names the keys that decide it.
-pub fn check_memory(scene: &Scene) -> Result<(), String> {
+pub fn check_memory(scene: &Scene) -> Result<(), SceneCheckError> {
     let need = memory_estimate_bytes(scene);
     if need <= MEMORY_LIMIT_BYTES {
         return Ok(());
     }
-    let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
-    Err(format!(
-        "render.width × render.height = {} × {} (and terrain.resolution = {}) need an estimated \
-         {:.1} GiB, more than the limit of {:.0} GiB: lower the image size",
-        scene.render.width,
-        scene.render.height,
-        scene.terrain.resolution,
-        gib(need),
-        gib(MEMORY_LIMIT_BYTES)
-    ))
+    Err(SceneCheckError::Memory {
+        width: scene.render.width,
+        height: scene.render.height,
+        resolution: scene.terrain.resolution,
+        need_bytes: need,
+        limit_bytes: MEMORY_LIMIT_BYTES,
+    })
 }
 
 /// Checks what a scene needs beyond its key ranges before anything is allocated: the memory
 /// estimate, and for `shape = "grid"` a readable, valid grid file.
-pub fn check_scene(scene: &Scene) -> Result<(), String> {
+pub fn check_scene(scene: &Scene) -> Result<(), SceneCheckError> {
     check_memory(scene)?;
     if scene.clouds.shape == CloudShape::Grid {
         load_grid(&scene.clouds)?;

@@ -10,6 +10,7 @@ use glam::Vec3;
 use serde::{Serialize, Serializer};
 
 use super::Quality;
+use super::setup::GridError;
 use crate::scene::{CloudShape, Clouds, Integrator, Scene, Sun, Terrain};
 use crate::volume::sun::SunDepthGrid;
 
@@ -98,8 +99,8 @@ pub enum Skip {
     CloudsReprojected(u64),
     /// Nothing to draw.
     NoClouds(NoClouds),
-    /// The density grid could not be read (the message names the key and the file).
-    CloudsUnreadable(String),
+    /// The density grid could not be read.
+    CloudsUnreadable(GridError),
 }
 
 impl fmt::Display for NoClouds {

@@ -40,7 +40,9 @@ use crate::sky::Sky;
 use crate::terrain::Mesh;
 use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::sun::SunDepthGrid;
-pub use budget::{MEMORY_LIMIT_BYTES, check_memory, check_scene, memory_estimate_bytes};
+pub use budget::{
+    MEMORY_LIMIT_BYTES, SceneCheckError, check_memory, check_scene, memory_estimate_bytes,
+};
 pub use cache::{Cache, CacheEvent, NoClouds, Pass, Skip};
 use cache::{
     CloudLayerKey, MediumKey, ShadingKey, SkyKey, SkyPass, SunGridKey, Visibility, VisibilityKey,
@@ -51,14 +53,18 @@ pub use clouds::temporal::{TEMPORAL_MAX_EYE_MOVE, TEMPORAL_MAX_GAP_S};
 pub use passes::light::{PREVIEW_MAX_DRIFT_CELLS, PREVIEW_MAX_VIEW_STEPS};
 pub use passes::sky::PREVIEW_SKY_STRIDE;
 pub use setup::PREVIEW_COARSE_MESH;
-pub use setup::{CloudSource, CloudsToDraw, clouds_to_draw, load_grid};
+pub use setup::{CloudSource, CloudsToDraw, GridError, clouds_to_draw, load_grid};
 
 /// A rendered frame: linear radiance, row 0 on top.
 #[derive(Clone, Debug)]
 pub struct Frame {
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
+    /// Linear radiance per pixel, row 0 on top.
     pub radiance: Vec<Vec3>,
+    /// What the frame cost and did.
     pub stats: FrameStats,
 }
 
@@ -69,25 +75,38 @@ pub struct FrameStats {
     pub total_ms: f64,
     /// Builds of caches that outlive the frame (noise textures, terrain mesh, sky tables).
     pub setup_ms: f64,
+    /// The light pass: cloud medium and sun-depth grid (ms).
     pub light_ms: f64,
+    /// The terrain pass: shading, raster, resolve (ms).
     pub terrain_ms: f64,
+    /// The sky pass (ms).
     pub sky_ms: f64,
+    /// The cloud pass (ms).
     pub clouds_ms: f64,
+    /// Image width (px).
     pub width: u32,
+    /// Image height (px).
     pub height: u32,
     /// The integrator's scene-file name.
     pub integrator: String,
+    /// View rays marched through the clouds.
     pub view_rays: u64,
     /// Pixels of a preview taken from the last preview (temporal reuse) instead of marched.
     pub pixels_reprojected: u64,
     /// Pixels of the cloud layer interpolated from marched neighbours by adaptive sampling
     /// (`render.adaptive_tolerance`).
     pub pixels_interpolated: u64,
+    /// Density samples of the view rays.
     pub density_samples: u64,
+    /// Density samples of the light marches and the sun-depth grid.
     pub light_samples: u64,
+    /// Terrain triangles drawn.
     pub triangles_drawn: u64,
+    /// Worker threads.
     pub threads: u64,
+    /// The passes that ran.
     pub passes_run: Vec<Pass>,
+    /// The passes left out, and why.
     pub passes_skipped: Vec<Skip>,
     /// Per cache read: what the frame did with it.
     pub caches: Vec<(Cache, CacheEvent)>,

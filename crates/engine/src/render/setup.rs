@@ -10,7 +10,7 @@ use crate::scene::{CloudShape, Clouds, Scene, Terrain};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
 use crate::volume::density::CloudTextures;
-use crate::volume::grid::{VolGrid, load_cached};
+use crate::volume::grid::{VolError, VolGrid, load_cached};
 
 /// Whether previews draw the terrain on every second vertex.
 pub const PREVIEW_COARSE_MESH: bool = true;
@@ -31,8 +31,8 @@ pub enum CloudsToDraw {
     Draw(CloudSource),
     /// Nothing, for this ordinary reason.
     Nothing(NoClouds),
-    /// The density grid could not be read (the message names the key and the file).
-    Unreadable(String),
+    /// The density grid could not be read.
+    Unreadable(GridError),
 }
 
 impl CloudsToDraw {
@@ -67,12 +67,23 @@ pub fn clouds_to_draw(c: &Clouds) -> CloudsToDraw {
     CloudsToDraw::Draw(CloudSource::Procedural)
 }
 
+/// Why `clouds.shape = "grid"` has no grid to draw.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum GridError {
+    /// No file named.
+    #[error("clouds.shape = \"grid\" needs clouds.grid = \"FILE.vol\"")]
+    NoFile,
+    /// The file could not be read or is not a valid grid.
+    #[error("clouds.grid: {0}")]
+    Unreadable(VolError),
+}
+
 /// The `.vol` grid of `clouds.grid`, or an error naming the key.
-pub fn load_grid(c: &Clouds) -> Result<Arc<VolGrid>, String> {
+pub fn load_grid(c: &Clouds) -> Result<Arc<VolGrid>, GridError> {
     if c.grid.is_empty() {
-        return Err("clouds.shape = \"grid\" needs clouds.grid = \"FILE.vol\"".into());
+        return Err(GridError::NoFile);
     }
-    load_cached(std::path::Path::new(&c.grid)).map_err(|e| format!("clouds.grid: {e}"))
+    load_cached(std::path::Path::new(&c.grid)).map_err(GridError::Unreadable)
 }
 
 /// The setup caches a frame reads.

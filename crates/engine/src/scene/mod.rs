@@ -90,7 +90,9 @@ pub enum CloudShape {
 }
 
 impl CloudShape {
+    /// The names scene files accept.
     pub const NAMES: &'static [&'static str] = &["worley", "uniform", "grid"];
+    /// The shape's scene-file name.
     pub fn as_str(self) -> &'static str {
         match self {
             CloudShape::Worley => "worley",
@@ -98,6 +100,7 @@ impl CloudShape {
             CloudShape::Grid => "grid",
         }
     }
+    /// The shape of a scene-file name.
     pub fn from_name(s: &str) -> Option<Self> {
         match s {
             "worley" => Some(CloudShape::Worley),
@@ -118,13 +121,16 @@ pub enum SkyModel {
 }
 
 impl SkyModel {
+    /// The names scene files accept.
     pub const NAMES: &'static [&'static str] = &["atmosphere", "black"];
+    /// The model's scene-file name.
     pub fn as_str(self) -> &'static str {
         match self {
             SkyModel::Black => "black",
             SkyModel::Atmosphere => "atmosphere",
         }
     }
+    /// The model of a scene-file name.
     pub fn from_name(s: &str) -> Option<Self> {
         match s {
             "black" => Some(SkyModel::Black),
@@ -137,10 +143,15 @@ impl SkyModel {
 /// `[render]`: image size, integrator and its quality knobs, animation time, exposure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
+    /// `render.width` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub width: u32,
+    /// `render.height` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub height: u32,
+    /// `render.integrator` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub integrator: Integrator,
+    /// `render.view_steps` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub view_steps: u32,
+    /// `render.light_steps` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub light_steps: u32,
     /// Seconds of cloud drift.
     pub time: f64,
@@ -160,20 +171,28 @@ pub struct RenderSettings {
 /// `[camera]`: the orbit camera.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraSettings {
+    /// `camera.pivot` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub pivot: [f64; 3],
+    /// `camera.distance` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub distance: f64,
+    /// `camera.yaw_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub yaw_deg: f64,
+    /// `camera.pitch_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub pitch_deg: f64,
+    /// `camera.fov_y_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub fov_y_deg: f64,
 }
 
 /// `[sun]`: a directional light.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sun {
+    /// `sun.azimuth_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub azimuth_deg: f64,
+    /// `sun.zenith_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub zenith_deg: f64,
     /// Irradiance on a surface facing the sun, outside the atmosphere (linear units).
     pub intensity: f64,
+    /// `sun.color` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub color: [f64; 3],
 }
 
@@ -194,21 +213,35 @@ impl Sun {
 /// `[clouds]`: the cloud layer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Clouds {
+    /// `clouds.enabled` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub enabled: bool,
+    /// `clouds.shape` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub shape: CloudShape,
+    /// `clouds.altitude` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub altitude: f64,
+    /// `clouds.thickness` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub thickness: f64,
+    /// `clouds.extent` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub extent: f64,
+    /// `clouds.coverage` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub coverage: f64,
     /// Extinction coefficient σt (1/m) at full noise density.
     pub density: f64,
+    /// `clouds.albedo` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub albedo: f64,
+    /// `clouds.phase_g` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub phase_g: f64,
+    /// `clouds.wind_speed` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub wind_speed: f64,
+    /// `clouds.wind_dir_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub wind_dir_deg: f64,
+    /// `clouds.ambient` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub ambient: f64,
+    /// `clouds.multiscatter` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub multiscatter: bool,
+    /// `clouds.powder` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub powder: bool,
+    /// `clouds.seed` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub seed: u32,
     /// World period (m) of the base-shape noise texture; the detail texture tiles 5.3× faster.
     pub noise_scale: f64,
@@ -224,6 +257,7 @@ impl Clouds {
         let h = (self.extent * 0.5) as f32;
         Vec3::new(-h, self.altitude as f32, -h)
     }
+    /// Upper corner of the cloud layer box.
     pub fn box_max(&self) -> Vec3 {
         let h = (self.extent * 0.5) as f32;
         Vec3::new(h, (self.altitude + self.thickness) as f32, h)
@@ -238,8 +272,11 @@ impl Clouds {
 /// `[terrain]`: the heightmap patch.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Terrain {
+    /// `terrain.enabled` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub enabled: bool,
+    /// `terrain.seed` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub seed: u32,
+    /// `terrain.extent` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub extent: f64,
     /// Quads per side of the triangle grid.
     pub resolution: u32,
@@ -247,7 +284,9 @@ pub struct Terrain {
     pub relief: f64,
     /// Base frequency of the Perlin fBm (cycles per metre).
     pub frequency: f64,
+    /// `terrain.octaves` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub octaves: u32,
+    /// `terrain.color` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub color: [f64; 3],
     /// Diffuse reflectance k_d; the surface albedo is `diffuse × color`.
     pub diffuse: f64,
@@ -256,6 +295,7 @@ pub struct Terrain {
 /// `[sky]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sky {
+    /// `sky.model` (the key table in [`params`](crate::scene::params) gives its range and meaning).
     pub model: SkyModel,
     /// Multiplier of the aerosol (Mie) density: 1 = clear day, larger = hazier.
     pub haze: f64,
@@ -264,11 +304,17 @@ pub struct Sky {
 /// A complete, validated scene.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
+    /// `[render]`.
     pub render: RenderSettings,
+    /// `[camera]`.
     pub camera: CameraSettings,
+    /// `[sun]`.
     pub sun: Sun,
+    /// `[clouds]`.
     pub clouds: Clouds,
+    /// `[terrain]`.
     pub terrain: Terrain,
+    /// `[sky]`.
     pub sky: Sky,
 }
 

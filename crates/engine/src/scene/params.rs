@@ -9,10 +9,15 @@ use super::{CloudShape, Integrator, Scene, SkyModel};
 /// A typed value of one scene key.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ParamValue {
+    /// A number.
     Float(f64),
+    /// A non-negative integer.
     Int(u64),
+    /// A switch.
     Bool(bool),
+    /// One of a key's choices.
     Choice(&'static str),
+    /// Three numbers.
     Vec3([f64; 3]),
     /// A file path (may be empty).
     Text(String),
@@ -38,13 +43,18 @@ impl std::fmt::Display for ParamValue {
 /// A closed or half-open interval of allowed numbers.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Range {
+    /// Lower bound.
     pub min: f64,
+    /// Upper bound.
     pub max: f64,
+    /// Whether the lower bound is excluded.
     pub min_open: bool,
+    /// Whether the upper bound is excluded.
     pub max_open: bool,
 }
 
 impl Range {
+    /// `[min, max]`.
     pub const fn closed(min: f64, max: f64) -> Range {
         Range {
             min,
@@ -53,6 +63,7 @@ impl Range {
             max_open: false,
         }
     }
+    /// `(min, max)`.
     pub const fn open(min: f64, max: f64) -> Range {
         Range {
             min,
@@ -61,6 +72,7 @@ impl Range {
             max_open: true,
         }
     }
+    /// `(min, max]`.
     pub const fn left_open(min: f64, max: f64) -> Range {
         Range {
             min,
@@ -69,6 +81,7 @@ impl Range {
             max_open: false,
         }
     }
+    /// Whether `x` is in the range (NaN never is).
     pub fn contains(&self, x: f64) -> bool {
         x.is_finite()
             && (if self.min_open {
@@ -95,14 +108,19 @@ impl std::fmt::Display for Range {
 /// The type of a key, with its allowed values.
 #[derive(Clone, Debug)]
 pub enum Kind {
+    /// A number in a range.
     Float(Range),
+    /// An integer in a range.
     Int(Range),
+    /// `true` or `false`.
     Bool,
+    /// One of these words.
     Choice(&'static [&'static str]),
     /// Three floats, each within the range.
     Vec3(Range),
     /// A file path: empty, or ending in `.ext`; at most 4096 bytes.
     Path {
+        /// The file extension required (without the dot).
         ext: &'static str,
     },
 }
@@ -125,17 +143,82 @@ impl Kind {
 pub struct ParamSpec {
     /// Dotted name, e.g. `clouds.density`.
     pub key: &'static str,
+    /// The type and range of its values.
     pub kind: Kind,
+    /// The unit, as the key table shows it.
     pub unit: &'static str,
+    /// What the key does.
     pub doc: &'static str,
+    /// Reads the key's value from a scene.
     pub get: fn(&Scene) -> ParamValue,
     /// Stores an already validated value (its variant matches `kind`).
     pub set: fn(&mut Scene, ParamValue),
 }
 
+/// A value refused for a key: the message names the key, the value and what is allowed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ValueError {
+    /// No such key (with the nearest valid key when one is close).
+    #[error("{}", unknown_key_message(key))]
+    UnknownKey {
+        /// The key as written.
+        key: String,
+    },
+    /// The right type, outside the key's range.
+    #[error("{key} = {value} is out of range: expected {allowed}")]
+    OutOfRange {
+        /// The key.
+        key: &'static str,
+        /// The value, as written.
+        value: String,
+        /// What the key allows.
+        allowed: String,
+    },
+    /// A value of another type.
+    #[error("{key} = {value} has the wrong type: expected {allowed}")]
+    WrongType {
+        /// The key.
+        key: &'static str,
+        /// The value, as written.
+        value: String,
+        /// What the key allows.
+        allowed: String,
+    },
+    /// A word that is not one of the key's choices.
+    #[error("{key} = \"{value}\" is not allowed: expected {allowed}")]
+    NotAllowed {
+        /// The key.
+        key: &'static str,
+        /// The word given.
+        value: String,
+        /// What the key allows.
+        allowed: String,
+    },
+    /// An array of the wrong length.
+    #[error("{key} = {value} has {len} components: expected {allowed}")]
+    WrongLength {
+        /// The key.
+        key: &'static str,
+        /// The value, as written.
+        value: String,
+        /// Its number of components.
+        len: usize,
+        /// What the key allows.
+        allowed: String,
+    },
+    /// A TOML value no key takes (a date, a table).
+    #[error("{key} has an unsupported value: expected {allowed}")]
+    Unsupported {
+        /// The key.
+        key: &'static str,
+        /// What the key allows.
+        allowed: String,
+    },
+}
+
 impl ParamSpec {
     /// Checks a typed value against the key's kind and range.
-    pub fn check(&self, value: &ParamValue) -> Result<(), String> {
+    pub fn check(&self, value: &ParamValue) -> Result<(), ValueError> {
         let ok = match (&self.kind, value) {
             (Kind::Float(r), ParamValue::Float(x)) => r.contains(*x),
             (Kind::Int(r), ParamValue::Int(x)) => r.contains(*x as f64),
@@ -156,37 +239,32 @@ impl ParamSpec {
         if ok {
             Ok(())
         } else {
-            Err(format!(
-                "{} = {} is out of range: expected {}",
-                self.key,
-                value,
-                self.kind.allowed()
-            ))
+            Err(ValueError::OutOfRange {
+                key: self.key,
+                value: value.to_string(),
+                allowed: self.kind.allowed(),
+            })
         }
     }
 
     /// Converts a TOML value into this key's type, checking its range.
-    pub fn from_toml(&self, v: &toml::Value) -> Result<ParamValue, String> {
+    pub fn from_toml(&self, v: &toml::Value) -> Result<ParamValue, ValueError> {
         let shown = toml_shown(v);
-        let wrong_type = || {
-            format!(
-                "{} = {} has the wrong type: expected {}",
-                self.key,
-                shown,
-                self.kind.allowed()
-            )
+        let wrong_type = || ValueError::WrongType {
+            key: self.key,
+            value: shown.clone(),
+            allowed: self.kind.allowed(),
         };
         let value = match &self.kind {
             Kind::Float(_) => ParamValue::Float(number(v).ok_or_else(wrong_type)?),
             Kind::Int(_) => match v {
                 toml::Value::Integer(i) if *i >= 0 => ParamValue::Int(*i as u64),
                 toml::Value::Integer(_) => {
-                    return Err(format!(
-                        "{} = {} is out of range: expected {}",
-                        self.key,
-                        shown,
-                        self.kind.allowed()
-                    ));
+                    return Err(ValueError::OutOfRange {
+                        key: self.key,
+                        value: shown,
+                        allowed: self.kind.allowed(),
+                    });
                 }
                 toml::Value::Float(f) if f.fract() == 0.0 && *f >= 0.0 && *f < 1.8e19 => {
                     ParamValue::Int(*f as u64)
@@ -199,25 +277,23 @@ impl ParamSpec {
                 match choices.iter().find(|c| **c == s) {
                     Some(c) => ParamValue::Choice(c),
                     None => {
-                        return Err(format!(
-                            "{} = \"{}\" is not allowed: expected {}",
-                            self.key,
-                            s,
-                            self.kind.allowed()
-                        ));
+                        return Err(ValueError::NotAllowed {
+                            key: self.key,
+                            value: s.to_string(),
+                            allowed: self.kind.allowed(),
+                        });
                     }
                 }
             }
             Kind::Vec3(_) => {
                 let arr = v.as_array().ok_or_else(wrong_type)?;
                 if arr.len() != 3 {
-                    return Err(format!(
-                        "{} = {} has {} components: expected {}",
-                        self.key,
-                        shown,
-                        arr.len(),
-                        self.kind.allowed()
-                    ));
+                    return Err(ValueError::WrongLength {
+                        key: self.key,
+                        value: shown,
+                        len: arr.len(),
+                        allowed: self.kind.allowed(),
+                    });
                 }
                 let mut out = [0.0; 3];
                 for (o, x) in out.iter_mut().zip(arr) {
@@ -397,6 +473,7 @@ pub const MAX_IMAGE_SIDE: f64 = 16384.0;
 pub const MAX_TERRAIN_RESOLUTION: f64 = 2048.0;
 /// Largest step counts per ray.
 pub const MAX_VIEW_STEPS: f64 = 10_000.0;
+/// Largest `render.light_steps`.
 pub const MAX_LIGHT_STEPS: f64 = 1_000.0;
 /// Largest animation time (s).
 pub const MAX_TIME: f64 = 1.0e7;
@@ -738,8 +815,8 @@ pub fn params() -> &'static [ParamSpec] {
 }
 
 /// Sets one key from a typed value, with validation.
-pub fn set(scene: &mut Scene, key: &str, value: ParamValue) -> Result<(), String> {
-    let spec = find(key).ok_or_else(|| unknown_key_message(key))?;
+pub fn set(scene: &mut Scene, key: &str, value: ParamValue) -> Result<(), ValueError> {
+    let spec = find(key).ok_or_else(|| ValueError::UnknownKey { key: key.into() })?;
     let value = match (&spec.kind, value) {
         // Integers are accepted where a float is expected.
         (Kind::Float(_), ParamValue::Int(i)) => ParamValue::Float(i as f64),

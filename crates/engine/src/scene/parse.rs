@@ -6,7 +6,7 @@ use std::path::Path;
 use toml::de::{DeTable, DeValue};
 
 use super::Scene;
-use super::params::{self, ParamSpec};
+use super::params::{self, ParamSpec, ValueError};
 
 /// Scene files larger than this are refused before they are read (no scene needs it).
 pub const MAX_SCENE_FILE_BYTES: u64 = 1 << 20;
@@ -20,6 +20,7 @@ pub struct SceneError {
     pub origin: String,
     /// 1-based line and column, where the error has a place in the text.
     pub position: Option<(usize, usize)>,
+    /// What is wrong, naming the key and what is allowed.
     pub message: String,
 }
 
@@ -109,14 +110,12 @@ pub fn apply_toml(scene: &mut Scene, text: &str, origin: &str) -> Result<(), Sce
             let value = de_to_value(v.get_ref());
             let typed = value
                 .as_ref()
-                .ok_or_else(|| {
-                    format!(
-                        "{key} has an unsupported value: expected {}",
-                        spec.kind.allowed()
-                    )
+                .ok_or_else(|| ValueError::Unsupported {
+                    key: spec.key,
+                    allowed: spec.kind.allowed(),
                 })
                 .and_then(|value| spec.from_toml(value))
-                .map_err(|m| SceneError::at(origin, text, Some(v.span().start), m))?;
+                .map_err(|e| SceneError::at(origin, text, Some(v.span().start), e.to_string()))?;
             (spec.set)(scene, typed);
         }
     }
@@ -183,7 +182,7 @@ pub fn apply_override(scene: &mut Scene, assignment: &str) -> Result<(), SceneEr
             .unwrap_or(toml::Value::String(raw.to_string())),
         Err(_) => toml::Value::String(raw.to_string()),
     };
-    let typed = spec.from_toml(&value).map_err(err)?;
+    let typed = spec.from_toml(&value).map_err(|e| err(e.to_string()))?;
     (spec.set)(scene, typed);
     Ok(())
 }

@@ -119,7 +119,7 @@ pub(super) fn sun_positions(out: &mut Vec<CaseResult>) {
                     tau_cutoff: f32::INFINITY,
                 },
             )
-            .0 as f64
+            .tau as f64
         })
         .collect();
     // Exact: the path to the box exit (through the far side wall or the top).

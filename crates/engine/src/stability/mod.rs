@@ -25,24 +25,30 @@ use crate::volume::sun::{FineMarch, SunDepthGrid, march_fine};
 /// One row of the report.
 #[derive(Clone, Debug, Serialize)]
 pub struct CaseResult {
+    /// The case.
     pub name: String,
+    /// Its parameters, as text.
     pub params: String,
     /// Every value finite (no NaN, no infinity).
     pub finite: bool,
     /// Smallest and largest value checked (radiance, or the quantity named in `params`).
     pub min: f64,
+    /// Largest value checked.
     pub max: f64,
     /// Error against the closed form / converged result, where there is one.
     pub error: Option<f64>,
     /// The bound the error must stay under.
     pub bound: Option<f64>,
+    /// Whether the case passed.
     pub pass: bool,
 }
 
 /// The whole battery.
 #[derive(Clone, Debug, Serialize)]
 pub struct Report {
+    /// Every case, in order.
     pub cases: Vec<CaseResult>,
+    /// Whether every case passed.
     pub all_pass: bool,
 }
 
@@ -84,7 +90,7 @@ impl Case<'_> {
 fn frame_values(f: &Frame) -> Vec<f64> {
     f.radiance
         .iter()
-        .flat_map(|p| p.to_array())
+        .flat_map(glam::Vec3::to_array)
         .map(f64::from)
         .collect()
 }

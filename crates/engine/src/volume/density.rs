@@ -38,8 +38,11 @@ const EDGE_FADE: f32 = 0.08;
 /// The baked noise textures of one cloud seed (a cache that outlives frames).
 #[derive(Debug)]
 pub struct CloudTextures {
+    /// The seed they were baked from.
     pub seed: u32,
+    /// Base shape: 128³ Worley fBm.
     pub base: Texture3,
+    /// Detail: 32³ Worley fBm.
     pub detail: Texture3,
     /// Per cell of the base texture's trilinear lattice (texel centres `(i, j, k)` to
     /// `(i + 1, j + 1, k + 1)`, wrapped), the largest of its eight corner texels: an exact
@@ -48,6 +51,7 @@ pub struct CloudTextures {
 }
 
 impl CloudTextures {
+    /// Bakes both textures for `seed` (once per seed; the render manager caches them).
     pub fn bake(seed: u32) -> CloudTextures {
         let oct = [
             WorleyOctave {
@@ -94,6 +98,7 @@ enum Field {
 /// The cloud layer's extinction field for one frame (one time).
 #[derive(Clone, Debug)]
 pub struct CloudMedium {
+    /// The layer box (world, m).
     pub bounds: Aabb,
     /// σt at full noise density (1/m).
     pub density: f32,
@@ -189,6 +194,7 @@ impl CloudMedium {
         self
     }
 
+    /// The majorant grid of this medium.
     pub fn majorants(&self) -> &MajorantGrid {
         &self.majorant
     }

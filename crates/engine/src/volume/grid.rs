@@ -15,6 +15,18 @@ use glam::Vec3;
 
 use crate::math::Aabb;
 
+/// Why a `.vol` file was refused: the message names the file and what is wrong with it.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct VolError(String);
+
+impl VolError {
+    /// The message.
+    pub fn message(&self) -> &str {
+        &self.0
+    }
+}
+
 /// Header size in bytes.
 pub const HEADER_BYTES: u64 = 48;
 /// Largest grid we read or write: 512³ values (512 MiB of float32).
@@ -25,7 +37,9 @@ pub const MAX_SIGMA_T: f32 = 10.0;
 /// A σt grid (1/m) over a box.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VolGrid {
+    /// Cells per axis.
     pub res: [usize; 3],
+    /// The bbox the cells span (world, m).
     pub bounds: Aabb,
     /// x fastest, then y, then z.
     pub values: Vec<f32>,
@@ -110,19 +124,19 @@ impl VolGrid {
     }
 
     /// Parses file bytes; `origin` names the file in errors.
-    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<VolGrid, String> {
+    pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<VolGrid, VolError> {
         let header = parse_header(bytes, bytes.len() as u64, origin)?;
         let mut values = Vec::with_capacity(header.count());
         for (n, c) in bytes[HEADER_BYTES as usize..].chunks_exact(4).enumerate() {
             let v = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
             if !(v.is_finite() && (0.0..=MAX_SIGMA_T).contains(&v)) {
                 let [rx, ry, _] = header.res;
-                return Err(format!(
+                return Err(VolError(format!(
                     "{origin}: value {v} at cell ({}, {}, {}) is not an extinction in [0, {MAX_SIGMA_T}] 1/m",
                     n % rx,
                     (n / rx) % ry,
                     n / (rx * ry)
-                ));
+                )));
             }
             values.push(v);
         }
@@ -146,62 +160,62 @@ impl Header {
 }
 
 /// Checks the header against the file length before anything large is allocated.
-fn parse_header(bytes: &[u8], file_len: u64, origin: &str) -> Result<Header, String> {
+fn parse_header(bytes: &[u8], file_len: u64, origin: &str) -> Result<Header, VolError> {
     if bytes.len() < HEADER_BYTES as usize {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: {} bytes is too short for a .vol header ({HEADER_BYTES} bytes)",
             bytes.len()
-        ));
+        )));
     }
     if &bytes[0..3] != b"VOL" {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: not a .vol grid (the file does not start with the bytes `VOL`)"
-        ));
+        )));
     }
     if bytes[3] != 3 {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: .vol version {} is not supported (expected 3)",
             bytes[3]
-        ));
+        )));
     }
     let int = |k: usize| i32::from_le_bytes([bytes[k], bytes[k + 1], bytes[k + 2], bytes[k + 3]]);
     let float = |k: usize| f32::from_le_bytes([bytes[k], bytes[k + 1], bytes[k + 2], bytes[k + 3]]);
     let encoding = int(4);
     if encoding != 1 {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: .vol encoding {encoding} is not supported (expected 1 = float32)"
-        ));
+        )));
     }
     let res_raw = [int(8), int(12), int(16)];
     if res_raw.iter().any(|&r| r < 1) {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: grid resolution {} × {} × {} must be at least 1 in each axis",
             res_raw[0], res_raw[1], res_raw[2]
-        ));
+        )));
     }
     let count: u64 = res_raw.iter().map(|&r| r as u64).product();
     if count > MAX_VALUES {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: grid resolution {} × {} × {} has {count} values, more than the limit of {MAX_VALUES} (512³)",
             res_raw[0], res_raw[1], res_raw[2]
-        ));
+        )));
     }
     let channels = int(20);
     if channels != 1 {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: {channels} channels per cell; a density grid has 1"
-        ));
+        )));
     }
     let lo = Vec3::new(float(24), float(28), float(32));
     let hi = Vec3::new(float(36), float(40), float(44));
     if !(lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all()) {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: bounding box {lo} – {hi} must be finite with min < max in every axis"
-        ));
+        )));
     }
     let expected = HEADER_BYTES + 4 * count;
     if file_len != expected {
-        return Err(format!(
+        return Err(VolError(format!(
             "{origin}: the header promises {} × {} × {} float32 values ({expected} bytes in all) but the file has {file_len} bytes{}",
             res_raw[0],
             res_raw[1],
@@ -211,7 +225,7 @@ fn parse_header(bytes: &[u8], file_len: u64, origin: &str) -> Result<Header, Str
             } else {
                 ""
             }
-        ));
+        )));
     }
     Ok(Header {
         res: res_raw.map(|r| r as usize),
@@ -220,7 +234,7 @@ fn parse_header(bytes: &[u8], file_len: u64, origin: &str) -> Result<Header, Str
 }
 
 /// Reads a `.vol` file, refusing anything malformed with a one-line message naming the file.
-pub fn read_vol(path: &Path) -> Result<VolGrid, String> {
+pub fn read_vol(path: &Path) -> Result<VolGrid, VolError> {
     let origin = path.display().to_string();
     if path
         .extension()
@@ -228,23 +242,27 @@ pub fn read_vol(path: &Path) -> Result<VolGrid, String> {
         .map(str::to_ascii_lowercase)
         != Some("vol".into())
     {
-        return Err(format!("{origin}: not a .vol file"));
+        return Err(VolError(format!("{origin}: not a .vol file")));
     }
-    let meta = std::fs::metadata(path).map_err(|e| format!("{origin}: cannot read: {e}"))?;
+    let meta =
+        std::fs::metadata(path).map_err(|e| VolError(format!("{origin}: cannot read: {e}")))?;
     if meta.is_dir() {
-        return Err(format!("{origin}: is a directory, not a .vol file"));
+        return Err(VolError(format!(
+            "{origin}: is a directory, not a .vol file"
+        )));
     }
     // Check the header against the file size before reading the values.
     let mut head = [0u8; HEADER_BYTES as usize];
     {
         use std::io::Read;
-        let mut f = std::fs::File::open(path).map_err(|e| format!("{origin}: cannot read: {e}"))?;
+        let mut f = std::fs::File::open(path)
+            .map_err(|e| VolError(format!("{origin}: cannot read: {e}")))?;
         let n = f
             .read(&mut head)
-            .map_err(|e| format!("{origin}: cannot read: {e}"))?;
+            .map_err(|e| VolError(format!("{origin}: cannot read: {e}")))?;
         parse_header(&head[..n], meta.len(), &origin)?;
     }
-    let bytes = std::fs::read(path).map_err(|e| format!("{origin}: cannot read: {e}"))?;
+    let bytes = std::fs::read(path).map_err(|e| VolError(format!("{origin}: cannot read: {e}")))?;
     VolGrid::from_bytes(&bytes, &origin)
 }
 
@@ -262,9 +280,9 @@ static CACHE: Mutex<Option<CacheEntry>> = Mutex::new(None);
 
 /// Reads a grid through a one-entry cache keyed by path, modification time and size, so the
 /// scene check and the renderer read a file once.
-pub fn load_cached(path: &Path) -> Result<Arc<VolGrid>, String> {
-    let meta =
-        std::fs::metadata(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+pub fn load_cached(path: &Path) -> Result<Arc<VolGrid>, VolError> {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| VolError(format!("{}: cannot read: {e}", path.display())))?;
     let (mtime, len) = (meta.modified().ok(), meta.len());
     if let Ok(c) = CACHE.lock()
         && let Some((p, m, l, g)) = c.as_ref()
@@ -358,8 +376,11 @@ mod tests {
         cases.push((v, "cell (1, 0, 0)"));
         for (bytes, needle) in cases {
             let e = VolGrid::from_bytes(&bytes, "g.vol").unwrap_err();
-            assert!(e.starts_with("g.vol: ") && !e.contains('\n'), "{e}");
-            assert!(e.contains(needle), "`{needle}` not in: {e}");
+            assert!(
+                e.message().starts_with("g.vol: ") && !e.message().contains('\n'),
+                "{e}"
+            );
+            assert!(e.message().contains(needle), "`{needle}` not in: {e}");
         }
     }
 
@@ -369,11 +390,12 @@ mod tests {
         assert!(
             read_vol(&dir.path().join("missing.vol"))
                 .unwrap_err()
+                .message()
                 .contains("cannot read")
         );
         let txt = dir.path().join("grid.txt");
         std::fs::write(&txt, grid().to_bytes()).unwrap();
-        assert!(read_vol(&txt).unwrap_err().contains("not a .vol"));
+        assert!(read_vol(&txt).unwrap_err().message().contains("not a .vol"));
         let ok = dir.path().join("grid.vol");
         write_vol(&ok, &grid()).unwrap();
         assert_eq!(read_vol(&ok).unwrap(), grid());

@@ -17,10 +17,13 @@ use crate::volume::grid::VolGrid;
 /// Per-cell upper bounds of σt on a regular grid over the box.
 #[derive(Clone, Debug)]
 pub struct MajorantGrid {
+    /// Cells per axis.
     pub dims: [usize; 3],
+    /// Cell size (m).
     pub cell: Vec3,
     /// `1 / cell`, per axis (lookups multiply instead of dividing).
     pub inv_cell: Vec3,
+    /// Lower corner of cell (0, 0, 0).
     pub origin: Vec3,
     values: MajorantValues,
     /// One bit per cell, set where the majorant is above zero: the view and column marches
@@ -163,6 +166,7 @@ impl MajorantGrid {
         (v, t_exit.max(t + min_advance))
     }
 
+    /// The largest majorant.
     pub fn max(&self) -> f32 {
         self.values().iter().copied().fold(0.0, f32::max)
     }

@@ -24,7 +24,7 @@ use glam::{Vec3, Vec3A};
 use super::density::CloudMedium;
 use super::majorant::MajorantGrid;
 use super::phase::henyey_greenstein;
-use super::sun::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
+use super::sun::{FineMarch, OpticalDepth, SunDepthGrid, march_equal_steps, march_fine};
 use crate::math::{Ray, smoothstep};
 use crate::scene::Integrator;
 
@@ -42,7 +42,9 @@ pub const REFERENCE_LIGHT: FineMarch = FineMarch {
 };
 /// Early termination thresholds on the view transmittance.
 pub const SEED_MIN_TRANSMITTANCE: f32 = 0.01;
+/// `fast` stops a ray once its transmittance falls below this.
 pub const FAST_MIN_TRANSMITTANCE: f32 = 1e-4;
+/// `reference` stops a ray once its transmittance falls below this.
 pub const REFERENCE_MIN_TRANSMITTANCE: f32 = 1e-6;
 /// Safety bound on the iterations of one adaptive march (never reached in valid scenes).
 const MAX_ITERATIONS: u32 = 4_000_000;
@@ -57,7 +59,9 @@ struct PhaseTerms([f32; MULTISCATTER_OCTAVES]);
 
 /// Everything a view-ray march needs, for one frame.
 pub struct MarchContext<'a> {
+    /// Which integrator marches.
     pub integrator: Integrator,
+    /// The medium marched through.
     pub medium: &'a CloudMedium,
     /// τ_sun grid (`fast` only).
     pub sun_grid: Option<&'a SunDepthGrid>,
@@ -65,13 +69,19 @@ pub struct MarchContext<'a> {
     pub to_sun: Vec3,
     /// Sunlight reaching the clouds; zero when the sun is below the horizon.
     pub sun_irradiance: Vec3,
+    /// Single-scattering albedo σs/σt.
     pub albedo: f32,
+    /// Henyey–Greenstein asymmetry.
     pub g: f32,
     /// Ambient radiance (sky mean × clouds.ambient); zero turns the term off.
     pub ambient: Vec3,
+    /// The multiple-scattering approximation (art term).
     pub multiscatter: bool,
+    /// The powder term (art term).
     pub powder: bool,
+    /// Steps per view ray (`seed`, `fast`).
     pub view_steps: u32,
+    /// Steps of the light march (`seed`).
     pub light_steps: u32,
     /// `reference` only: divides its step bounds (1 = the reference; 2 = twice as fine, to
     /// measure its own convergence; 0.5 = twice as coarse, the bench's cheaper checks).
@@ -90,7 +100,9 @@ pub struct RayResult {
     /// the interval when the ray gathered (almost) no opacity; only `fast` computes it, the
     /// other integrators give the middle.
     pub depth: f32,
+    /// Density samples taken along the view ray.
     pub density_samples: u32,
+    /// Density samples taken by its light marches.
     pub light_samples: u32,
 }
 
@@ -100,9 +112,9 @@ impl MarchContext<'_> {
         self.sun_irradiance.max_element() > 0.0 && self.to_sun.y >= 0.0
     }
 
-    /// τ_sun at `p` with the integrator's light method; returns (τ, samples).
+    /// τ_sun at `p` with the integrator's light method.
     #[inline]
-    fn sun_tau(&self, p: Vec3) -> (f32, u32) {
+    fn sun_tau(&self, p: Vec3) -> OpticalDepth {
         match self.integrator {
             Integrator::EqualSteps => {
                 march_equal_steps(self.medium, p, self.to_sun, self.light_steps)
@@ -111,27 +123,32 @@ impl MarchContext<'_> {
                 march_fine(self.medium, p, self.to_sun, self.reference_light())
             }
             Integrator::Fast => match self.sun_grid {
-                Some(g) => (g.tau(p), 0),
+                Some(g) => OpticalDepth {
+                    tau: g.tau(p),
+                    samples: 0,
+                },
                 None => march_equal_steps(self.medium, p, self.to_sun, self.light_steps),
             },
         }
     }
 
-    /// Sun transmittance through the clouds seen from any point (the terrain's cloud shadow).
+    /// Sun transmittance through the clouds seen from any point (the terrain's cloud shadow),
+    /// and the density samples it took.
     pub fn sun_transmittance_from(&self, p: Vec3) -> (f32, u32) {
         if !self.sun_on() {
             return (0.0, 0);
         }
-        match (self.integrator, self.sun_grid) {
-            (Integrator::Fast, Some(g)) => ((-g.tau_from(self.medium, p, self.to_sun)).exp(), 0),
-            _ => {
-                let (tau, n) = self.sun_tau_anywhere(p);
-                ((-tau).exp(), n)
-            }
-        }
+        let depth = match (self.integrator, self.sun_grid) {
+            (Integrator::Fast, Some(g)) => OpticalDepth {
+                tau: g.tau_from(self.medium, p, self.to_sun),
+                samples: 0,
+            },
+            _ => self.sun_tau_anywhere(p),
+        };
+        ((-depth.tau).exp(), depth.samples)
     }
 
-    fn sun_tau_anywhere(&self, p: Vec3) -> (f32, u32) {
+    fn sun_tau_anywhere(&self, p: Vec3) -> OpticalDepth {
         match self.integrator {
             Integrator::Reference => {
                 march_fine(self.medium, p, self.to_sun, self.reference_light())
@@ -171,7 +188,7 @@ impl MarchContext<'_> {
     fn source(&self, p: Vec3, sigma_t: f32, phase: &PhaseTerms, samples: &mut u32) -> Vec3 {
         let mut j = Vec3::ZERO;
         if self.sun_on() {
-            let (tau, n) = self.sun_tau(p);
+            let OpticalDepth { tau, samples: n } = self.sun_tau(p);
             *samples += n;
             let f = &phase.0;
             let s = if self.multiscatter {

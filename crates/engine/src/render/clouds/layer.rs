@@ -24,6 +24,7 @@ pub struct CloudLayer {
 pub struct CloudPixel {
     /// In-scattered radiance toward the eye (linear RGB).
     pub radiance: Vec3,
+    /// Fraction of the background seen through the clouds.
     pub transmittance: f32,
     /// Distance from the eye to the cloud along the ray (see
     /// [`crate::volume::march::RayResult::depth`]); zero where no ray entered the cloud box.

@@ -15,7 +15,7 @@ use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
 use super::depth_code::DepthCode;
-use super::march::{FineMarch, march_fine, sun_segment};
+use super::march::{FineMarch, OpticalDepth, march_fine, sun_segment};
 use crate::math::Ray;
 use crate::volume::density::CloudMedium;
 
@@ -151,6 +151,7 @@ pub struct SunDepthGrid {
     /// The nodes' τ in [`DepthCode`]s; shared between a grid and its drifted copies.
     tau: Arc<[u16]>,
     code: DepthCode,
+    /// Density samples the build took.
     pub samples: u64,
 }
 
@@ -158,6 +159,7 @@ impl SunDepthGrid {
     /// Cells along x/z and y of the axis-aligned grid, the fallback for a sun too low for the
     /// sun-aligned one.
     pub const FALLBACK_CELLS_XZ: usize = 96;
+    /// Layers of the axis-aligned fallback grid.
     pub const FALLBACK_CELLS_Y: usize = 24;
 
     /// The full-quality grid: the sun-aligned grid at [`Self::SUN_ALIGNED_CELLS_XZ`] columns per
@@ -198,6 +200,7 @@ impl SunDepthGrid {
     /// buy accuracy across sun rays (where shadow edges are) at a build time that grows with
     /// their square, while more layers change little (`cloudscape study` measures both).
     pub const SUN_ALIGNED_CELLS_XZ: usize = 128;
+    /// Layers of the sun-aligned grid.
     pub const SUN_ALIGNED_CELLS_Y: usize = 24;
     /// Columns of the preview's grid: coarser, for the half-size preview frames.
     pub const PREVIEW_CELLS_XZ: usize = 96;
@@ -407,7 +410,7 @@ impl SunDepthGrid {
             max_step_tau: f32::INFINITY,
             tau_cutoff: f32::INFINITY,
         };
-        let results: Vec<(f32, u32)> = (0..nodes[0] * nodes[1] * nodes[2])
+        let results: Vec<OpticalDepth> = (0..nodes[0] * nodes[1] * nodes[2])
             .into_par_iter()
             .map(|idx| {
                 let i = idx % nodes[0];
@@ -417,8 +420,8 @@ impl SunDepthGrid {
                 march_fine(medium, p, to_sun, settings)
             })
             .collect();
-        let samples = results.iter().map(|r| r.1 as u64).sum();
-        let tau: Vec<f32> = results.into_iter().map(|r| r.0).collect();
+        let samples = results.iter().map(|r| r.samples as u64).sum();
+        let tau: Vec<f32> = results.into_iter().map(|r| r.tau).collect();
         SunDepthGrid {
             nodes,
             origin,
@@ -550,8 +553,8 @@ mod tests {
         let m = uniform(0.01);
         let p = Vec3::new(100.0, 1200.0, -300.0); // 300 m below the top
         let expect = 0.01 * 300.0;
-        let (a, _) = march_equal_steps(&m, p, Vec3::Y, 8);
-        let (b, _) = march_fine(
+        let a = march_equal_steps(&m, p, Vec3::Y, 8).tau;
+        let b = march_fine(
             &m,
             p,
             Vec3::Y,
@@ -560,7 +563,8 @@ mod tests {
                 max_step_tau: 0.05,
                 tau_cutoff: 1e9,
             },
-        );
+        )
+        .tau;
         let grid = SunDepthGrid::build(&m, Vec3::Y);
         let c = grid.tau(p);
         for v in [a, b, c] {
@@ -578,7 +582,7 @@ mod tests {
         let m = uniform(0.002);
         let to_sun = Vec3::new(0.6, 0.8, 0.0);
         let p = Vec3::new(0.0, 1100.0, 0.0); // 400 m below the top → path 500 m
-        let (b, _) = march_fine(
+        let b = march_fine(
             &m,
             p,
             to_sun,
@@ -587,7 +591,8 @@ mod tests {
                 max_step_tau: 0.05,
                 tau_cutoff: 1e9,
             },
-        );
+        )
+        .tau;
         assert!((b - 1.0).abs() < 1e-3, "{b}");
         let grid = SunDepthGrid::build(&m, to_sun);
         assert!((grid.tau(p) - 1.0).abs() < 1e-2, "{}", grid.tau(p));
@@ -643,7 +648,7 @@ mod tests {
                     g.origin.y + h,
                     g.origin.z + k as f32 * g.cell.z + g.shear.y * h,
                 );
-                let (exact, _) = march_fine(&m, p, to_sun, fine);
+                let exact = march_fine(&m, p, to_sun, fine).tau;
                 let d = ((-tau).exp() - (-exact).exp()) as f64;
                 se += d * d;
                 n += 1;

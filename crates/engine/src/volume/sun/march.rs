@@ -22,11 +22,19 @@ pub fn sun_segment(medium: &CloudMedium, p: Vec3, to_sun: Vec3) -> Option<(f32, 
     )
 }
 
+/// The optical depth a light march found, and the density samples it took.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct OpticalDepth {
+    /// τ = ∫ σt along the path.
+    pub tau: f32,
+    /// Density samples taken.
+    pub samples: u32,
+}
+
 /// The design's light march: `n` equal steps between the box entry and exit, midpoint samples.
-/// Returns (optical depth, density samples taken).
-pub fn march_equal_steps(medium: &CloudMedium, p: Vec3, to_sun: Vec3, n: u32) -> (f32, u32) {
+pub fn march_equal_steps(medium: &CloudMedium, p: Vec3, to_sun: Vec3, n: u32) -> OpticalDepth {
     let Some((t0, t1)) = sun_segment(medium, p, to_sun) else {
-        return (0.0, 0);
+        return OpticalDepth::default();
     };
     let dt = (t1 - t0) / n as f32;
     let mut tau = 0.0;
@@ -34,7 +42,7 @@ pub fn march_equal_steps(medium: &CloudMedium, p: Vec3, to_sun: Vec3, n: u32) ->
         let q = p + to_sun * (t0 + (k as f32 + 0.5) * dt);
         tau += medium.sigma_t(q) * dt;
     }
-    (tau, n)
+    OpticalDepth { tau, samples: n }
 }
 
 /// Settings of the reference light march.
@@ -49,10 +57,10 @@ pub struct FineMarch {
 }
 
 /// Converged light march: midpoint samples, steps ≤ `max_step_m` and ≤ `max_step_tau / σ_maj`,
-/// cells with a zero majorant skipped exactly. Returns (optical depth, samples).
-pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> (f32, u32) {
+/// cells with a zero majorant skipped exactly.
+pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> OpticalDepth {
     let Some((t0, t1)) = sun_segment(medium, p, to_sun) else {
-        return (0.0, 0);
+        return OpticalDepth::default();
     };
     // March on a local ray from the box entry (precision independent of where p is).
     let ray = Ray {
@@ -83,5 +91,5 @@ pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> 
         samples += 1;
         t += dt;
     }
-    (tau, samples)
+    OpticalDepth { tau, samples }
 }

@@ -8,4 +8,4 @@ pub mod march;
 
 pub use depth_code::DepthCode;
 pub use depth_grid::SunDepthGrid;
-pub use march::{FineMarch, march_equal_steps, march_fine, sun_segment};
+pub use march::{FineMarch, OpticalDepth, march_equal_steps, march_fine, sun_segment};
