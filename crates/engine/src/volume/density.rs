@@ -555,9 +555,8 @@ mod tests {
         for (i, time) in [0.0, 123.0, 4567.8].into_iter().enumerate() {
             let m = CloudMedium::new(&clouds, time, Some(tex.clone()));
             let (skipped, zero) = check_majorants(&m, 77 + i as u32);
-            // Cells one texel wide: most empty points are in cells known to be empty (79 %
-            // measured). (With the former 48 × 12 × 48 grid, 92 % of the default frame's
-            // density samples had σt = 0; now its rays take 9.2 samples each instead of 22.7.)
+            // Cells one texel wide: most empty points are in cells known to be empty, so the
+            // marches skip them without a density sample.
             assert!(
                 skipped * 10 > zero * 7,
                 "t = {time}: only {skipped} of {zero} empty points in empty cells"

@@ -432,8 +432,8 @@ fn refine(
     };
     let span = seg.span_m();
     // The fringe guard applies to the first level only: its neighbours are a lattice
-    // spacing apart, where a wisp can hide between them (finer levels left about 0.05 % of
-    // error in wisps; guarding them too cost 30 % more rays).
+    // spacing apart, where a wisp can hide between them; at finer levels the wisps it would
+    // catch are small against the rays a guard there would add.
     if agree(neighbours, span, tolerance, radiance_floor, 2 * s == stride) {
         (mean(neighbours, span), How::Interpolated)
     } else {

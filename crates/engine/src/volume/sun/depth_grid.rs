@@ -80,9 +80,8 @@ fn integrate_in_cells(
 }
 
 /// [`integrate_in_cells`] over a segment no longer than one step: its midpoint sample, with
-/// no step count, division or loop (taking the sun-aligned grid's layers so took a third off
-/// its build time; the grid now takes the same midpoint samples four at a time, in
-/// [`SunDepthGrid::build_sun_aligned`]).
+/// no step count, division or loop, since a column's layers are each one step (the grid takes
+/// the same midpoint samples four at a time, in [`SunDepthGrid::build_sun_aligned`]).
 #[inline(always)]
 fn integrate_one_step(
     medium: &CloudMedium,

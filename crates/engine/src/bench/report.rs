@@ -1,0 +1,227 @@
+//! What the bench measured: the report's types (also the `--json` file's shape).
+
+use serde::Serialize;
+
+use crate::output::ImageError;
+use crate::render::Skip;
+
+/// Median, minimum and maximum of a set of timings (ms).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Stat {
+    /// Median.
+    pub median: f64,
+    /// Smallest value.
+    pub min: f64,
+    /// Largest value.
+    pub max: f64,
+}
+
+impl Stat {
+    /// The statistics of `values` (zeros for none).
+    pub fn of(values: &[f64]) -> Stat {
+        if values.is_empty() {
+            return Stat::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        Stat {
+            median: percentile_sorted(&v, 0.5),
+            min: v[0],
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// One integrator's still frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct StillResult {
+    /// What the row measures.
+    pub name: String,
+    /// The integrator's scene-file name.
+    pub integrator: String,
+    /// `render.view_steps`.
+    pub view_steps: u32,
+    /// `render.light_steps`.
+    pub light_steps: u32,
+    /// Timed frames.
+    pub runs: u32,
+    /// The frame (ms).
+    pub total_ms: Stat,
+    /// The light pass (ms).
+    pub light_ms: Stat,
+    /// The terrain pass (ms).
+    pub terrain_ms: Stat,
+    /// The sky pass (ms).
+    pub sky_ms: Stat,
+    /// The cloud pass (ms).
+    pub clouds_ms: Stat,
+    /// Tone mapping to 8-bit sRGB (what the viewer's worker does after each render).
+    pub composite_ms: Stat,
+    /// The cloud pass including its light data: `clouds_ms + light_ms` (per-run medians).
+    pub cloud_pass_ms: f64,
+    /// View rays marched.
+    pub view_rays: u64,
+    /// Density samples per pixel.
+    pub density_samples_per_pixel: f64,
+    /// Light samples per pixel.
+    pub light_samples_per_pixel: f64,
+    /// The error against the reference.
+    pub error: ImageError,
+}
+
+/// The scripted orbit.
+#[derive(Clone, Debug, Serialize)]
+pub struct InteractiveResult {
+    /// Frames of the orbit.
+    pub frames: u32,
+    /// Preview width (px).
+    pub preview_width: u32,
+    /// Preview height (px).
+    pub preview_height: u32,
+    /// Orbit speed (°/frame).
+    pub deg_per_frame: f64,
+    /// Scene time per frame (s).
+    pub seconds_per_frame: f64,
+    /// Frame time (ms).
+    pub frame_ms: Stat,
+    /// 95th percentile of the frame time (ms).
+    pub frame_ms_p95: f64,
+    /// Of the pixels whose ray meets the cloud box, the share taken from the last preview by
+    /// temporal reuse instead of marched (mean over the orbit).
+    pub reprojected_share: f64,
+    /// Frames whose sun-depth grid was the last one shifted by the wind, not rebuilt.
+    pub drifted_sun_grids: u32,
+    /// Per checked frame: index, rel. RMSE, PSNR.
+    pub checks: Vec<(u32, f64, f64)>,
+    /// Median time of each pass over the orbit's frames (ms).
+    pub pass_ms: OrbitPasses,
+}
+
+/// Median per-pass times of the orbit's frames (ms): where an interactive frame goes.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct OrbitPasses {
+    /// The light pass (ms).
+    pub light: f64,
+    /// The terrain pass (ms).
+    pub terrain: f64,
+    /// The sky pass (ms).
+    pub sky: f64,
+    /// The cloud pass (ms).
+    pub clouds: f64,
+    /// The tone map (ms).
+    pub tonemap: f64,
+}
+
+/// One row of the scaling section.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScalingRow {
+    /// The integrator's scene-file name.
+    pub integrator: String,
+    /// Image width (px).
+    pub width: u32,
+    /// Image height (px).
+    pub height: u32,
+    /// Worker threads.
+    pub threads: usize,
+    /// The frame (ms).
+    pub total_ms: f64,
+    /// The cloud pass (ms).
+    pub clouds_ms: f64,
+    /// The cloud pass with its light data, `clouds_ms + light_ms` (median over the frames).
+    pub cloud_pass_ms: f64,
+    /// Nanoseconds of cloud pass per pixel and thread.
+    pub ns_per_pixel_thread: f64,
+}
+
+/// What the skips and caches save on one scene (medians of full-size frames).
+#[derive(Clone, Debug, Serialize)]
+pub struct SkipRow {
+    /// The scene's name.
+    pub scene: String,
+    /// A frame at a new moment, every exact skip on.
+    pub frame_ms: f64,
+    /// The same with `render.skip_empty = false`.
+    pub no_skip_ms: f64,
+    /// A camera move: the medium, sun-depth grid and shading are reused.
+    pub camera_move_ms: f64,
+    /// A terrain colour change: the cloud layer is reused too.
+    pub terrain_colour_ms: f64,
+    /// Builds of the setup caches (mesh, noise, sky) that every later frame reuses.
+    pub setup_ms: f64,
+    /// View rays with the skips.
+    pub view_rays: u64,
+    /// View rays without them.
+    pub view_rays_no_skip: u64,
+    /// Density samples with the skips.
+    pub density_samples: u64,
+    /// Density samples without them.
+    pub density_samples_no_skip: u64,
+    /// The passes skipped in the frame with the skips.
+    pub passes_skipped: Vec<Skip>,
+}
+
+/// The whole bench (also the `--json` file).
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    /// The CPU and its cores.
+    pub machine: String,
+    /// Worker threads.
+    pub threads: usize,
+    /// Image width (px).
+    pub width: u32,
+    /// Image height (px).
+    pub height: u32,
+    /// Median `total_ms` of the `seed` 240/8 still frame.
+    pub seed_ms: f64,
+    /// Median `total_ms` of the default integrator's still frame.
+    pub default_ms: f64,
+    /// Relative RMSE against the reference.
+    pub seed_error: f64,
+    /// Relative RMSE of the default integrator against the reference.
+    pub default_error: f64,
+    /// seed_ms / default_ms.
+    pub speedup: f64,
+    /// Speedup of the cloud pass including light data (`clouds_ms + light_ms`).
+    pub cloud_speedup: f64,
+    /// The still frames of `seed` and the default.
+    pub still: Vec<StillResult>,
+    /// Time of the reference frame (ms).
+    pub reference_ms: f64,
+    /// The orbit checks' reference against the full reference (rel. RMSE, still frame).
+    pub check_reference_error: f64,
+    /// Step refinement of the orbit checks' reference.
+    pub check_refinement: f32,
+    /// Median frame of the orbit (ms).
+    pub frame_ms_median: f64,
+    /// 95th percentile frame of the orbit (ms).
+    pub frame_ms_p95: f64,
+    /// Median terrain pass of the orbit's frames (ms).
+    pub frame_terrain_ms_median: f64,
+    /// Mean error of the orbit's checked frames.
+    pub frame_error_mean: f64,
+    /// Largest error of the orbit's checked frames.
+    pub frame_error_max: f64,
+    /// The orbit.
+    pub interactive: InteractiveResult,
+    /// The same orbit with `render.temporal_reuse = false` (what the reuse buys).
+    pub interactive_without_temporal_reuse: InteractiveResult,
+    /// Time against pixels and threads.
+    pub scaling: Vec<ScalingRow>,
+    /// What the skips and caches save, per scene.
+    pub skips: Vec<SkipRow>,
+    /// Peak resident memory after the still frames of the default integrator (alternated with
+    /// `seed` 240/8, which needs less) (MiB; Linux).
+    pub default_render_peak_rss_mib: Option<f64>,
+    /// Time the bench took (s).
+    pub bench_seconds: f64,
+}
+
+/// Linear-interpolated percentile `q` ∈ [0, 1] of sorted values.
+pub(super) fn percentile_sorted(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let x = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (x - lo as f64)
+}
