@@ -431,7 +431,7 @@ fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
     let grid = sample_grid(&medium, a.res);
     let view = exported_view(&scene, &grid);
     let vol = a.out.join("density.vol");
-    cloudscape::volume::grid::write_vol(&vol, &grid)?;
+    cloudscape::volume::vol_file::write_vol(&vol, &grid)?;
     save_text(
         &a.out.join("scene.json"),
         &(serde_json::to_string_pretty(&view)? + "\n"),

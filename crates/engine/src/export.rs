@@ -13,7 +13,7 @@ use crate::render::{CloudSource, CloudsToDraw, GridError, NoClouds, clouds_to_dr
 use crate::scene::{CloudShape, Scene, SkyModel};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
-use crate::volume::grid::VolGrid;
+use crate::volume::vol_file::VolGrid;
 
 /// Default and largest export resolution per axis.
 pub const DEFAULT_RES: usize = 128;

@@ -8,6 +8,7 @@ use glam::Vec3;
 use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
 use rayon::prelude::*;
 
+use crate::math::Aabb;
 use crate::scene::Terrain;
 
 /// A triangle mesh with per-vertex normals, counter-clockwise seen from above (+Y).
@@ -92,11 +93,12 @@ impl Mesh {
     }
 
     /// Axis-aligned bounds of the vertices.
-    pub fn bounds(&self) -> (Vec3, Vec3) {
-        self.positions.iter().fold(
+    pub fn bounds(&self) -> Aabb {
+        let (min, max) = self.positions.iter().fold(
             (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
             |(lo, hi), p| (lo.min(*p), hi.max(*p)),
-        )
+        );
+        Aabb::new(min, max)
     }
 }
 
@@ -191,7 +193,7 @@ mod tests {
         let a = Mesh::terrain(&small);
         let b = Mesh::terrain(&small);
         assert_eq!(a.positions, b.positions);
-        let (lo, hi) = a.bounds();
+        let Aabb { min: lo, max: hi } = a.bounds();
         assert!(lo.y >= 0.0 && hi.y <= small.relief as f32 && hi.y > lo.y);
     }
     #[test]
@@ -210,7 +212,8 @@ mod tests {
             assert_eq!(coarse.normals[ck], full.normals[fk]);
         }
         // Same footprint, and the relief within the fine mesh's.
-        let ((lo, hi), (flo, fhi)) = (coarse.bounds(), full.bounds());
+        let (Aabb { min: lo, max: hi }, Aabb { min: flo, max: fhi }) =
+            (coarse.bounds(), full.bounds());
         assert_eq!((lo.x, lo.z, hi.x, hi.z), (flo.x, flo.z, fhi.x, fhi.z));
         assert!(lo.y >= flo.y && hi.y <= fhi.y);
         assert!(

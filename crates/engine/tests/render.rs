@@ -477,7 +477,7 @@ fn grid_of_a_uniform_box_renders_like_the_uniform_box() {
         ]);
         let medium = cloudscape::export::scene_medium(&uniform).unwrap();
         let grid = cloudscape::export::sample_grid(&medium, 8);
-        cloudscape::volume::grid::write_vol(&vol, &grid).unwrap();
+        cloudscape::volume::vol_file::write_vol(&vol, &grid).unwrap();
         let mut g = uniform.clone();
         apply_override(&mut g, "clouds.shape=grid").unwrap();
         apply_override(&mut g, &format!("clouds.grid={:?}", vol.to_str().unwrap())).unwrap();

@@ -15,7 +15,7 @@ use cloudscape::command::{Command, Facade};
 use cloudscape::scene::params::{self, Kind, ParamValue};
 use cloudscape::scene::parse::{load_scene_file, parse_scene};
 use cloudscape::scene::{PRESETS, Scene, scene_to_toml};
-use cloudscape::volume::grid::{VolGrid, read_vol};
+use cloudscape::volume::vol_file::{VolGrid, read_vol};
 use cloudscape::{Quality, RenderManager};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};

@@ -335,7 +335,7 @@ fn window_resized_to_zero_and_back_keeps_working() {
 fn opening_a_density_grid_renders_it() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("box.vol");
-    let grid = cloudscape::volume::grid::VolGrid {
+    let grid = cloudscape::volume::vol_file::VolGrid {
         res: [4, 2, 4],
         bounds: cloudscape::math::Aabb::new(
             glam::Vec3::new(-3000.0, 1500.0, -3000.0),
@@ -343,7 +343,7 @@ fn opening_a_density_grid_renders_it() {
         ),
         values: vec![0.004; 32],
     };
-    cloudscape::volume::grid::write_vol(&path, &grid).unwrap();
+    cloudscape::volume::vol_file::write_vol(&path, &grid).unwrap();
     let mut h = harness(small_scene(&[]));
     h.step();
     h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenGrid, Some(&path)));

@@ -10,7 +10,7 @@ use crate::scene::{CloudShape, Clouds, Scene, Terrain};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
 use crate::volume::density::CloudTextures;
-use crate::volume::grid::{VolError, VolGrid, load_cached};
+use crate::volume::vol_file::{VolError, VolGrid, load_cached};
 
 /// Whether previews draw the terrain on every second vertex.
 pub const PREVIEW_COARSE_MESH: bool = true;

@@ -22,8 +22,8 @@ use glam::{DVec3, Vec3, Vec4};
 use crate::math::{Aabb, smoothstep};
 use crate::noise3d::{Texture3, WorleyOctave, bake_worley_fbm};
 use crate::scene::{CloudShape, Clouds};
-use crate::volume::grid::VolGrid;
 use crate::volume::majorant::{LatticeRows, MajorantGrid, grid_majorants, texel_box_max};
+use crate::volume::vol_file::VolGrid;
 
 /// The base texture tiles this many times slower than the detail texture.
 pub const DETAIL_PERIOD_RATIO: f64 = 5.3;
@@ -432,7 +432,7 @@ mod tests {
                 origin: p,
                 dir: Vec3::X,
             };
-            let (maj, _) = g.cell_at(&ray, 0.0);
+            let maj = g.cell_at(&ray, 0.0).sigma_maj;
             let s = m.sigma_t(p);
             assert!(s <= maj, "σt {s} > majorant {maj} at {p}");
             assert!(

@@ -12,7 +12,16 @@ use rayon::prelude::*;
 use crate::math::{Aabb, Ray};
 use crate::noise3d::Texture3;
 use crate::volume::density::CloudTextures;
-use crate::volume::grid::VolGrid;
+use crate::volume::vol_file::VolGrid;
+
+/// A ray's passage through one majorant cell: the cell's bound and where the ray leaves it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellCrossing {
+    /// The cell's majorant σ_maj (1/m).
+    pub sigma_maj: f32,
+    /// The ray parameter where the ray leaves the cell.
+    pub t_exit: f32,
+}
 
 /// Per-cell upper bounds of σt on a regular grid over the box.
 #[derive(Clone, Debug)]
@@ -132,7 +141,7 @@ impl MajorantGrid {
     /// ray is moving to (a tie-break in cell units, so it works at any distance from the
     /// origin, where a nudge in metres would be lost to float rounding).
     #[inline]
-    pub fn cell_at(&self, ray: &Ray, t: f32) -> (f32, f32) {
+    pub fn cell_at(&self, ray: &Ray, t: f32) -> CellCrossing {
         const FACE_EPS: f32 = 1e-4;
         let p = ray.at(t);
         let q = (p - self.origin) * self.inv_cell;
@@ -163,7 +172,10 @@ impl MajorantGrid {
         }
         // Progress of at least a sliver of a cell, whatever the rounding.
         let min_advance = FACE_EPS * self.cell.min_element();
-        (v, t_exit.max(t + min_advance))
+        CellCrossing {
+            sigma_maj: v,
+            t_exit: t_exit.max(t + min_advance),
+        }
     }
 
     /// The largest majorant.

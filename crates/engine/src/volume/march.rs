@@ -22,7 +22,7 @@
 use glam::{Vec3, Vec3A};
 
 use super::density::CloudMedium;
-use super::majorant::MajorantGrid;
+use super::majorant::{CellCrossing, MajorantGrid};
 use super::phase::henyey_greenstein;
 use super::sun::{FineMarch, OpticalDepth, SunDepthGrid, march_equal_steps, march_fine};
 use crate::math::{Ray, smoothstep};
@@ -106,6 +106,15 @@ pub struct RayResult {
     pub light_samples: u32,
 }
 
+/// How much sunlight reaches a point through the clouds, and the density samples it took.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SunShadow {
+    /// Beer–Lambert transmittance toward the sun, in [0, 1].
+    pub transmittance: f32,
+    /// Density samples taken.
+    pub samples: u32,
+}
+
 impl MarchContext<'_> {
     /// Whether the sun contributes at all (light marches are skipped otherwise).
     fn sun_on(&self) -> bool {
@@ -134,9 +143,12 @@ impl MarchContext<'_> {
 
     /// Sun transmittance through the clouds seen from any point (the terrain's cloud shadow),
     /// and the density samples it took.
-    pub fn sun_transmittance_from(&self, p: Vec3) -> (f32, u32) {
+    pub fn sun_transmittance_from(&self, p: Vec3) -> SunShadow {
         if !self.sun_on() {
-            return (0.0, 0);
+            return SunShadow {
+                transmittance: 0.0,
+                samples: 0,
+            };
         }
         let depth = match (self.integrator, self.sun_grid) {
             (Integrator::Fast, Some(g)) => OpticalDepth {
@@ -145,7 +157,10 @@ impl MarchContext<'_> {
             },
             _ => self.sun_tau_anywhere(p),
         };
-        ((-depth.tau).exp(), depth.samples)
+        SunShadow {
+            transmittance: (-depth.tau).exp(),
+            samples: depth.samples,
+        }
     }
 
     fn sun_tau_anywhere(&self, p: Vec3) -> OpticalDepth {
@@ -369,7 +384,10 @@ impl MarchContext<'_> {
         let mut iterations = 0;
         while t < t1 && iterations < MAX_ITERATIONS {
             iterations += 1;
-            let (maj, t_cell) = grid.cell_at(ray, t);
+            let CellCrossing {
+                sigma_maj: maj,
+                t_exit: t_cell,
+            } = grid.cell_at(ray, t);
             let t_cell = t_cell.min(t1);
             if maj <= 0.0 && self.medium.skip_empty {
                 t = t_cell;

@@ -8,9 +8,15 @@
 //! with `T_view(s) = exp(−∫₀ˢ σt)`, `σs = albedo · σt`, `cos θ = dot(view dir, dir to sun)`
 //! and `T_sun` the Beer–Lambert transmittance from `s` to the box exit toward the sun.
 
+/// The cloud field σt: baked noise textures, a uniform box or a density grid.
 pub mod density;
-pub mod grid;
+/// Per-cell upper bounds of σt and occupancy bits, for exact empty-space skipping.
 pub mod majorant;
+/// The integrators: `seed`'s equal steps, `fast` and `reference` along a view ray.
 pub mod march;
+/// The Henyey–Greenstein phase function.
 pub mod phase;
+/// Sunlight through the clouds: light marches, 16-bit depth codes, the sun-depth grid.
 pub mod sun;
+/// Mitsuba's `.vol` density grids, read and written.
+pub mod vol_file;

@@ -12,9 +12,9 @@ use super::super::{FrameStats, Pass, Quality, RenderManager};
 use crate::scene::{Integrator, Scene};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
-use crate::volume::grid::VolGrid;
 use crate::volume::march::MarchContext;
 use crate::volume::sun::SunDepthGrid;
+use crate::volume::vol_file::VolGrid;
 
 /// Step cap of the preview.
 pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;

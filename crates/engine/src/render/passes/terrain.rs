@@ -19,7 +19,7 @@ use super::light::Light;
 use crate::raster::{NO_TRIANGLE, VisibilityTarget, rasterize_visibility, resolve};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
-use crate::volume::march::MarchContext;
+use crate::volume::march::{MarchContext, SunShadow};
 
 impl RenderManager {
     /// Draws the terrain into `color`; returns its visibility buffer (whose depths bound the
@@ -46,8 +46,8 @@ impl RenderManager {
         let mut terrain_vis = None;
         let terrain_culled = scene.render.skip_empty
             && setup.mesh.as_ref().is_some_and(|m| {
-                let (lo, hi) = m.bounds();
-                view.outside_frustum(lo, hi)
+                let b = m.bounds();
+                view.outside_frustum(b.min, b.max)
             });
         match &setup.mesh {
             Some(_) if terrain_culled => stats.passes_skipped.push(Skip::TerrainOutsideFrame),
@@ -174,10 +174,19 @@ fn shade_vertices(
         .map(|(p, nrm)| {
             let ambient = sky.ambient_irradiance * (0.5 * (1.0 + nrm.y));
             let cos = nrm.dot(sky.light_dir).max(0.0);
-            let (t_cloud, samples) = match ctx {
-                _ if cancel.load(Ordering::Relaxed) => (0.0, 0),
+            let SunShadow {
+                transmittance: t_cloud,
+                samples,
+            } = match ctx {
+                _ if cancel.load(Ordering::Relaxed) => SunShadow {
+                    transmittance: 0.0,
+                    samples: 0,
+                },
                 Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(*p),
-                _ => (1.0, 0),
+                _ => SunShadow {
+                    transmittance: 1.0,
+                    samples: 0,
+                },
             };
             let direct = if sun_on {
                 sky.sun_irradiance * (cos * t_cloud)

@@ -10,6 +10,7 @@ use glam::Vec3;
 
 use crate::math::Ray;
 use crate::volume::density::CloudMedium;
+use crate::volume::majorant::CellCrossing;
 
 /// Where the ray from `p` toward the sun runs inside the box: (t_enter, t_exit), if it does.
 pub fn sun_segment(medium: &CloudMedium, p: Vec3, to_sun: Vec3) -> Option<(f32, f32)> {
@@ -75,7 +76,10 @@ pub fn march_fine(medium: &CloudMedium, p: Vec3, to_sun: Vec3, s: FineMarch) -> 
     let mut iterations = 0u32;
     while t < t1 && tau < s.tau_cutoff && iterations < 4_000_000 {
         iterations += 1;
-        let (maj, t_cell) = grid.cell_at(&ray, t);
+        let CellCrossing {
+            sigma_maj: maj,
+            t_exit: t_cell,
+        } = grid.cell_at(&ray, t);
         let t_cell = t_cell.min(t1);
         if maj <= 0.0 {
             t = t_cell;
