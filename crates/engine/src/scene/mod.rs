@@ -143,15 +143,15 @@ impl SkyModel {
 /// `[render]`: image size, integrator and its quality knobs, animation time, exposure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
-    /// `render.width` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `render.width` (its range and meaning: the key table, `cloudscape keys`).
     pub width: u32,
-    /// `render.height` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `render.height` (its range and meaning: the key table, `cloudscape keys`).
     pub height: u32,
-    /// `render.integrator` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `render.integrator` (its range and meaning: the key table, `cloudscape keys`).
     pub integrator: Integrator,
-    /// `render.view_steps` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `render.view_steps` (its range and meaning: the key table, `cloudscape keys`).
     pub view_steps: u32,
-    /// `render.light_steps` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `render.light_steps` (its range and meaning: the key table, `cloudscape keys`).
     pub light_steps: u32,
     /// Seconds of cloud drift.
     pub time: f64,
@@ -171,28 +171,28 @@ pub struct RenderSettings {
 /// `[camera]`: the orbit camera.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CameraSettings {
-    /// `camera.pivot` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `camera.pivot` (its range and meaning: the key table, `cloudscape keys`).
     pub pivot: [f64; 3],
-    /// `camera.distance` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `camera.distance` (its range and meaning: the key table, `cloudscape keys`).
     pub distance: f64,
-    /// `camera.yaw_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `camera.yaw_deg` (its range and meaning: the key table, `cloudscape keys`).
     pub yaw_deg: f64,
-    /// `camera.pitch_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `camera.pitch_deg` (its range and meaning: the key table, `cloudscape keys`).
     pub pitch_deg: f64,
-    /// `camera.fov_y_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `camera.fov_y_deg` (its range and meaning: the key table, `cloudscape keys`).
     pub fov_y_deg: f64,
 }
 
 /// `[sun]`: a directional light.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sun {
-    /// `sun.azimuth_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `sun.azimuth_deg` (its range and meaning: the key table, `cloudscape keys`).
     pub azimuth_deg: f64,
-    /// `sun.zenith_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `sun.zenith_deg` (its range and meaning: the key table, `cloudscape keys`).
     pub zenith_deg: f64,
     /// Irradiance on a surface facing the sun, outside the atmosphere (linear units).
     pub intensity: f64,
-    /// `sun.color` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `sun.color` (its range and meaning: the key table, `cloudscape keys`).
     pub color: [f64; 3],
 }
 
@@ -213,35 +213,35 @@ impl Sun {
 /// `[clouds]`: the cloud layer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Clouds {
-    /// `clouds.enabled` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.enabled` (its range and meaning: the key table, `cloudscape keys`).
     pub enabled: bool,
-    /// `clouds.shape` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.shape` (its range and meaning: the key table, `cloudscape keys`).
     pub shape: CloudShape,
-    /// `clouds.altitude` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.altitude` (its range and meaning: the key table, `cloudscape keys`).
     pub altitude: f64,
-    /// `clouds.thickness` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.thickness` (its range and meaning: the key table, `cloudscape keys`).
     pub thickness: f64,
-    /// `clouds.extent` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.extent` (its range and meaning: the key table, `cloudscape keys`).
     pub extent: f64,
-    /// `clouds.coverage` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.coverage` (its range and meaning: the key table, `cloudscape keys`).
     pub coverage: f64,
     /// Extinction coefficient σt (1/m) at full noise density.
     pub density: f64,
-    /// `clouds.albedo` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.albedo` (its range and meaning: the key table, `cloudscape keys`).
     pub albedo: f64,
-    /// `clouds.phase_g` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.phase_g` (its range and meaning: the key table, `cloudscape keys`).
     pub phase_g: f64,
-    /// `clouds.wind_speed` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.wind_speed` (its range and meaning: the key table, `cloudscape keys`).
     pub wind_speed: f64,
-    /// `clouds.wind_dir_deg` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.wind_dir_deg` (its range and meaning: the key table, `cloudscape keys`).
     pub wind_dir_deg: f64,
-    /// `clouds.ambient` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.ambient` (its range and meaning: the key table, `cloudscape keys`).
     pub ambient: f64,
-    /// `clouds.multiscatter` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.multiscatter` (its range and meaning: the key table, `cloudscape keys`).
     pub multiscatter: bool,
-    /// `clouds.powder` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.powder` (its range and meaning: the key table, `cloudscape keys`).
     pub powder: bool,
-    /// `clouds.seed` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `clouds.seed` (its range and meaning: the key table, `cloudscape keys`).
     pub seed: u32,
     /// World period (m) of the base-shape noise texture; the detail texture tiles 5.3× faster.
     pub noise_scale: f64,
@@ -272,11 +272,11 @@ impl Clouds {
 /// `[terrain]`: the heightmap patch.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Terrain {
-    /// `terrain.enabled` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `terrain.enabled` (its range and meaning: the key table, `cloudscape keys`).
     pub enabled: bool,
-    /// `terrain.seed` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `terrain.seed` (its range and meaning: the key table, `cloudscape keys`).
     pub seed: u32,
-    /// `terrain.extent` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `terrain.extent` (its range and meaning: the key table, `cloudscape keys`).
     pub extent: f64,
     /// Quads per side of the triangle grid.
     pub resolution: u32,
@@ -284,9 +284,9 @@ pub struct Terrain {
     pub relief: f64,
     /// Base frequency of the Perlin fBm (cycles per metre).
     pub frequency: f64,
-    /// `terrain.octaves` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `terrain.octaves` (its range and meaning: the key table, `cloudscape keys`).
     pub octaves: u32,
-    /// `terrain.color` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `terrain.color` (its range and meaning: the key table, `cloudscape keys`).
     pub color: [f64; 3],
     /// Diffuse reflectance k_d; the surface albedo is `diffuse × color`.
     pub diffuse: f64,
@@ -295,7 +295,7 @@ pub struct Terrain {
 /// `[sky]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sky {
-    /// `sky.model` (the key table in [`params`](crate::scene::params) gives its range and meaning).
+    /// `sky.model` (its range and meaning: the key table, `cloudscape keys`).
     pub model: SkyModel,
     /// Multiplier of the aerosol (Mie) density: 1 = clear day, larger = hazier.
     pub haze: f64,

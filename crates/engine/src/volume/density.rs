@@ -1,5 +1,5 @@
 //! The cloud medium: extinction σt (1/m) at any point of the layer box, from the baked noise
-//! textures, a uniform box or a density grid, with its [`MajorantGrid`] for empty-space
+//! textures, a uniform box or a density grid, with its [`MajorantGrid`](crate::volume::majorant::MajorantGrid) for empty-space
 //! skipping.
 //!
 //! Procedural (`worley`) density, from two baked periodic textures (base shape, detail):

@@ -1,6 +1,6 @@
 //! Sunlight through the clouds: the optical depth toward the sun by a march per sample
-//! ([`march`]) or looked up on a precomputed grid ([`depth_grid`]) whose nodes hold τ in 16-bit
-//! codes ([`depth_code`]).
+//! ([`march`](crate::volume::sun::march)) or looked up on a precomputed grid ([`depth_grid`](crate::volume::sun::depth_grid)) whose nodes hold τ in 16-bit
+//! codes ([`depth_code`](crate::volume::sun::depth_code)).
 
 pub mod depth_code;
 pub mod depth_grid;
