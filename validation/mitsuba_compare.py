@@ -284,15 +284,16 @@ def main():
             f"(mean ×{r['ms_mean_ratio']:.2f}) | {100 * r['ms_single_vs_mitsuba']:.1f} % |"
         )
     md = "\n".join(lines) + "\n"
-    open(os.path.join(args.out, "results.md"), "w").write(md)
-    print(md)
-    if args.doc:
-        write_doc(args, md)
     worst = max(max(r["reference_vs_mitsuba"], r["fast_vs_mitsuba"]) for r in rows)
     noisy = max(r["mitsuba_noise"] for r in rows)
     ok = worst <= 0.02 and noisy < 0.005
-    print(f"worst single-scattering disagreement {100 * worst:.2f} % (bound 2 %), "
-          f"Mitsuba noise ≤ {100 * noisy:.2f} % (bound 0.5 %): {'PASS' if ok else 'FAIL'}")
+    verdict = (f"worst single-scattering disagreement {100 * worst:.2f} % (bound 2 %), "
+               f"Mitsuba noise ≤ {100 * noisy:.2f} % (bound 0.5 %): {'PASS' if ok else 'FAIL'}")
+    open(os.path.join(args.out, "results.md"), "w").write(md + "\n" + verdict + "\n")
+    print(md)
+    if args.doc:
+        write_doc(args, md + "\n" + verdict + "\n")
+    print(verdict)
     sys.exit(0 if ok else 1)
 
 
