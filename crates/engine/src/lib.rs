@@ -22,6 +22,8 @@ pub mod output;
 pub mod raster;
 /// The render manager: caches and the passes of a frame.
 pub mod render;
+/// Per-sample random streams and direction sampling (the path tracer).
+pub mod sampling;
 /// Validated scene data, the key registry, TOML scene files and `--set` overrides.
 pub mod scene;
 /// The precomputed atmosphere: sky radiance, sunlight attenuation, ambient.

@@ -62,6 +62,8 @@ pub enum Pass {
     Sky,
     /// The cloud layer's view rays.
     Clouds,
+    /// The `path` integrator's samples (the whole frame).
+    PathTrace,
 }
 
 /// Why there are no clouds to draw (an ordinary state of a scene, not an error).
@@ -179,6 +181,7 @@ impl Pass {
             Pass::Terrain => "terrain",
             Pass::Sky => "sky",
             Pass::Clouds => "clouds",
+            Pass::PathTrace => "path_trace",
         }
     }
 }

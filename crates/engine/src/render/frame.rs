@@ -7,7 +7,7 @@ use glam::Vec3;
 
 use super::{Frame, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
-use crate::scene::Scene;
+use crate::scene::{Integrator, Scene};
 
 /// What every pass of a frame reads: the scene, its view, the quality and the cancel flag.
 #[derive(Clone, Copy)]
@@ -62,6 +62,21 @@ impl RenderManager {
 
         // The frame's radiance buffer: terrain, then sky, then clouds over them.
         let mut color = filled(Vec3::ZERO, n);
+
+        // The path tracer draws everything at once.
+        if scene.render.integrator == Integrator::Path {
+            let t = Instant::now();
+            self.path_pass(&frame, &setup, &light, &mut color, &mut stats);
+            stats.clouds_ms = ms_since(t);
+            stats.total_ms = ms_since(t_frame);
+            let frame = Frame {
+                width: w,
+                height: h,
+                radiance: color,
+                stats,
+            };
+            return (frame, cancel.load(Ordering::Relaxed));
+        }
 
         // 3. Terrain.
         let t = Instant::now();

@@ -26,6 +26,7 @@ pub mod cache;
 pub mod clouds;
 mod frame;
 pub mod passes;
+pub mod path;
 pub mod setup;
 
 use std::sync::Arc;
@@ -110,6 +111,16 @@ pub struct FrameStats {
     pub passes_skipped: Vec<Skip>,
     /// Per cache read: what the frame did with it.
     pub caches: Vec<(Cache, CacheEvent)>,
+    /// `path`: samples per pixel accumulated in this frame's picture (0 for the other
+    /// integrators).
+    pub spp: u32,
+    /// `path`: paths traced for this picture (pixels × spp).
+    pub paths: u64,
+    /// `path`: mean scattering vertices per path (clouds and ground).
+    pub mean_path_vertices: f64,
+    /// `path`: the standard error of the frame's mean luminance relative to it — the noise
+    /// left in the picture. `null` below 2 spp and for the deterministic integrators.
+    pub noise_rel: Option<f64>,
 }
 
 /// How much work a frame may take.
@@ -160,6 +171,12 @@ pub struct RenderManager {
     /// The last frame's terrain visibility buffer, for frames from the same camera.
     visibility: Option<(VisibilityKey, Arc<Visibility>)>,
     grid_id: Option<usize>,
+    /// The `path` integrator's running sums for the last scene it rendered.
+    path: Option<path::PathAccumulation>,
+    /// How long one `path` frame may add samples before it returns the picture so far (at
+    /// least one sample per pixel is always added); `None` renders all of `render.spp` at
+    /// once. The viewer sets it, so its picture refines progressively.
+    pub path_time_budget: Option<std::time::Duration>,
 }
 
 impl RenderManager {
@@ -178,6 +195,7 @@ impl RenderManager {
         self.shading = None;
         self.cloud_layer = None;
         self.history = None;
+        self.path = None;
     }
 
     /// Renders one frame of a validated scene at full quality.

@@ -43,6 +43,14 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
 ];
 
+/// Default `render.spp`.
+pub const DEFAULT_SPP: u32 = 64;
+/// Default `render.max_bounces`: a sample of a cloud of optical depth 100 (albedo 1, g = 0.85)
+/// that crosses it by diffusion scatters about (τ(1 − g))² / (1 − g) ≈ 1500 times; Russian
+/// roulette ends nearly every path long before this bound, which exists so that no path runs
+/// forever.
+pub const DEFAULT_MAX_BOUNCES: u32 = 100_000;
+
 /// Which cloud integrator renders the cloud pass (`render.integrator`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Integrator {
@@ -54,17 +62,21 @@ pub enum Integrator {
     Reference,
     /// The default: analytic steps, empty-space skipping, precomputed sun optical depth.
     Fast,
+    /// The unbiased volumetric path tracer: every scattering order, the sky and the terrain as
+    /// lights and reflectors, `render.spp` samples per pixel.
+    Path,
 }
 
 impl Integrator {
     /// The names scene files and the command line accept.
-    pub const NAMES: &'static [&'static str] = &["fast", "seed", "reference"];
+    pub const NAMES: &'static [&'static str] = &["fast", "seed", "reference", "path"];
     /// The integrator's name in scene files.
     pub fn as_str(self) -> &'static str {
         match self {
             Integrator::EqualSteps => "seed",
             Integrator::Reference => "reference",
             Integrator::Fast => "fast",
+            Integrator::Path => "path",
         }
     }
     /// The integrator of a scene-file name.
@@ -73,6 +85,7 @@ impl Integrator {
             "seed" => Some(Integrator::EqualSteps),
             "reference" => Some(Integrator::Reference),
             "fast" => Some(Integrator::Fast),
+            "path" => Some(Integrator::Path),
             _ => None,
         }
     }
@@ -166,6 +179,12 @@ pub struct RenderSettings {
     /// relative difference between marched neighbours across which a pixel is interpolated
     /// instead of marched; 0 marches every pixel.
     pub adaptive_tolerance: f64,
+    /// `render.spp`: samples per pixel of the `path` integrator.
+    pub spp: u32,
+    /// `render.max_bounces`: the most scattering events of one `path` sample.
+    pub max_bounces: u32,
+    /// `render.sample_seed`: selects the `path` integrator's random streams.
+    pub sample_seed: u32,
 }
 
 /// `[camera]`: the orbit camera.
@@ -333,6 +352,9 @@ impl Default for Scene {
                 skip_empty: true,
                 temporal_reuse: true,
                 adaptive_tolerance: DEFAULT_ADAPTIVE_TOLERANCE,
+                spp: DEFAULT_SPP,
+                max_bounces: DEFAULT_MAX_BOUNCES,
+                sample_seed: 0,
             },
             camera: CameraSettings {
                 pivot: [0.0, 800.0, 0.0],

@@ -475,6 +475,10 @@ pub const MAX_TERRAIN_RESOLUTION: f64 = 2048.0;
 pub const MAX_VIEW_STEPS: f64 = 10_000.0;
 /// Largest `render.light_steps`.
 pub const MAX_LIGHT_STEPS: f64 = 1_000.0;
+/// Largest `render.spp`.
+pub const MAX_SPP: f64 = 1_000_000.0;
+/// Largest `render.max_bounces`.
+pub const MAX_BOUNCES: f64 = 10_000_000.0;
 /// Largest animation time (s).
 pub const MAX_TIME: f64 = 1.0e7;
 
@@ -500,7 +504,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "render.integrator",
             render.integrator,
             Integrator,
-            "Cloud integrator: `fast` (default, what the viewer uses), `seed` (the original design's marcher), `reference` (converged ground truth)."
+            "Integrator: `fast` (default, what the viewer uses), `seed` (the original design's marcher), `reference` (converged single scattering), `path` (unbiased path tracer: all scattering orders, sky and terrain light; `render.spp` samples per pixel)."
         ),
         int!(
             "render.view_steps",
@@ -541,6 +545,30 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             Range::closed(0.0, 1.0),
             "",
             "`fast`: march the clouds on a lattice of every 8th pixel of every 8th row (at 900 rows; every 4th at 450; every pixel below 224 rows), then fill in the rest level by level, interpolating a pixel from its neighbours where they agree within this relative tolerance (twice it at the finest level, whose pixels no later level reads) and its ray spans the same depth, and marching it where they do not; 0 marches every pixel. The viewer refines to 0 once the camera stops."
+        ),
+        int!(
+            "render.spp",
+            render.spp,
+            u32,
+            Range::closed(1.0, MAX_SPP),
+            "",
+            "`path`: samples per pixel. Noise falls as 1/√spp; the viewer accumulates them progressively while the camera is still."
+        ),
+        int!(
+            "render.max_bounces",
+            render.max_bounces,
+            u32,
+            Range::closed(1.0, MAX_BOUNCES),
+            "",
+            "`path`: the most scattering events (in the clouds and on the ground) of one sample. Russian roulette after the 8th ends paths without bias; the default never truncates clouds of optical depth 100+ (1 = single scattering)."
+        ),
+        int!(
+            "render.sample_seed",
+            render.sample_seed,
+            u32,
+            Range::closed(0.0, u32::MAX as f64),
+            "",
+            "`path`: selects the random streams. The same seed gives the same picture on any thread count; two seeds give independent pictures (to average them, or to measure the noise)."
         ),
         float!(
             "render.exposure",

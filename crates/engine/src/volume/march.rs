@@ -128,7 +128,9 @@ impl MarchContext<'_> {
             Integrator::EqualSteps => {
                 march_equal_steps(self.medium, p, self.to_sun, self.light_steps)
             }
-            Integrator::Reference => {
+            // `path` frames never march view rays; where a deterministic light march is asked
+            // of one, it is the reference's.
+            Integrator::Reference | Integrator::Path => {
                 march_fine(self.medium, p, self.to_sun, self.reference_light())
             }
             Integrator::Fast => match self.sun_grid {
@@ -253,7 +255,7 @@ impl MarchContext<'_> {
         let mut out = match self.integrator {
             Integrator::EqualSteps => self.march_seed(&local, 0.0, len),
             Integrator::Fast => self.march_fast(&local, 0.0, len, jitter),
-            Integrator::Reference => self.march_reference(&local, 0.0, len),
+            Integrator::Reference | Integrator::Path => self.march_reference(&local, 0.0, len),
         };
         out.depth = t0
             + if out.depth > 0.0 {

@@ -18,5 +18,7 @@ pub mod march;
 pub mod phase;
 /// Sunlight through the clouds: light marches, 16-bit depth codes, the sun-depth grid.
 pub mod sun;
+/// Delta tracking and ratio tracking against the majorant grid (the path tracer).
+pub mod tracking;
 /// Mitsuba's `.vol` density grids, read and written.
 pub mod vol_file;

@@ -25,6 +25,22 @@ pub fn henyey_greenstein(g: f32, cos_theta: f32) -> f32 {
     (1.0 - g * g) / (4.0 * PI * denom * denom.sqrt())
 }
 
+/// A scattered direction drawn from the HG distribution about the propagation direction
+/// `forward` (unit), for uniform numbers `u`: `cos θ` by inverting the HG CDF,
+/// `cos θ = (1 + g² − ((1 − g²)/(1 − g + 2g·u₀))²) / 2g` (uniform for |g| < 1e-3), azimuth
+/// `2π·u₁`. Its pdf is [`henyey_greenstein`]`(g, cos θ)`, so a path's weight is unchanged by
+/// a scattering event (phase value / pdf = 1).
+#[inline]
+pub fn sample_henyey_greenstein(g: f32, forward: glam::Vec3, u: [f32; 2]) -> glam::Vec3 {
+    let cos_theta = if g.abs() < 1e-3 {
+        1.0 - 2.0 * u[0]
+    } else {
+        let s = (1.0 - g * g) / (1.0 - g + 2.0 * g * u[0]);
+        ((1.0 + g * g - s * s) / (2.0 * g)).clamp(-1.0, 1.0)
+    };
+    crate::sampling::direction_around(forward, cos_theta, std::f32::consts::TAU * u[1])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -67,6 +83,47 @@ mod tests {
             for c in [-1.0, -0.5, 0.0, 0.999, 1.0] {
                 let p = henyey_greenstein(g, c);
                 assert!(p.is_finite() && p >= 0.0, "g={g} c={c}: {p}");
+            }
+        }
+    }
+
+    /// Sampled directions have the distribution's mean cosine (g) and its histogram: the
+    /// fraction in each of 8 bins of cos θ matches ∫ p dΩ over the bin within 4 standard errors.
+    #[test]
+    fn sampling_follows_the_phase_function() {
+        use crate::sampling::SampleStream;
+        let forward = glam::Vec3::new(0.3, -0.4, 0.866).normalize();
+        for g in [-0.5f32, 0.0, 0.3, 0.7, 0.9] {
+            let n = 200_000u32;
+            let mut s = SampleStream::new(9, 9, 0, 0);
+            let mut bins = [0u32; 8];
+            let mut mean = 0.0f64;
+            for _ in 0..n {
+                let d = sample_henyey_greenstein(g, forward, s.uniform2());
+                assert!((d.length() - 1.0).abs() < 1e-4);
+                let c = d.dot(forward).clamp(-1.0, 1.0);
+                mean += f64::from(c);
+                bins[(((c + 1.0) * 4.0) as usize).min(7)] += 1;
+            }
+            mean /= f64::from(n);
+            assert!((mean - f64::from(g)).abs() < 0.01, "g {g}: mean cos {mean}");
+            for (b, count) in bins.iter().enumerate() {
+                // ∫ p dΩ over cos θ in [c0, c1] = 2π ∫ p dμ, by the midpoint rule.
+                let (c0, c1) = (b as f64 / 4.0 - 1.0, (b + 1) as f64 / 4.0 - 1.0);
+                let m = 2000;
+                let p: f64 = (0..m)
+                    .map(|k| {
+                        let mu = c0 + (c1 - c0) * (k as f64 + 0.5) / m as f64;
+                        f64::from(henyey_greenstein(g, mu as f32)) * (c1 - c0) / m as f64
+                    })
+                    .sum::<f64>()
+                    * std::f64::consts::TAU;
+                let expected = p * f64::from(n);
+                let se = (expected * (1.0 - p)).sqrt().max(1.0);
+                assert!(
+                    (f64::from(*count) - expected).abs() < 4.0 * se + 2.0,
+                    "g {g} bin {b}: {count} against {expected:.0}"
+                );
             }
         }
     }

@@ -4,6 +4,8 @@
 //! plain lies between 0 and `relief` metres. Each grid quad is split into two triangles; vertex
 //! normals are the normalised average of the unit normals of the adjacent faces.
 
+pub mod heightfield;
+
 use glam::Vec3;
 use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
 use rayon::prelude::*;

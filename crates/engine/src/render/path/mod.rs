@@ -1,0 +1,196 @@
+//! The `path` integrator's pass: the whole frame (terrain, sky, clouds) by path tracing,
+//! `render.spp` samples per pixel, accumulated progressively.
+//!
+//! Samples are added one pass over the image at a time, and each pixel's sum adds them in
+//! sample order, so a frame accumulated over many calls (the viewer, while the camera is
+//! still) is bit-identical to one rendered at once (the command line), on any thread count.
+//! The accumulation outlives frames: the next call for the same scene and quality continues
+//! where the last one stopped, until `render.spp`.
+
+pub mod trace;
+
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use super::frame::FrameContext;
+use super::passes::light::Light;
+use super::setup::Setup;
+use super::{FrameStats, Pass, Quality, RenderManager};
+use crate::sampling::SampleStream;
+use crate::scene::Scene;
+use crate::terrain::heightfield::Heightfield;
+use trace::{Environment, PathSample, PathScene};
+
+/// The running sums of one scene's samples.
+pub(in crate::render) struct PathAccumulation {
+    /// The scene (with `render.spp` cleared) and quality the sums belong to.
+    key: (Scene, Quality),
+    /// Samples per pixel so far.
+    samples: u32,
+    /// Σ radiance per pixel.
+    sum: Vec<DVec3>,
+    /// Σ luminance² per pixel (the noise estimate).
+    luminance_sq: Vec<f64>,
+    /// Σ vertices over all paths.
+    vertices: u64,
+    /// Σ density evaluations over all paths.
+    density_samples: u64,
+}
+
+/// Rec. 709 luminance of linear RGB.
+fn luminance(l: DVec3) -> f64 {
+    l.dot(DVec3::new(0.2126, 0.7152, 0.0722))
+}
+
+impl PathAccumulation {
+    fn new(key: (Scene, Quality), pixels: usize) -> PathAccumulation {
+        PathAccumulation {
+            key,
+            samples: 0,
+            sum: vec![DVec3::ZERO; pixels],
+            luminance_sq: vec![0.0; pixels],
+            vertices: 0,
+            density_samples: 0,
+        }
+    }
+
+    /// The standard error of the frame's mean luminance relative to it: `None` below two
+    /// samples per pixel (no per-pixel variance yet) or on a black frame.
+    fn noise_rel(&self) -> Option<f64> {
+        let n = f64::from(self.samples);
+        if self.samples < 2 {
+            return None;
+        }
+        let (mut mean_sum, mut var_sum) = (0.0f64, 0.0f64);
+        for (s, q) in self.sum.iter().zip(&self.luminance_sq) {
+            let l = luminance(*s);
+            mean_sum += l / n;
+            // Variance of the pixel's mean: the sample variance over n.
+            var_sum += ((q - l * l / n) / (n - 1.0)).max(0.0) / n;
+        }
+        let pixels = self.sum.len().max(1) as f64;
+        let mean = mean_sum / pixels;
+        (mean > 0.0).then(|| var_sum.sqrt() / pixels / mean)
+    }
+}
+
+impl RenderManager {
+    /// Draws the frame into `color` by path tracing: continues the accumulation of this
+    /// scene, adding passes of one sample per pixel until `render.spp`, the time budget
+    /// ([`RenderManager::path_time_budget`]; a preview takes one pass) or a cancel.
+    pub(in crate::render) fn path_pass(
+        &mut self,
+        frame: &FrameContext<'_>,
+        setup: &Setup,
+        light: &Light,
+        color: &mut [Vec3],
+        stats: &mut FrameStats,
+    ) {
+        let FrameContext {
+            scene,
+            view,
+            quality,
+            cancel,
+        } = *frame;
+        let (w, h) = (view.width as usize, view.height as usize);
+        let heightfield = setup.mesh.as_deref().and_then(Heightfield::from_lattice);
+        let path_scene = PathScene {
+            medium: light.medium.as_deref(),
+            terrain: heightfield.as_ref(),
+            environment: Environment::Sky(&setup.sky),
+            to_sun: setup.sky.light_dir,
+            sun_irradiance: if light.sun_on {
+                setup.sky.sun_irradiance
+            } else {
+                Vec3::ZERO
+            },
+            cloud_albedo: scene.clouds.albedo as f32,
+            g: scene.clouds.phase_g as f32,
+            terrain_albedo: Vec3::from_array(scene.terrain.color.map(|c| c as f32))
+                * scene.terrain.diffuse as f32,
+            max_bounces: scene.render.max_bounces.max(1),
+        };
+        let target = match quality {
+            Quality::Full => scene.render.spp.max(1),
+            Quality::Preview => 1,
+        };
+        let mut key_scene = scene.clone();
+        key_scene.render.spp = 0;
+        let key = (key_scene, quality);
+        let mut acc = match self.path.take() {
+            Some(a) if a.key == key && a.sum.len() == w * h && a.samples <= target => a,
+            _ => PathAccumulation::new(key, w * h),
+        };
+        let budget = match quality {
+            Quality::Full => self.path_time_budget,
+            Quality::Preview => Some(Duration::ZERO),
+        };
+        let started = Instant::now();
+        let mut samples_this_frame = 0u32;
+        while acc.samples < target {
+            let k = acc.samples;
+            let pass: Option<Vec<PathSample>> = (0..h)
+                .into_par_iter()
+                .map(|j| {
+                    if cancel.load(Ordering::Relaxed) {
+                        return None;
+                    }
+                    Some(
+                        (0..w)
+                            .map(|i| {
+                                let mut rng = SampleStream::new(
+                                    i as u32,
+                                    j as u32,
+                                    k,
+                                    scene.render.sample_seed,
+                                );
+                                path_scene.radiance(view.ray(i as u32, j as u32), &mut rng)
+                            })
+                            .collect::<Vec<_>>(),
+                    )
+                })
+                .collect::<Option<Vec<Vec<PathSample>>>>()
+                .map(|rows| rows.into_iter().flatten().collect());
+            let Some(pass) = pass else {
+                break;
+            };
+            acc.sum
+                .par_iter_mut()
+                .zip(acc.luminance_sq.par_iter_mut())
+                .zip(pass.par_iter())
+                .for_each(|((s, q), p)| {
+                    let l = p.radiance.as_dvec3();
+                    *s += l;
+                    *q += luminance(l) * luminance(l);
+                });
+            acc.vertices += pass.iter().map(|p| u64::from(p.vertices)).sum::<u64>();
+            acc.density_samples += pass.iter().map(|p| p.density_samples).sum::<u64>();
+            acc.samples += 1;
+            samples_this_frame += 1;
+            if budget.is_some_and(|b| started.elapsed() >= b) {
+                break;
+            }
+        }
+        let n = f64::from(acc.samples.max(1));
+        color
+            .par_iter_mut()
+            .zip(acc.sum.par_iter())
+            .for_each(|(c, s)| *c = (*s / n).as_vec3());
+        let paths = u64::from(acc.samples) * (w * h) as u64;
+        stats.spp = acc.samples;
+        stats.paths = paths;
+        stats.mean_path_vertices = if paths > 0 {
+            acc.vertices as f64 / paths as f64
+        } else {
+            0.0
+        };
+        stats.noise_rel = acc.noise_rel();
+        stats.density_samples = acc.density_samples;
+        stats.view_rays = u64::from(samples_this_frame) * (w * h) as u64;
+        stats.passes_run.push(Pass::PathTrace);
+        self.path = Some(acc);
+    }
+}
