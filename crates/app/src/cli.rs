@@ -38,8 +38,9 @@ enum Cmd {
     Render(RenderArgs),
     /// Print the scene-file reference: every key with its type, range, unit and default.
     Keys,
-    /// Compare two EXR renders: relative RMSE of linear radiance, max error, PSNR of the
-    /// tone-mapped images. The second file is the reference.
+    /// Compare two EXR renders: relative RMSE of linear radiance over the frame and over the
+    /// reference's cloud pixels, max error, PSNR of the tone-mapped images. The second file is
+    /// the reference.
     Compare(CompareArgs),
     /// Run the numerical-stability battery (stiff media, extreme g, sun, camera, sizes, time,
     /// convergence, determinism) on small images and print the table. Exit status 1 if any
@@ -128,6 +129,11 @@ struct CompareArgs {
     image: PathBuf,
     /// The reference (.exr), e.g. rendered with --set render.integrator=reference.
     reference: PathBuf,
+    /// The same view without clouds (.exr, --set clouds.enabled=false): cloud pixels are
+    /// where the reference differs from it. Without it, where the reference is not black
+    /// (the physical mode: --set sky.model=black --set terrain.enabled=false).
+    #[arg(long, value_name = "FILE")]
+    clear: Option<PathBuf>,
     /// Print JSON instead of a line of text.
     #[arg(long)]
     json: bool,
@@ -285,13 +291,34 @@ pub fn run() -> anyhow::Result<ExitCode> {
                     a.reference.display()
                 );
             }
+            let clear = match &a.clear {
+                Some(p) => {
+                    let (cw, ch, c) = cloudscape::output::load_exr(p)?;
+                    if (cw, ch) != (rw, rh) {
+                        bail!(
+                            "--clear {} is {cw}×{ch} but {} is {rw}×{rh}",
+                            p.display(),
+                            a.reference.display()
+                        );
+                    }
+                    Some(c)
+                }
+                None => None,
+            };
             let e = cloudscape::output::compare(&img, &reference, 1.0);
+            let c = cloudscape::output::compare_clouds(&img, &reference, clear.as_deref());
             if a.json {
-                println!("{}", serde_json::to_string_pretty(&e)?);
+                let mut v = serde_json::to_value(e)?;
+                if let (Some(obj), serde_json::Value::Object(extra)) =
+                    (v.as_object_mut(), serde_json::to_value(c)?)
+                {
+                    obj.extend(extra);
+                }
+                println!("{}", serde_json::to_string_pretty(&v)?);
             } else {
                 println!(
-                    "rel_rmse {:.5}  max_abs {:.4}  psnr {:.2} dB",
-                    e.rel_rmse, e.max_abs, e.psnr_db
+                    "rel_rmse {:.5}  cloud_rel_rmse {:.5} ({} cloud px)  max_abs {:.4}  psnr {:.2} dB",
+                    e.rel_rmse, c.cloud_rel_rmse, c.cloud_pixels, e.max_abs, e.psnr_db
                 );
             }
             Ok(ExitCode::SUCCESS)
@@ -324,8 +351,13 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
         save_text(s, &(serde_json::to_string_pretty(&json)? + "\n"))?;
     }
     let st = &frame.stats;
+    let samples = match (st.spp, st.noise_rel) {
+        (0, _) => String::new(),
+        (n, Some(noise)) => format!(", {n} spp, noise ±{:.2} %", 100.0 * noise),
+        (n, None) => format!(", {n} spp"),
+    };
     eprintln!(
-        "rendered {}×{} with `{}` in {:.0} ms (+{:.0} ms setup) on {} threads → {}",
+        "rendered {}×{} with `{}`{samples} in {:.0} ms (+{:.0} ms setup) on {} threads → {}",
         frame.width,
         frame.height,
         st.integrator,

@@ -362,12 +362,22 @@ fn bench_writes_the_contract_keys() {
         "frame_terrain_ms_median",
         "frame_error_mean",
         "frame_error_max",
+        "seed_cloud_error",
+        "default_cloud_error",
+        "frame_cloud_error_mean",
+        "frame_cloud_error_max",
     ] {
         let x = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x >= 0.0, "{key} = {}", v[key]);
     }
     // The design's method is less accurate than the default at these settings.
     assert!(v["seed_error"].as_f64() > v["default_error"].as_f64());
+    // The frame's error dilutes the clouds' error with sky and terrain pixels.
+    assert!(v["default_cloud_error"].as_f64() > v["default_error"].as_f64());
+    assert_eq!(
+        v["interactive"]["cloud_errors"].as_array().map(Vec::len),
+        Some(2)
+    );
     assert_eq!(v["interactive"]["checks"].as_array().map(Vec::len), Some(2));
     // The orbit's per-pass medians add up to no more than its median frame.
     let p = &v["interactive"]["pass_ms"];
@@ -571,4 +581,99 @@ fn interrupted_study_leaves_no_half_written_output() {
         })
         .unwrap_or_default();
     assert!(left.is_empty(), "files left by a killed study: {left:?}");
+}
+
+/// `compare` reports the frame's error and the error over the reference's cloud pixels,
+/// which the sky and terrain do not dilute; `--clear` names the cloudless frame.
+#[test]
+fn compare_reports_frame_and_cloud_pixel_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = |n: &str| dir.path().join(n).to_str().unwrap().to_string();
+    let render = |out: &str, extra: &[&str]| {
+        let o = cloudscape(&[&["render", "--out", out][..], &SMALL, extra].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
+    render(&file("fast.exr"), &["--set", "render.view_steps=8"]);
+    render(&file("ref.exr"), &["--set", "render.integrator=reference"]);
+    render(&file("clear.exr"), &["--set", "clouds.enabled=false"]);
+    let o = cloudscape(&[
+        "compare",
+        &file("fast.exr"),
+        &file("ref.exr"),
+        "--clear",
+        &file("clear.exr"),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (frame, clouds) = (
+        v["rel_rmse"].as_f64().unwrap(),
+        v["cloud_rel_rmse"].as_f64().unwrap(),
+    );
+    let pixels = v["cloud_pixels"].as_u64().unwrap();
+    assert!(pixels > 0 && pixels < 64 * 48, "{v}");
+    assert!(clouds > frame && frame > 0.0, "{v}");
+    // A frame of another size is refused, naming both.
+    let small = file("small.exr");
+    let o = cloudscape(&["render", "--out", &small, "--width", "32", "--height", "48"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = cloudscape(&[
+        "compare",
+        &file("fast.exr"),
+        &file("ref.exr"),
+        "--clear",
+        &file("small.exr"),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("small.exr"), "{}", stderr(&o));
+}
+
+/// `render` with the path tracer writes the sampling statistics.
+#[test]
+fn path_render_reports_samples_and_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p.png");
+    let stats = dir.path().join("p.json");
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "--out",
+                out.to_str().unwrap(),
+                "--stats",
+                stats.to_str().unwrap(),
+                "--set",
+                "render.integrator=path",
+                "--set",
+                "render.spp=4",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("4 spp, noise ±"), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(v["spp"], 4);
+    assert_eq!(v["paths"], 4 * 64 * 48);
+    assert!(v["mean_path_vertices"].as_f64().unwrap() > 0.0);
+    let noise = v["noise_rel"].as_f64().unwrap();
+    assert!(noise > 0.0 && noise < 0.2, "{noise}");
+    // Out-of-range keys are refused with the allowed range.
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "--out",
+                out.to_str().unwrap(),
+                "--set",
+                "render.spp=0",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("render.spp"), "{}", stderr(&o));
 }

@@ -340,6 +340,62 @@ pub struct ImageError {
     pub psnr_db: f64,
 }
 
+/// A pixel shows cloud when the clouds change it by more than this fraction of the frame's
+/// mean (largest channel) — against the same frame without clouds, or against black in the
+/// physical mode, where a frame is the clouds alone.
+pub const CLOUD_PIXEL_THRESHOLD: f64 = 1e-3;
+
+/// The pixels where `reference` shows cloud: where it differs from `clear` (the same view
+/// without clouds; `None` = black, the physical mode) by more than
+/// [`CLOUD_PIXEL_THRESHOLD`] of the reference's mean.
+pub fn cloud_mask(reference: &[Vec3], clear: Option<&[Vec3]>) -> Vec<bool> {
+    let mean = reference
+        .iter()
+        .map(|l| f64::from(l.max_element()))
+        .sum::<f64>()
+        / reference.len().max(1) as f64;
+    let threshold = CLOUD_PIXEL_THRESHOLD * mean;
+    reference
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let b = clear.map_or(Vec3::ZERO, |c| c[k]);
+            f64::from((*r - b).abs().max_element()) > threshold
+        })
+        .collect()
+}
+
+/// Relative RMSE over the pixels where `mask` holds: sqrt(Σ|a − r|² / Σ|r|²) there
+/// (0 when the mask is empty).
+pub fn masked_rel_rmse(a: &[Vec3], reference: &[Vec3], mask: &[bool]) -> f64 {
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for ((x, r), m) in a.iter().zip(reference).zip(mask) {
+        if *m {
+            num += f64::from((*x - *r).length_squared());
+            den += f64::from(r.length_squared());
+        }
+    }
+    if den > 0.0 { (num / den).sqrt() } else { 0.0 }
+}
+
+/// The error over the pixels where the reference shows cloud ([`cloud_mask`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct CloudError {
+    /// Relative RMSE of linear radiance over the cloud pixels.
+    pub cloud_rel_rmse: f64,
+    /// How many pixels show cloud.
+    pub cloud_pixels: usize,
+}
+
+/// The error of `a` over the reference's cloud pixels (see [`cloud_mask`] for `clear`).
+pub fn compare_clouds(a: &[Vec3], reference: &[Vec3], clear: Option<&[Vec3]>) -> CloudError {
+    let mask = cloud_mask(reference, clear);
+    CloudError {
+        cloud_rel_rmse: masked_rel_rmse(a, reference, &mask),
+        cloud_pixels: mask.iter().filter(|m| **m).count(),
+    }
+}
+
 /// Compares linear radiance images (same size) — see [`ImageError`].
 pub fn compare(a: &[Vec3], reference: &[Vec3], exposure: f32) -> ImageError {
     let (mut num, mut den, mut max_abs, mut se8) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
@@ -466,6 +522,28 @@ mod tests {
         assert_eq!(tonemap_pixel(Vec3::ZERO, 1.0), [0, 0, 0]);
         assert_eq!(tonemap_pixel(Vec3::splat(1e9), 1.0), [255, 255, 255]);
         assert_eq!(tonemap_pixel(Vec3::splat(f32::NAN), 1.0), [0, 0, 0]);
+    }
+
+    /// Cloud pixels are where the reference differs from the clear frame; the error there is
+    /// not diluted by the rest of the frame.
+    #[test]
+    fn cloud_error_counts_only_cloud_pixels() {
+        let clear = vec![Vec3::splat(1.0); 100];
+        let mut reference = clear.clone();
+        for r in reference.iter_mut().take(10) {
+            *r = Vec3::splat(2.0);
+        }
+        let mut image = reference.clone();
+        for x in image.iter_mut().take(10) {
+            *x = Vec3::splat(2.2);
+        }
+        let c = compare_clouds(&image, &reference, Some(&clear));
+        assert_eq!(c.cloud_pixels, 10);
+        assert!((c.cloud_rel_rmse - 0.1).abs() < 1e-6, "{c:?}");
+        let frame = compare(&image, &reference, 1.0).rel_rmse;
+        assert!(frame < 0.5 * c.cloud_rel_rmse, "{frame}");
+        // On black (the physical mode) every non-zero pixel is cloud.
+        assert_eq!(compare_clouds(&image, &reference, None).cloud_pixels, 100);
     }
 
     #[test]

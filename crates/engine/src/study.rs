@@ -12,7 +12,7 @@ use glam::Vec3;
 use serde::Serialize;
 
 use crate::bench::{Stat, reference_frame, still_frames};
-use crate::output::{compare, tonemap};
+use crate::output::{cloud_mask, compare, masked_rel_rmse, tonemap};
 use crate::scene::{Integrator, Scene};
 use crate::{Frame, RenderManager};
 
@@ -124,18 +124,6 @@ fn with_setting(scene: &Scene, setting: Setting) -> Scene {
     s
 }
 
-/// Relative RMSE over the pixels where `mask` holds.
-fn masked_rel_rmse(a: &[Vec3], reference: &[Vec3], mask: &[bool]) -> f64 {
-    let (mut num, mut den) = (0.0f64, 0.0f64);
-    for ((x, r), m) in a.iter().zip(reference).zip(mask) {
-        if *m {
-            num += (*x - *r).length_squared() as f64;
-            den += r.length_squared() as f64;
-        }
-    }
-    if den > 0.0 { (num / den).sqrt() } else { 0.0 }
-}
-
 fn ssim(w: u32, h: u32, a: &[Vec3], b: &[Vec3], exposure: f32) -> f64 {
     let (ta, tb) = (tonemap(w, h, a, exposure), tonemap(w, h, b, exposure));
     image_compare::rgb_similarity_structure(&image_compare::Algorithm::MSSIMSimple, &ta.0, &tb.0)
@@ -169,18 +157,7 @@ pub fn run(
     let mut no_clouds = scene.clone();
     no_clouds.clouds.enabled = false;
     let background = r.render(&no_clouds);
-    let mean = reference
-        .radiance
-        .iter()
-        .map(|l| l.max_element() as f64)
-        .sum::<f64>()
-        / reference.radiance.len().max(1) as f64;
-    let mask: Vec<bool> = reference
-        .radiance
-        .iter()
-        .zip(&background.radiance)
-        .map(|(r, b)| ((*r - *b).abs().max_element() as f64) > 1e-3 * mean)
-        .collect();
+    let mask = cloud_mask(&reference.radiance, Some(&background.radiance));
     let exposure = scene.render.exposure as f32;
     let (w, h) = (scene.render.width, scene.render.height);
     let pixels = scene.pixel_count().max(1) as f64;

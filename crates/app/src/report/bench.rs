@@ -13,13 +13,13 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| integrator | total ms (min–max) | light | terrain | sky | clouds | composite | density samples/px | light samples/px | rel. RMSE | PSNR dB |"
+        "| integrator | total ms (min–max) | light | terrain | sky | clouds | composite | density samples/px | light samples/px | rel. RMSE | over cloud pixels | PSNR dB |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for x in &r.still {
         let _ = writeln!(
             s,
-            "| {} | {:.0} ({:.0}–{:.0}) | {:.0} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} % | {:.1} |",
+            "| {} | {:.0} ({:.0}–{:.0}) | {:.0} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} % | {:.2} % | {:.1} |",
             x.name,
             x.total_ms.median,
             x.total_ms.min,
@@ -32,6 +32,7 @@ pub fn markdown(r: &BenchReport) -> String {
             x.density_samples_per_pixel,
             x.light_samples_per_pixel,
             100.0 * x.error.rel_rmse,
+            100.0 * x.cloud_error.cloud_rel_rmse,
             x.error.psnr_db
         );
     }
@@ -59,7 +60,7 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| path | frame ms median | p95 | min–max | error mean | error max | pixels reprojected | sun grid shifted, not rebuilt |\n|---|---|---|---|---|---|---|---|"
+        "| path | frame ms median | p95 | min–max | error mean | error max | cloud-pixel error mean | max | pixels reprojected | sun grid shifted, not rebuilt |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     for (name, i) in [
         ("viewer (temporal reuse on)", &r.interactive),
@@ -68,9 +69,11 @@ pub fn markdown(r: &BenchReport) -> String {
         let errors: Vec<f64> = i.checks.iter().map(|c| c.1).collect();
         let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
         let max = errors.iter().copied().fold(0.0, f64::max);
+        let cloud_mean = i.cloud_errors.iter().sum::<f64>() / i.cloud_errors.len().max(1) as f64;
+        let cloud_max = i.cloud_errors.iter().copied().fold(0.0, f64::max);
         let _ = writeln!(
             s,
-            "| {} | {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % | {:.0} % | {} of {} frames |",
+            "| {} | {:.1} | {:.1} | {:.1}–{:.1} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {:.0} % | {} of {} frames |",
             name,
             i.frame_ms.median,
             i.frame_ms_p95,
@@ -78,6 +81,8 @@ pub fn markdown(r: &BenchReport) -> String {
             i.frame_ms.max,
             100.0 * mean,
             100.0 * max,
+            100.0 * cloud_mean,
+            100.0 * cloud_max,
             100.0 * i.reprojected_share,
             i.drifted_sun_grids,
             i.frames

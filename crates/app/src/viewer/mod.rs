@@ -24,7 +24,7 @@ use cloudscape::command::{Command, Facade};
 use cloudscape::output::{save_image, save_text};
 use cloudscape::render::preview_scene;
 use cloudscape::scene::parse::load_scene_file;
-use cloudscape::scene::{Scene, parse_scene, scene_to_toml};
+use cloudscape::scene::{Integrator, Scene, parse_scene, scene_to_toml};
 use serde::{Deserialize, Serialize};
 
 use file_dialog::{DialogResult, FileDialog, Purpose};
@@ -111,6 +111,9 @@ struct FrameKey {
     /// The progressive refinement of a full frame: the same scene with every cloud pixel
     /// marched (`render.adaptive_tolerance = 0`).
     refined: bool,
+    /// `path`: the samples per pixel already on screen when this refinement was asked for
+    /// (each request continues the accumulation until `render.spp`).
+    samples: u32,
 }
 
 pub struct ViewerApp {
@@ -311,7 +314,11 @@ impl ViewerApp {
                 break;
             }
         }
+        // A path-traced screenshot waits for the last sample.
+        let complete = frame.stats.integrator != Integrator::Path.as_str()
+            || frame.stats.spp >= frame.scene.render.spp;
         if frame.quality == Quality::Full
+            && complete
             && let Some(path) = self.pending_screenshot.take()
         {
             self.save_screenshot_now(&frame, &path);
@@ -435,6 +442,7 @@ impl ViewerApp {
                             self.stats.ui(
                                 ui,
                                 self.latest.as_ref().map(|f| &f.stats),
+                                self.facade.scene().render.spp,
                                 preview,
                                 ui_fps,
                                 render_fps,

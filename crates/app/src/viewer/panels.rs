@@ -327,7 +327,22 @@ impl RenderPanel {
     ) {
         choice(ui, scene, "render.integrator", "Integrator", out);
         if scene.render.integrator == Integrator::Reference {
-            ui.small("reference: converged ground truth, slow (seconds to minutes)");
+            ui.small("reference: converged single scattering, slow (seconds to minutes)");
+        }
+        if scene.render.integrator == Integrator::Path {
+            ui.small(
+                "path: every scattering order, the sky and the ground as lights; samples \
+                 accumulate while the camera is still",
+            );
+            int_slider(ui, scene, "render.spp", "Samples per pixel", 1..=4096, out);
+            int_slider(
+                ui,
+                scene,
+                "render.max_bounces",
+                "Max bounces",
+                1..=100_000,
+                out,
+            );
         }
         let current = QUALITY_PRESETS
             .iter()
@@ -397,6 +412,7 @@ impl StatsPanel {
         &mut self,
         ui: &mut Ui,
         stats: Option<&cloudscape::FrameStats>,
+        target_spp: u32,
         preview: bool,
         ui_fps: f32,
         render_fps: f32,
@@ -424,6 +440,23 @@ impl StatsPanel {
                         if preview { " (preview)" } else { "" }
                     ),
                 );
+                if s.integrator == Integrator::Path.as_str() {
+                    row(
+                        "samples",
+                        format!(
+                            "{} / {} spp{}",
+                            s.spp,
+                            target_spp,
+                            if s.spp >= target_spp { " (done)" } else { "" }
+                        ),
+                    );
+                    row(
+                        "noise",
+                        s.noise_rel
+                            .map_or("—".into(), |n| format!("±{:.2} % of the mean", 100.0 * n)),
+                    );
+                    row("vertices/path", format!("{:.2}", s.mean_path_vertices));
+                }
                 row("total", format!("{:.1} ms", s.total_ms));
                 row("  sun grid", format!("{:.1} ms", s.light_ms));
                 row("  terrain", format!("{:.1} ms", s.terrain_ms));

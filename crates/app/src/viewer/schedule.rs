@@ -52,6 +52,7 @@ impl ViewerApp {
             scene: self.facade.scene(),
             quality,
             refined: false,
+            samples: 0,
         };
         // Progressive refinement: once the full frame of this scene is on screen, if it
         // interpolated pixels (adaptive sampling), the same frame with every cloud pixel
@@ -68,6 +69,22 @@ impl ViewerApp {
             })
         {
             key.refined = true;
+        }
+        // Progressive path tracing: while the full frame of this scene on screen has fewer
+        // than `render.spp` samples, ask for the next batch (the worker's manager continues
+        // the same accumulation).
+        if quality == Quality::Full
+            && key.scene.render.integrator == Integrator::Path
+            && let Some(shown) = self.shown.as_ref()
+            && shown.quality == Quality::Full
+            && shown.scene == key.scene
+        {
+            let done = self.latest.as_ref().map_or(0, |f| f.stats.spp);
+            key.samples = if done < key.scene.render.spp {
+                done
+            } else {
+                shown.samples
+            };
         }
         let already = self.shown.as_ref() == Some(&key)
             || self.in_flight.back().map(|(_, k)| k) == Some(&key);

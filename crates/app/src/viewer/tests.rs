@@ -410,3 +410,54 @@ fn a_still_camera_refines_to_every_pixel_marched() {
         "rendering after the refinement"
     );
 }
+
+/// Choosing `path` while the camera is still: the picture accumulates over several frames
+/// (each shows more samples than the last), stops at `render.spp`, and the Stats panel shows
+/// the count.
+#[test]
+fn path_accumulates_progressively_and_stops_at_spp() {
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    h.state_mut().execute(cloudscape::Command::Override(
+        "render.integrator=path".into(),
+    ));
+    h.state_mut()
+        .execute(cloudscape::Command::Override("render.spp=24".into()));
+    let mut seen: Vec<u32> = Vec::new();
+    let start = Instant::now();
+    loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "timed out: {seen:?}"
+        );
+        h.step();
+        std::thread::sleep(Duration::from_millis(10));
+        let Some(f) = h.state().latest.as_ref() else {
+            continue;
+        };
+        if f.scene.render.integrator != cloudscape::scene::Integrator::Path
+            || f.quality != cloudscape::Quality::Full
+        {
+            continue;
+        }
+        if seen.last() != Some(&f.stats.spp) {
+            seen.push(f.stats.spp);
+        }
+        if f.stats.spp >= 24 {
+            break;
+        }
+    }
+    assert!(seen.len() >= 2, "one frame only: {seen:?}");
+    assert!(seen.windows(2).all(|w| w[0] < w[1]), "{seen:?}");
+    assert_eq!(seen.last(), Some(&24), "stops at render.spp");
+    let done = h.state().latest_stats().unwrap().clone();
+    assert!(done.noise_rel.is_some_and(|n| n > 0.0 && n < 0.1));
+    // Nothing more is asked for once done.
+    for _ in 0..20 {
+        h.step();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(!h.state().render_in_flight());
+    assert_eq!(h.state().latest_stats().unwrap().spp, 24);
+    let _ = h.get_by_label("24 / 24 spp (done)");
+}

@@ -16,6 +16,8 @@ use std::time::{Duration, Instant};
 
 /// A preview that has run this long is cancelled by a newer request.
 pub const STALE_AFTER: Duration = Duration::from_millis(500);
+/// How long one progressive `path` request adds samples before it shows them.
+pub const PATH_BATCH: Duration = Duration::from_millis(250);
 
 use cloudscape::output::tonemap_bytes;
 use cloudscape::{FrameStats, Quality, RenderManager, Scene};
@@ -179,6 +181,10 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
         .build()
         .ok();
     let mut renderer = RenderManager::new();
+    // A path-traced frame returns its picture after this much work and the next request
+    // continues it: the picture refines while the camera is still, and a new request
+    // interrupts it within one pass.
+    renderer.path_time_budget = Some(PATH_BATCH);
     loop {
         let req = {
             let Ok(mut m) = shared.mailbox.lock() else {

@@ -20,7 +20,7 @@
 use std::time::Instant;
 
 use crate::command::{Command, Facade};
-use crate::output::{compare, resample_bilinear, tonemap_bytes};
+use crate::output::{compare, compare_clouds, resample_bilinear, tonemap_bytes};
 use crate::render::{Cache, CacheEvent, PREVIEW_SCALE, preview_scene};
 use crate::scene::{Integrator, Scene};
 use crate::{Frame, FrameStats, Quality, RenderManager};
@@ -212,6 +212,7 @@ fn still_result(
     scene: &Scene,
     runs: &StillRuns,
     reference: &[glam::Vec3],
+    clear: &[glam::Vec3],
 ) -> StillResult {
     let stat = |f: fn(&FrameStats) -> f64| Stat::of(&runs.stats.iter().map(f).collect::<Vec<_>>());
     let pixels = scene.pixel_count().max(1) as f64;
@@ -237,6 +238,11 @@ fn still_result(
             Some(f) => compare(&f.radiance, reference, 1.0),
             None => compare(reference, reference, 1.0),
         },
+        cloud_error: compare_clouds(
+            last.map_or(reference, |f| &f.radiance),
+            reference,
+            Some(clear),
+        ),
     }
 }
 
@@ -318,6 +324,7 @@ fn orbit(
             reprojected_share: share_sum / frames as f64,
             drifted_sun_grids: drifted,
             checks: Vec::new(),
+            cloud_errors: Vec::new(),
             pass_ms: {
                 let m =
                     |k: usize| Stat::of(&passes.iter().map(|p| p[k]).collect::<Vec<_>>()).median;
@@ -332,6 +339,13 @@ fn orbit(
         },
         kept,
     )
+}
+
+/// The same view without clouds: where a frame differs from it, it shows cloud.
+fn clear_frame(r: &mut RenderManager, scene: &Scene) -> Vec<glam::Vec3> {
+    let mut s = scene.clone();
+    s.clouds.enabled = false;
+    r.render(&s).radiance
 }
 
 /// The scripted orbit (section 2) with its checks against reference frames, as the viewer
@@ -349,10 +363,16 @@ pub fn interactive(
     for (i, ((k, s, shown), (_, _, shown_without))) in kept.iter().zip(&kept_without).enumerate() {
         progress(&format!("orbit check {}/{}", i + 1, kept.len()));
         let check = reference_frame(r, s, cfg.check_refinement);
+        let clear = clear_frame(r, s);
         let e = compare(shown, &check.radiance, 1.0);
         with.checks.push((*k, e.rel_rmse, e.psnr_db));
+        with.cloud_errors
+            .push(compare_clouds(shown, &check.radiance, Some(&clear)).cloud_rel_rmse);
         let e = compare(shown_without, &check.radiance, 1.0);
         without.checks.push((*k, e.rel_rmse, e.psnr_db));
+        without
+            .cloud_errors
+            .push(compare_clouds(shown_without, &check.radiance, Some(&clear)).cloud_rel_rmse);
     }
     (with, without)
 }
@@ -482,15 +502,18 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     // The default's frames are an order of magnitude shorter than seed's: three per round.
     let runs = still_runs_interleaved(&mut r, &[scene, &seed_s], &[3, 1], cfg.runs);
     let default_render_peak_rss_mib = peak_rss_mib();
-    let default = still_result(&default_name, scene, &runs[0], &reference.radiance);
+    let clear = clear_frame(&mut r, scene);
+    let default = still_result(&default_name, scene, &runs[0], &reference.radiance, &clear);
     let seed = still_result(
         "seed 240/8 (the design)",
         &seed_s,
         &runs[1],
         &reference.radiance,
+        &clear,
     );
     let (interactive, interactive_without_temporal_reuse) = interactive(cfg, &mut r, progress);
     let errors: Vec<f64> = interactive.checks.iter().map(|c| c.1).collect();
+    let cloud_errors = &interactive.cloud_errors;
     let scaling = if cfg.scaling_threads.is_empty() {
         Vec::new()
     } else {
@@ -511,6 +534,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         default_ms: default.total_ms.median,
         seed_error: seed.error.rel_rmse,
         default_error: default.error.rel_rmse,
+        seed_cloud_error: seed.cloud_error.cloud_rel_rmse,
+        default_cloud_error: default.cloud_error.cloud_rel_rmse,
         speedup: seed.total_ms.median / default.total_ms.median.max(1e-9),
         cloud_speedup: seed.cloud_pass_ms / default.cloud_pass_ms.max(1e-9),
         still: vec![seed, default],
@@ -526,6 +551,12 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
             errors.iter().sum::<f64>() / errors.len() as f64
         },
         frame_error_max: errors.iter().copied().fold(0.0, f64::max),
+        frame_cloud_error_mean: if cloud_errors.is_empty() {
+            0.0
+        } else {
+            cloud_errors.iter().sum::<f64>() / cloud_errors.len() as f64
+        },
+        frame_cloud_error_max: cloud_errors.iter().copied().fold(0.0, f64::max),
         interactive,
         interactive_without_temporal_reuse,
         scaling,

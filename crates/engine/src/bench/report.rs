@@ -2,7 +2,7 @@
 
 use serde::Serialize;
 
-use crate::output::ImageError;
+use crate::output::{CloudError, ImageError};
 use crate::render::Skip;
 
 /// Median, minimum and maximum of a set of timings (ms).
@@ -67,6 +67,8 @@ pub struct StillResult {
     pub light_samples_per_pixel: f64,
     /// The error against the reference.
     pub error: ImageError,
+    /// The error over the reference's cloud pixels (where the clouds change the picture).
+    pub cloud_error: CloudError,
 }
 
 /// The scripted orbit.
@@ -93,6 +95,9 @@ pub struct InteractiveResult {
     pub drifted_sun_grids: u32,
     /// Per checked frame: index, rel. RMSE, PSNR.
     pub checks: Vec<(u32, f64, f64)>,
+    /// Per checked frame (in the order of `checks`): the rel. RMSE over the reference's
+    /// cloud pixels.
+    pub cloud_errors: Vec<f64>,
     /// Median time of each pass over the orbit's frames (ms).
     pub pass_ms: OrbitPasses,
 }
@@ -179,6 +184,10 @@ pub struct BenchReport {
     pub seed_error: f64,
     /// Relative RMSE of the default integrator against the reference.
     pub default_error: f64,
+    /// `seed`'s relative RMSE over the reference's cloud pixels.
+    pub seed_cloud_error: f64,
+    /// The default integrator's relative RMSE over the reference's cloud pixels.
+    pub default_cloud_error: f64,
     /// seed_ms / default_ms.
     pub speedup: f64,
     /// Speedup of the cloud pass including light data (`clouds_ms + light_ms`).
@@ -201,6 +210,10 @@ pub struct BenchReport {
     pub frame_error_mean: f64,
     /// Largest error of the orbit's checked frames.
     pub frame_error_max: f64,
+    /// Mean error over cloud pixels of the orbit's checked frames.
+    pub frame_cloud_error_mean: f64,
+    /// Largest error over cloud pixels of the orbit's checked frames.
+    pub frame_cloud_error_max: f64,
     /// The orbit.
     pub interactive: InteractiveResult,
     /// The same orbit with `render.temporal_reuse = false` (what the reuse buys).
