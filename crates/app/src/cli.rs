@@ -196,6 +196,14 @@ struct StudyArgs {
     /// Timed frames per setting (the median is reported), after one warm-up.
     #[arg(long, default_value_t = 5, value_name = "N")]
     repeats: u32,
+    /// Add the multiple-scattering view (physical mode): `path` at each of these spp against
+    /// converged `path`, and the default integrator against it; writes
+    /// multiple_scattering.png.
+    #[arg(long, value_name = "SPP,SPP,...", value_delimiter = ',')]
+    path_spp: Vec<u32>,
+    /// Samples per pixel of the converged `path` frame of --path-spp.
+    #[arg(long, default_value_t = 1024, value_name = "N")]
+    path_reference_spp: u32,
 }
 
 #[derive(Args, Debug)]
@@ -498,16 +506,29 @@ fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
-    let (report, frames) = run(
-        &scene,
-        &default_settings(),
-        a.repeats,
-        &mut |done, total, what| {
-            bar.set_length(total);
-            bar.set_position(done);
-            bar.set_message(what.to_string());
-        },
-    );
+    if a.path_spp.iter().any(|n| *n == 0 || *n > 1_000_000) || a.path_reference_spp == 0 {
+        bail!(
+            "--path-spp {:?} / --path-reference-spp {}: expected integers in [1, 1000000]",
+            a.path_spp,
+            a.path_reference_spp
+        );
+    }
+    let mut on_progress = |done: u64, total: u64, what: &str| {
+        bar.set_length(total);
+        bar.set_position(done);
+        bar.set_message(what.to_string());
+    };
+    let (mut report, frames) = run(&scene, &default_settings(), a.repeats, &mut on_progress);
+    if !a.path_spp.is_empty() {
+        let mut spp = a.path_spp.clone();
+        spp.sort_unstable();
+        report.multiple_scattering = Some(cloudscape::study::run_multiple_scattering(
+            &scene,
+            &spp,
+            a.path_reference_spp,
+            &mut on_progress,
+        ));
+    }
     bar.finish_and_clear();
     write_outputs(&a.out, &report, &frames, scene.render.exposure as f32)?;
     print!("{}", markdown(&report));

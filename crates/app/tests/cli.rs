@@ -508,8 +508,25 @@ fn study_writes_csv_markdown_plot_and_frames() {
         "18",
         "--repeats",
         "1",
+        "--path-spp",
+        "1,4",
+        "--path-reference-spp",
+        "64",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // The multiple-scattering view: its table, its plot and its JSON.
+    let md = std::fs::read_to_string(out.join("study.md")).unwrap();
+    assert!(md.contains("## Multiple scattering"), "{md}");
+    assert!(out.join("multiple_scattering.png").exists());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("study.json")).unwrap()).unwrap();
+    let ms = &json["multiple_scattering"];
+    assert_eq!(ms["path"].as_array().map(Vec::len), Some(2));
+    assert!(
+        ms["default_cloud_rel_rmse"]
+            .as_f64()
+            .is_some_and(|e| e > 0.0)
+    );
     let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
     let mut lines = csv.lines();
     let header = lines.next().unwrap();

@@ -81,6 +81,8 @@ pub struct StudyReport {
     pub rows: Vec<StudyRow>,
     /// Per integrator and sweep, the observed order of convergence.
     pub convergence: Vec<Convergence>,
+    /// The multiple-scattering view (`cloudscape study --path`), when asked for.
+    pub multiple_scattering: Option<MultipleScatteringStudy>,
 }
 
 /// A setting to measure.
@@ -239,6 +241,7 @@ pub fn run(
             seed240_error,
             rows,
             convergence,
+            multiple_scattering: None,
         },
         frames,
     )
@@ -332,5 +335,150 @@ mod tests {
         assert_eq!(time_to_reach(&sweep, 0.001), None);
         assert_eq!(time_to_reach(&sweep, 0.5), Some(100.0));
         assert_eq!(pareto_front(&rows), vec![0, 1]);
+    }
+}
+
+/// One `path` setting of the multiple-scattering study.
+#[derive(Clone, Debug, Serialize)]
+pub struct PathRow {
+    /// Samples per pixel.
+    pub spp: u32,
+    /// Frame time (ms).
+    pub ms: f64,
+    /// Relative RMSE over cloud pixels against the converged `path` frame.
+    pub cloud_rel_rmse: f64,
+    /// The frame's own noise estimate (`noise_rel`).
+    pub noise_rel: Option<f64>,
+}
+
+/// The multiple-scattering view: in the physical mode (black sky, no terrain, no ambient),
+/// the path tracer's error against its own converged frame as spp grows, and the default
+/// integrator with its multiple-scattering approximation against the same frame.
+#[derive(Clone, Debug, Serialize)]
+pub struct MultipleScatteringStudy {
+    /// Samples per pixel of the converged frame.
+    pub reference_spp: u32,
+    /// Its time (ms).
+    pub reference_ms: f64,
+    /// `path` at increasing spp.
+    pub path: Vec<PathRow>,
+    /// −slope of log(error) against log(spp): ½ for an unbiased Monte Carlo estimator.
+    pub path_order: f64,
+    /// The default integrator (`fast`, `clouds.multiscatter = true`) against the converged
+    /// frame: relative RMSE over cloud pixels.
+    pub default_cloud_rel_rmse: f64,
+    /// The default integrator's mean radiance over cloud pixels relative to `path`'s.
+    pub default_mean_ratio: f64,
+    /// Its frame time (ms).
+    pub default_ms: f64,
+}
+
+/// The scene in the physical mode: the clouds alone on black, lit by the sun only.
+pub fn physical_mode(scene: &Scene) -> Scene {
+    let mut s = scene.clone();
+    s.sky.model = crate::scene::SkyModel::Black;
+    s.terrain.enabled = false;
+    s.clouds.ambient = 0.0;
+    s.clouds.powder = false;
+    s
+}
+
+/// Runs the multiple-scattering study on `scene` (at its size) in the physical mode:
+/// `path` at each of `spp` against `path` at `reference_spp`, and the default integrator.
+pub fn run_multiple_scattering(
+    scene: &Scene,
+    spp: &[u32],
+    reference_spp: u32,
+    progress: Progress<'_>,
+) -> MultipleScatteringStudy {
+    let base = physical_mode(scene);
+    let total = spp.len() as u64 + 2;
+    // The frame's own time (`total_ms`): the setup caches (noise textures, sky) are built
+    // once per manager and are not part of a frame.
+    let timed = |s: &Scene| {
+        let f = RenderManager::new().render(s);
+        let ms = f.stats.total_ms;
+        (f, ms)
+    };
+    let path_at = |n: u32, seed: u32| {
+        let mut s = base.clone();
+        s.render.integrator = Integrator::Path;
+        s.render.spp = n;
+        s.render.sample_seed = seed;
+        s
+    };
+    progress(0, total, "converged path frame");
+    // An independent seed: the converged frame's noise is not correlated with the rows'.
+    let (reference, reference_ms) = timed(&path_at(reference_spp, 1));
+    let mask = cloud_mask(&reference.radiance, None);
+    let mut rows = Vec::new();
+    for (k, n) in spp.iter().enumerate() {
+        progress(k as u64 + 1, total, &format!("path {n} spp"));
+        let (f, ms) = timed(&path_at(*n, 0));
+        rows.push(PathRow {
+            spp: *n,
+            ms,
+            cloud_rel_rmse: masked_rel_rmse(&f.radiance, &reference.radiance, &mask),
+            noise_rel: f.stats.noise_rel,
+        });
+    }
+    progress(total - 1, total, "the default integrator");
+    let mut d = base.clone();
+    d.render.integrator = Integrator::Fast;
+    d.clouds.multiscatter = true;
+    let (default, default_ms) = timed(&d);
+    let mean_over = |f: &Frame| {
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for (l, m) in f.radiance.iter().zip(&mask) {
+            if *m {
+                sum += f64::from(l.element_sum());
+                n += 1;
+            }
+        }
+        sum / n.max(1) as f64
+    };
+    progress(total, total, "done");
+    MultipleScatteringStudy {
+        reference_spp,
+        reference_ms,
+        path_order: -slope(
+            &rows
+                .iter()
+                .map(|r| (f64::from(r.spp).ln(), r.cloud_rel_rmse.max(1e-12).ln()))
+                .collect::<Vec<_>>(),
+        ),
+        path: rows,
+        default_cloud_rel_rmse: masked_rel_rmse(&default.radiance, &reference.radiance, &mask),
+        default_mean_ratio: mean_over(&default) / mean_over(&reference).max(1e-300),
+        default_ms,
+    }
+}
+
+#[cfg(test)]
+mod multiple_scattering_tests {
+    use super::*;
+
+    /// The path tracer's error against its converged frame falls as 1/√spp (order ½ within
+    /// 0.15 while the converged frame's own noise is small), and the default integrator's
+    /// error is reported with a positive mean ratio.
+    #[test]
+    fn path_error_falls_as_one_over_root_spp() {
+        let mut s = Scene::default();
+        s.render.width = 48;
+        s.render.height = 36;
+        let st = run_multiple_scattering(&s, &[1, 4, 16], 1024, &mut |_, _, _| {});
+        assert_eq!(st.path.len(), 3);
+        assert!(
+            (st.path_order - 0.5).abs() < 0.15,
+            "order {} from {:?}",
+            st.path_order,
+            st.path
+        );
+        assert!(
+            st.path
+                .windows(2)
+                .all(|w| w[1].cloud_rel_rmse < w[0].cloud_rel_rmse)
+        );
+        assert!(st.default_cloud_rel_rmse > 0.0 && st.default_mean_ratio > 0.0);
     }
 }

@@ -81,7 +81,142 @@ pub fn markdown(r: &StudyReport) -> String {
         "\nseed 240/8 error: {:.2} % rel. RMSE.\n",
         100.0 * r.seed240_error
     ));
+    if let Some(m) = &r.multiple_scattering {
+        s.push_str(&format!(
+            "\n## Multiple scattering (physical mode: black sky, no terrain, no ambient)\n\n\
+             Against `path` at {} spp ({:.1} s), over cloud pixels.\n\n\
+             | integrator | spp | ms | rel. RMSE over cloud pixels | noise_rel |\n|---|---|---|---|---|\n",
+            m.reference_spp,
+            m.reference_ms / 1e3
+        ));
+        for p in &m.path {
+            s.push_str(&format!(
+                "| path | {} | {:.0} | {:.2} % | {} |\n",
+                p.spp,
+                p.ms,
+                100.0 * p.cloud_rel_rmse,
+                p.noise_rel
+                    .map_or("—".into(), |n| format!("{:.3} %", 100.0 * n))
+            ));
+        }
+        s.push_str(&format!(
+            "| fast (default, clouds.multiscatter) | — | {:.0} | {:.2} % (mean ×{:.2}) | — |\n\n\
+             path: observed order {:.2} (½ for Monte Carlo).\n",
+            m.default_ms,
+            100.0 * m.default_cloud_rel_rmse,
+            m.default_mean_ratio,
+            m.path_order
+        ));
+    }
     s
+}
+
+/// `multiple_scattering.png`: in the physical mode, `path`'s error against its converged
+/// frame as time (and spp) grows, with the 1/√spp line, and the default integrator's error
+/// against the same frame.
+pub fn plot_multiple_scattering(
+    m: &cloudscape::study::MultipleScatteringStudy,
+    path: &Path,
+) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
+    let (w, h) = (1000u32, 700u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let e = |x: plotters::drawing::DrawingAreaErrorKind<_>| anyhow::anyhow!("{x}");
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let pts: Vec<(f64, f64, u32)> = m
+            .path
+            .iter()
+            .map(|p| (p.ms.max(1e-3), p.cloud_rel_rmse.max(1e-6), p.spp))
+            .collect();
+        let default = (m.default_ms.max(1e-3), m.default_cloud_rel_rmse.max(1e-6));
+        let xs: Vec<f64> = pts.iter().map(|p| p.0).chain([default.0]).collect();
+        let ys: Vec<f64> = pts.iter().map(|p| p.1).chain([default.1]).collect();
+        let range = |v: &[f64]| {
+            let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = v.iter().copied().fold(0.0, f64::max);
+            (lo / 1.5)..(hi * 1.5)
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "Multiple scattering: error over cloud pixels against converged path",
+                ("sans-serif", 24),
+            )
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(range(&xs).log_scale(), range(&ys).log_scale())
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc("frame time (ms)")
+            .y_desc("relative RMSE over cloud pixels")
+            .label_style(("sans-serif", 16))
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&|v| format!("{:.1} %", 100.0 * v))
+            .draw()
+            .map_err(e)?;
+        let blue = RGBColor(40, 90, 200);
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                blue.stroke_width(2),
+            ))
+            .map_err(e)?
+            .label("path, labelled with spp")
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], blue.stroke_width(3)));
+        chart
+            .draw_series(
+                pts.iter()
+                    .map(|p| Circle::new((p.0, p.1), 4, blue.filled())),
+            )
+            .map_err(e)?;
+        chart
+            .draw_series(pts.iter().map(|p| {
+                Text::new(
+                    format!("{}", p.2),
+                    (p.0, p.1),
+                    ("sans-serif", 14).into_font(),
+                )
+            }))
+            .map_err(e)?;
+        if let Some(first) = pts.first() {
+            // 1/√spp through the first point.
+            let line: Vec<(f64, f64)> = pts
+                .iter()
+                .map(|p| (p.0, first.1 * (f64::from(first.2) / f64::from(p.2)).sqrt()))
+                .collect();
+            chart
+                .draw_series(LineSeries::new(line, BLACK.stroke_width(1)))
+                .map_err(e)?
+                .label("1/√spp")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        }
+        let red = RGBColor(200, 60, 40);
+        chart
+            .draw_series([Cross::new(default, 8, red.stroke_width(3))])
+            .map_err(e)?
+            .label("fast (default, clouds.multiscatter)")
+            .legend(move |(x, y)| Cross::new((x + 10, y), 6, red.stroke_width(3)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(e)?;
+        root.present().map_err(e)?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf)
+        .ok_or_else(|| anyhow::anyhow!("plot buffer has the wrong size"))?;
+    write_atomic(path, |out| {
+        img.write_to(out, image::ImageFormat::Png)?;
+        Ok(())
+    })?;
+    Ok(())
 }
 
 static FONT: &[u8] = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
@@ -246,6 +381,9 @@ pub fn write_outputs(
         &(serde_json::to_string_pretty(report)? + "\n"),
     )?;
     plot(report, &dir.join("error_vs_time.png"))?;
+    if let Some(m) = &report.multiple_scattering {
+        plot_multiple_scattering(m, &dir.join("multiple_scattering.png"))?;
+    }
     for (name, f) in frames {
         save_image(
             &dir.join(format!("{name}.png")),
