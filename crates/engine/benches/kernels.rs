@@ -109,6 +109,7 @@ fn kernels(c: &mut Criterion) {
             powder: false,
             view_steps: steps,
             light_steps: 8,
+            max_view_step_m: f32::INFINITY,
             reference_refinement: 1.0,
         };
         let j = h / 3;

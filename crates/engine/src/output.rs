@@ -528,7 +528,7 @@ mod tests {
     /// not diluted by the rest of the frame.
     #[test]
     fn cloud_error_counts_only_cloud_pixels() {
-        let clear = vec![Vec3::splat(1.0); 100];
+        let clear = vec![Vec3::splat(1.0); 1000];
         let mut reference = clear.clone();
         for r in reference.iter_mut().take(10) {
             *r = Vec3::splat(2.0);
@@ -543,7 +543,7 @@ mod tests {
         let frame = compare(&image, &reference, 1.0).rel_rmse;
         assert!(frame < 0.5 * c.cloud_rel_rmse, "{frame}");
         // On black (the physical mode) every non-zero pixel is cloud.
-        assert_eq!(compare_clouds(&image, &reference, None).cloud_pixels, 100);
+        assert_eq!(compare_clouds(&image, &reference, None).cloud_pixels, 1000);
     }
 
     #[test]

@@ -512,7 +512,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             u32,
             Range::closed(1.0, MAX_VIEW_STEPS),
             "",
-            "Steps along each view ray's interval in the cloud box (`seed`, `fast`; `reference` ignores it)."
+            "Steps along each view ray's interval in the cloud box (`seed`, `fast`; `reference` and `path` ignore it). `fast` takes more on long spans: a full frame's steps are at most 50 m long."
         ),
         int!(
             "render.light_steps",

@@ -165,6 +165,7 @@ fn uniform_ray(integrator: Integrator, sigma: f32, l: f32, h: f32, steps: u32) -
         powder: false,
         view_steps: steps,
         light_steps: 8,
+        max_view_step_m: f32::INFINITY,
         reference_refinement: 1.0,
     };
     let ray = Ray {

@@ -40,6 +40,13 @@ pub const REFERENCE_LIGHT: FineMarch = FineMarch {
     max_step_tau: f32::INFINITY,
     tau_cutoff: 40.0,
 };
+/// `fast`: the longest view step of a full-quality frame (m). Cloud features are about a
+/// detail texel (the detail texture's 32 texels over `noise_scale / 5.3`: 59 m at the default
+/// scale) wide; steps of 375 m (32 over a 12 km span) left the low-sun presets 27–34 % from
+/// `reference`, 50 m steps about 5 %.
+pub const FAST_MAX_VIEW_STEP_M: f32 = 50.0;
+/// `fast`: the most steps of one view ray, whatever the cap asks.
+const MAX_FAST_STEPS: u32 = 100_000;
 /// Early termination thresholds on the view transmittance.
 pub const SEED_MIN_TRANSMITTANCE: f32 = 0.01;
 /// `fast` stops a ray once its transmittance falls below this.
@@ -83,6 +90,9 @@ pub struct MarchContext<'a> {
     pub view_steps: u32,
     /// Steps of the light march (`seed`).
     pub light_steps: u32,
+    /// `fast`: the longest view step (m); a longer span takes more than `view_steps` steps.
+    /// Infinite: exactly `view_steps` equal steps (previews, the convergence tests).
+    pub max_view_step_m: f32,
     /// `reference` only: divides its step bounds (1 = the reference; 2 = twice as fine, to
     /// measure its own convergence; 0.5 = twice as coarse, the bench's cheaper checks).
     pub reference_refinement: f32,
@@ -291,7 +301,14 @@ impl MarchContext<'_> {
     }
 
     fn march_fast(&self, ray: &Ray, t0: f32, t1: f32, jitter: f32) -> RayResult {
-        let n = self.view_steps.max(1);
+        // At least `view_steps`, and steps no longer than the cap: a view ray skimming a
+        // 12 km box through 32 steps of 375 m under-samples clouds a few hundred metres wide.
+        let by_length = ((t1 - t0) / self.max_view_step_m).ceil();
+        let n = if by_length > self.view_steps as f32 {
+            (by_length as u32).min(MAX_FAST_STEPS)
+        } else {
+            self.view_steps.max(1)
+        };
         let dt = (t1 - t0) / n as f32;
         let phase = self.phase_terms(ray.dir.dot(self.to_sun));
         let grid = self.medium.majorants();
@@ -489,6 +506,7 @@ mod tests {
             powder: false,
             view_steps: steps,
             light_steps: 8,
+            max_view_step_m: f32::INFINITY,
             reference_refinement: 1.0,
         };
         let y = 1000.0 - h;

@@ -12,7 +12,7 @@ use super::super::{FrameStats, Pass, Quality, RenderManager};
 use crate::scene::{Integrator, Scene};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
-use crate::volume::march::MarchContext;
+use crate::volume::march::{FAST_MAX_VIEW_STEP_M, MarchContext};
 use crate::volume::sun::SunDepthGrid;
 use crate::volume::vol_file::VolGrid;
 
@@ -60,6 +60,10 @@ impl Light {
                 Quality::Preview => scene.render.view_steps.min(PREVIEW_MAX_VIEW_STEPS),
             },
             light_steps: scene.render.light_steps,
+            max_view_step_m: match quality {
+                Quality::Full => FAST_MAX_VIEW_STEP_M,
+                Quality::Preview => f32::INFINITY,
+            },
             reference_refinement: if reference_refinement > 0.0 {
                 reference_refinement
             } else {
@@ -191,7 +195,7 @@ impl RenderManager {
             medium,
             to_sun,
             columns,
-            SunDepthGrid::SUN_ALIGNED_CELLS_Y,
+            SunDepthGrid::layers_for(medium.bounds.size().y),
         ));
         stats.light_samples += g.samples;
         stats.passes_run.push(Pass::SunDepthGrid);

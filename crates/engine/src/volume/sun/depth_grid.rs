@@ -162,13 +162,13 @@ impl SunDepthGrid {
     pub const FALLBACK_CELLS_Y: usize = 24;
 
     /// The full-quality grid: the sun-aligned grid at [`Self::SUN_ALIGNED_CELLS_XZ`] columns per
-    /// box width and [`Self::SUN_ALIGNED_CELLS_Y`] layers.
+    /// box width and [`Self::layers_for`] the box's thickness.
     pub fn build(medium: &CloudMedium, to_sun: Vec3) -> SunDepthGrid {
         Self::build_sun_aligned(
             medium,
             to_sun,
             Self::SUN_ALIGNED_CELLS_XZ,
-            Self::SUN_ALIGNED_CELLS_Y,
+            Self::layers_for(medium.bounds.size().y),
         )
     }
 
@@ -178,7 +178,7 @@ impl SunDepthGrid {
             medium,
             to_sun,
             Self::PREVIEW_CELLS_XZ,
-            Self::SUN_ALIGNED_CELLS_Y,
+            Self::layers_for(medium.bounds.size().y),
         )
     }
 
@@ -197,10 +197,24 @@ impl SunDepthGrid {
 
     /// Horizontal cells of the sun-aligned grid per box width, and its layers: finer columns
     /// buy accuracy across sun rays (where shadow edges are) at a build time that grows with
-    /// their square, while more layers change little (`cloudscape study` measures both).
+    /// their square; layers resolve τ along each sun ray, which under a low sun changes from 0
+    /// to several within a cloud top's first tens of metres (see [`Self::layers_for`]).
     pub const SUN_ALIGNED_CELLS_XZ: usize = 128;
-    /// Layers of the sun-aligned grid.
+    /// The fewest layers of the sun-aligned grid.
     pub const SUN_ALIGNED_CELLS_Y: usize = 24;
+    /// The most layers of the sun-aligned grid.
+    pub const SUN_ALIGNED_MAX_CELLS_Y: usize = 128;
+    /// The thickest layer of the sun-aligned grid (m).
+    pub const SUN_ALIGNED_LAYER_M: f32 = 25.0;
+
+    /// Layers of the sun-aligned grid for a cloud box `thickness_m` thick: at most
+    /// [`Self::SUN_ALIGNED_LAYER_M`] apart, between [`Self::SUN_ALIGNED_CELLS_Y`] and
+    /// [`Self::SUN_ALIGNED_MAX_CELLS_Y`]. Layers 50 m apart (24 over the 1.2 km default box)
+    /// left the sunlit tops of clouds under a low sun tens of per cent too dark.
+    pub fn layers_for(thickness_m: f32) -> usize {
+        ((thickness_m / Self::SUN_ALIGNED_LAYER_M).ceil() as usize)
+            .clamp(Self::SUN_ALIGNED_CELLS_Y, Self::SUN_ALIGNED_MAX_CELLS_Y)
+    }
     /// Columns of the preview's grid: coarser, for the half-size preview frames.
     pub const PREVIEW_CELLS_XZ: usize = 96;
     /// Largest node count per horizontal axis of the sun-aligned grid (a low sun widens its
