@@ -361,7 +361,7 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
     let st = &frame.stats;
     let samples = match (st.spp, st.noise_rel) {
         (0, _) => String::new(),
-        (n, Some(noise)) => format!(", {n} spp, noise ±{:.2} %", 100.0 * noise),
+        (n, Some(noise)) => format!(", {n} spp, noise ±{noise:.2e} of the mean"),
         (n, None) => format!(", {n} spp"),
     };
     eprintln!(

@@ -670,6 +670,7 @@ fn path_render_reports_samples_and_noise() {
     );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("4 spp, noise ±"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("of the mean"), "{}", stderr(&o));
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
     assert_eq!(v["spp"], 4);

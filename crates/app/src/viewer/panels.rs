@@ -453,7 +453,7 @@ impl StatsPanel {
                     row(
                         "noise",
                         s.noise_rel
-                            .map_or("—".into(), |n| format!("±{:.2} % of the mean", 100.0 * n)),
+                            .map_or("—".into(), |n| format!("±{n:.2e} of the mean")),
                     );
                     row("vertices/path", format!("{:.2}", s.mean_path_vertices));
                 }
