@@ -204,6 +204,48 @@ struct StudyArgs {
     /// Samples per pixel of the converged `path` frame of --path-spp.
     #[arg(long, default_value_t = 1024, value_name = "N")]
     path_reference_spp: u32,
+    /// Also measure the default integrator's single scattering against `reference` on these
+    /// scenes, at the study's size: preset names (default, overcast, sunset, towering), scene
+    /// files, or directories of .toml files.
+    #[arg(long, value_name = "DIR|FILE|PRESET,...", value_delimiter = ',')]
+    scenes: Vec<String>,
+}
+
+/// The preset names `study --scenes` accepts, in the order of `cloudscape::scene::PRESETS`.
+const PRESET_NAMES: [&str; 4] = ["default", "overcast", "sunset", "towering"];
+
+/// The scenes of `study --scenes`: presets by name, files, and every .toml file of a
+/// directory (sorted by name).
+fn study_scenes(items: &[String]) -> anyhow::Result<Vec<(String, Scene)>> {
+    let mut out = Vec::new();
+    for item in items {
+        let path = Path::new(item);
+        if path.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+                .with_context(|| format!("--scenes {item}: cannot read the directory"))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+                .collect();
+            files.sort();
+            if files.is_empty() {
+                bail!("--scenes {item}: the directory has no .toml scene files");
+            }
+            for f in files {
+                out.push((f.display().to_string(), load_scene_file(&f)?));
+            }
+        } else if path.is_file() {
+            out.push((item.clone(), load_scene_file(path)?));
+        } else if let Some(k) = PRESET_NAMES.iter().position(|n| n == item) {
+            let text = cloudscape::scene::PRESETS[k].1;
+            out.push((item.clone(), cloudscape::scene::parse_scene(text, item)?));
+        } else {
+            bail!(
+                "--scenes {item}: not a directory, a scene file or a preset (expected one of {})",
+                PRESET_NAMES.join(", ")
+            );
+        }
+    }
+    Ok(out)
 }
 
 #[derive(Args, Debug)]
@@ -513,12 +555,22 @@ fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
             a.path_reference_spp
         );
     }
+    // Bad scene names or files are refused before minutes of work.
+    let extra_scenes = study_scenes(&a.scenes)?;
     let mut on_progress = |done: u64, total: u64, what: &str| {
         bar.set_length(total);
         bar.set_position(done);
         bar.set_message(what.to_string());
     };
     let (mut report, frames) = run(&scene, &default_settings(), a.repeats, &mut on_progress);
+    if !extra_scenes.is_empty() {
+        report.scenes = cloudscape::study::run_scenes(
+            &extra_scenes,
+            scene.render.width,
+            scene.render.height,
+            &mut on_progress,
+        );
+    }
     if !a.path_spp.is_empty() {
         let mut spp = a.path_spp.clone();
         spp.sort_unstable();

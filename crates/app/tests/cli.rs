@@ -512,6 +512,8 @@ fn study_writes_csv_markdown_plot_and_frames() {
         "1,4",
         "--path-reference-spp",
         "64",
+        "--scenes",
+        "overcast,towering",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     // The multiple-scattering view: its table, its plot and its JSON.
@@ -526,6 +528,32 @@ fn study_writes_csv_markdown_plot_and_frames() {
         ms["default_cloud_rel_rmse"]
             .as_f64()
             .is_some_and(|e| e > 0.0)
+    );
+    // The per-scene single-scattering table, one row per scene, and its worst case.
+    assert!(
+        md.contains("## Single scattering per scene") && md.contains("worst: "),
+        "{md}"
+    );
+    let scenes = json["scenes"].as_array().unwrap();
+    assert_eq!(scenes.len(), 2);
+    assert!(
+        scenes
+            .iter()
+            .all(|r| r["cloud_rel_rmse"].as_f64().is_some_and(|e| e > 0.0))
+    );
+    // An unknown name is refused at once, naming what is allowed.
+    let bad = cloudscape(&[
+        "study",
+        "--out",
+        out.to_str().unwrap(),
+        "--scenes",
+        "cumulus",
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        stderr(&bad).contains("overcast, sunset, towering"),
+        "{}",
+        stderr(&bad)
     );
     let csv = std::fs::read_to_string(out.join("study.csv")).unwrap();
     let mut lines = csv.lines();

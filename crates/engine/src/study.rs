@@ -81,8 +81,11 @@ pub struct StudyReport {
     pub rows: Vec<StudyRow>,
     /// Per integrator and sweep, the observed order of convergence.
     pub convergence: Vec<Convergence>,
-    /// The multiple-scattering view (`cloudscape study --path`), when asked for.
+    /// The multiple-scattering view (`cloudscape study --path-spp`), when asked for.
     pub multiple_scattering: Option<MultipleScatteringStudy>,
+    /// Per scene of `cloudscape study --scenes`: the default integrator's single scattering
+    /// against `reference`.
+    pub scenes: Vec<SceneRow>,
 }
 
 /// A setting to measure.
@@ -242,6 +245,7 @@ pub fn run(
             rows,
             convergence,
             multiple_scattering: None,
+            scenes: Vec::new(),
         },
         frames,
     )
@@ -481,4 +485,64 @@ mod multiple_scattering_tests {
         );
         assert!(st.default_cloud_rel_rmse > 0.0 && st.default_mean_ratio > 0.0);
     }
+}
+
+/// One scene of `cloudscape study --scenes`: the default integrator's single scattering
+/// against `reference` in the physical mode.
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneRow {
+    /// The scene's name (preset name or file).
+    pub scene: String,
+    /// Relative RMSE over the frame.
+    pub rel_rmse: f64,
+    /// Relative RMSE over cloud pixels.
+    pub cloud_rel_rmse: f64,
+    /// Cloud pixels of the reference.
+    pub cloud_pixels: usize,
+    /// The default integrator's frame time (ms).
+    pub default_ms: f64,
+    /// The reference's frame time (ms).
+    pub reference_ms: f64,
+}
+
+/// The physical mode of single scattering: [`physical_mode`] without the multiple-scattering
+/// approximation, so `reference` is the exact single-scattered sunlight.
+pub fn single_scattering_mode(scene: &Scene) -> Scene {
+    let mut s = physical_mode(scene);
+    s.clouds.multiscatter = false;
+    s
+}
+
+/// For each named scene, the default integrator against `reference` in the single-scattering
+/// physical mode, at `width × height`.
+pub fn run_scenes(
+    scenes: &[(String, Scene)],
+    width: u32,
+    height: u32,
+    progress: Progress<'_>,
+) -> Vec<SceneRow> {
+    let total = scenes.len() as u64;
+    scenes
+        .iter()
+        .enumerate()
+        .map(|(k, (name, scene))| {
+            progress(k as u64, total, &format!("scene {name}"));
+            let mut s = single_scattering_mode(scene);
+            s.render.width = width;
+            s.render.height = height;
+            s.render.integrator = Integrator::Fast;
+            let mut r = RenderManager::new();
+            let reference = reference_frame(&mut r, &s, 1.0);
+            let default = r.render(&s);
+            let c = crate::output::compare_clouds(&default.radiance, &reference.radiance, None);
+            SceneRow {
+                scene: name.clone(),
+                rel_rmse: compare(&default.radiance, &reference.radiance, 1.0).rel_rmse,
+                cloud_rel_rmse: c.cloud_rel_rmse,
+                cloud_pixels: c.cloud_pixels,
+                default_ms: default.stats.total_ms,
+                reference_ms: reference.stats.total_ms,
+            }
+        })
+        .collect()
 }

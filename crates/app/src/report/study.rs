@@ -81,6 +81,34 @@ pub fn markdown(r: &StudyReport) -> String {
         "\nseed 240/8 error: {:.2} % rel. RMSE.\n",
         100.0 * r.seed240_error
     ));
+    if !r.scenes.is_empty() {
+        s.push_str(
+            "\n## Single scattering per scene (physical mode, `clouds.multiscatter = false`)\n\n\
+             | scene | cloud pixels | default vs reference over cloud pixels | over the frame | default ms | reference s |\n|---|---|---|---|---|---|\n",
+        );
+        for x in &r.scenes {
+            s.push_str(&format!(
+                "| {} | {} | {:.2} % | {:.2} % | {:.0} | {:.1} |\n",
+                x.scene,
+                x.cloud_pixels,
+                100.0 * x.cloud_rel_rmse,
+                100.0 * x.rel_rmse,
+                x.default_ms,
+                x.reference_ms / 1e3
+            ));
+        }
+        if let Some(w) = r
+            .scenes
+            .iter()
+            .max_by(|a, b| a.cloud_rel_rmse.total_cmp(&b.cloud_rel_rmse))
+        {
+            s.push_str(&format!(
+                "\nworst: {} at {:.2} % over cloud pixels.\n",
+                w.scene,
+                100.0 * w.cloud_rel_rmse
+            ));
+        }
+    }
     if let Some(m) = &r.multiple_scattering {
         s.push_str(&format!(
             "\n## Multiple scattering (physical mode: black sky, no terrain, no ambient)\n\n\
