@@ -195,7 +195,7 @@ impl RenderManager {
             medium,
             to_sun,
             columns,
-            SunDepthGrid::layers_for(medium.bounds.size().y),
+            SunDepthGrid::layers_for_sun(medium.bounds.size().y, to_sun),
         ));
         stats.light_samples += g.samples;
         stats.passes_run.push(Pass::SunDepthGrid);

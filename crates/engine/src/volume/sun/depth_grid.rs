@@ -168,7 +168,7 @@ impl SunDepthGrid {
             medium,
             to_sun,
             Self::SUN_ALIGNED_CELLS_XZ,
-            Self::layers_for(medium.bounds.size().y),
+            Self::layers_for_sun(medium.bounds.size().y, to_sun),
         )
     }
 
@@ -178,7 +178,7 @@ impl SunDepthGrid {
             medium,
             to_sun,
             Self::PREVIEW_CELLS_XZ,
-            Self::layers_for(medium.bounds.size().y),
+            Self::layers_for_sun(medium.bounds.size().y, to_sun),
         )
     }
 
@@ -215,6 +215,23 @@ impl SunDepthGrid {
         ((thickness_m / Self::SUN_ALIGNED_LAYER_M).ceil() as usize)
             .clamp(Self::SUN_ALIGNED_CELLS_Y, Self::SUN_ALIGNED_MAX_CELLS_Y)
     }
+
+    /// [`Self::layers_for`], and for a low sun enough layers that consecutive ones are at most
+    /// 75 m (the column march's longest step) apart along the sun's ray: τ is interpolated
+    /// linearly between layers along it, and at 5° elevation 25 m layers are 287 m of ray
+    /// apart. The column march takes a step per 75 m anyway, so the extra layers cost memory
+    /// more than samples; at most [`Self::SUN_ALIGNED_GRAZING_MAX_CELLS_Y`].
+    pub fn layers_for_sun(thickness_m: f32, to_sun: Vec3) -> usize {
+        let along_ray = if to_sun.y > 1e-3 {
+            ((thickness_m / (SUN_ALIGNED_MAX_STEP_M * to_sun.y)).ceil() as usize)
+                .min(Self::SUN_ALIGNED_GRAZING_MAX_CELLS_Y)
+        } else {
+            0
+        };
+        Self::layers_for(thickness_m).max(along_ray)
+    }
+    /// The most layers of the sun-aligned grid under a low sun.
+    pub const SUN_ALIGNED_GRAZING_MAX_CELLS_Y: usize = 256;
     /// Columns of the preview's grid: coarser, for the half-size preview frames.
     pub const PREVIEW_CELLS_XZ: usize = 96;
     /// Largest node count per horizontal axis of the sun-aligned grid (a low sun widens its
