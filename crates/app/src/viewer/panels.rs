@@ -332,7 +332,7 @@ impl RenderPanel {
         if scene.render.integrator == Integrator::Path {
             ui.small(
                 "path: every scattering order, the sky and the ground as lights; samples \
-                 accumulate while the camera is still",
+                 accumulate while the camera and the clouds are still (Space pauses the wind)",
             );
             int_slider(ui, scene, "render.spp", "Samples per pixel", 1..=4096, out);
             int_slider(
