@@ -68,46 +68,39 @@ impl RenderManager {
             let t = Instant::now();
             self.path_pass(&frame, &setup, &light, &mut color, &mut stats);
             stats.clouds_ms = ms_since(t);
-            stats.total_ms = ms_since(t_frame);
-            let frame = Frame {
-                width: w,
-                height: h,
-                radiance: color,
-                stats,
+        } else {
+            // 3. Terrain.
+            let t = Instant::now();
+            let terrain =
+                self.terrain(&frame, &setup, &light, ctx.as_ref(), &mut color, &mut stats);
+            stats.terrain_ms = ms_since(t);
+            // 1 / view depth of the terrain per pixel (0: none), which bounds the view rays.
+            let no_terrain;
+            let inv_depth: &[f32] = match &terrain {
+                Some(v) => &v.inv_depth,
+                None => {
+                    no_terrain = vec![0.0f32; n];
+                    &no_terrain
+                }
             };
-            return (frame, cancel.load(Ordering::Relaxed));
+
+            // 4. Sky, where no terrain was drawn.
+            let t = Instant::now();
+            self.sky_pass(&frame, &setup.sky, inv_depth, &mut color, &mut stats);
+            stats.sky_ms = ms_since(t);
+
+            // 5. Clouds, composited over terrain and sky.
+            let t = Instant::now();
+            self.cloud_pass(
+                &frame,
+                ctx.as_ref(),
+                &setup.clouds,
+                inv_depth,
+                &mut color,
+                &mut stats,
+            );
+            stats.clouds_ms = ms_since(t);
         }
-
-        // 3. Terrain.
-        let t = Instant::now();
-        let terrain = self.terrain(&frame, &setup, &light, ctx.as_ref(), &mut color, &mut stats);
-        stats.terrain_ms = ms_since(t);
-        // 1 / view depth of the terrain per pixel (0: none), which bounds the view rays.
-        let no_terrain;
-        let inv_depth: &[f32] = match &terrain {
-            Some(v) => &v.inv_depth,
-            None => {
-                no_terrain = vec![0.0f32; n];
-                &no_terrain
-            }
-        };
-
-        // 4. Sky, where no terrain was drawn.
-        let t = Instant::now();
-        self.sky_pass(&frame, &setup.sky, inv_depth, &mut color, &mut stats);
-        stats.sky_ms = ms_since(t);
-
-        // 5. Clouds, composited over terrain and sky.
-        let t = Instant::now();
-        self.cloud_pass(
-            &frame,
-            ctx.as_ref(),
-            &setup.clouds,
-            inv_depth,
-            &mut color,
-            &mut stats,
-        );
-        stats.clouds_ms = ms_since(t);
         stats.total_ms = ms_since(t_frame);
         let frame = Frame {
             width: w,
