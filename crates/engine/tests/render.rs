@@ -151,7 +151,7 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             .iter()
             .all(|(_, v)| *v == CacheEvent::Rebuilt)
     );
-    assert_eq!(first.stats.caches.len(), 9, "{:?}", first.stats.caches);
+    assert_eq!(first.stats.caches.len(), 10, "{:?}", first.stats.caches);
     // A camera move re-renders (the terrain raster, the sky background and the cloud layer are
     // the frame itself) but rebuilds no other cache and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
@@ -439,7 +439,13 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
         ),
         (
             "sky.haze=2",
-            &["sky", "terrain_shading", "sky_pass", "cloud_layer"],
+            &[
+                "atmosphere_tables",
+                "sky",
+                "terrain_shading",
+                "sky_pass",
+                "cloud_layer",
+            ],
         ),
         ("render.view_steps=24", &["cloud_layer"]),
         ("render.adaptive_tolerance=0.05", &["cloud_layer"]),

@@ -22,7 +22,9 @@ pub enum Cache {
     TerrainMesh,
     /// The baked Worley textures of `clouds.seed`.
     NoiseTextures,
-    /// The atmosphere's tables for the sun and sky settings.
+    /// The atmosphere's transmittance and multiple-scattering tables of `sky.haze`.
+    AtmosphereTables,
+    /// The sky-view table and ambient light for the sun and sky settings.
     Sky,
     /// The density field and majorant grid at `render.time`.
     CloudMedium,
@@ -151,6 +153,7 @@ impl Cache {
         match self {
             Cache::TerrainMesh => "terrain_mesh",
             Cache::NoiseTextures => "noise_textures",
+            Cache::AtmosphereTables => "atmosphere_tables",
             Cache::Sky => "sky",
             Cache::CloudMedium => "cloud_medium",
             Cache::SunDepthGrid => "sun_depth_grid",

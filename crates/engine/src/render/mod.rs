@@ -37,7 +37,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::scene::{Scene, Terrain};
-use crate::sky::Sky;
+use crate::sky::{AtmosphereTables, Sky};
 use crate::terrain::Mesh;
 use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::sun::SunDepthGrid;
@@ -159,6 +159,8 @@ pub struct RenderManager {
     /// The preview's terrain mesh (every second vertex), built with the mesh.
     preview_mesh: Option<Arc<Mesh>>,
     textures: Option<Arc<CloudTextures>>,
+    /// The atmosphere's tables of the last `sky.haze` (its bits), kept across sun changes.
+    atmosphere: Option<(u64, Arc<AtmosphereTables>)>,
     sky: Option<(SkyKey, Arc<Sky>)>,
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,

@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use super::cache::{Cache, CacheEvent, NoClouds, SkyKey, mesh_key};
 use super::{FrameStats, Quality, RenderManager};
-use crate::scene::{CloudShape, Clouds, Scene, Terrain};
-use crate::sky::Sky;
+use crate::scene::{CloudShape, Clouds, Scene, SkyModel, Terrain};
+use crate::sky::{AtmosphereTables, Sky};
 use crate::terrain::Mesh;
 use crate::volume::density::CloudTextures;
 use crate::volume::vol_file::{VolError, VolGrid, load_cached};
@@ -164,6 +164,23 @@ impl RenderManager {
         t
     }
 
+    fn atmosphere_tables(&mut self, haze: f64, stats: &mut FrameStats) -> Arc<AtmosphereTables> {
+        if let Some((bits, t)) = &self.atmosphere
+            && *bits == haze.to_bits()
+        {
+            stats
+                .caches
+                .push((Cache::AtmosphereTables, CacheEvent::Hit));
+            return t.clone();
+        }
+        let t = Arc::new(AtmosphereTables::new(haze));
+        self.atmosphere = Some((haze.to_bits(), t.clone()));
+        stats
+            .caches
+            .push((Cache::AtmosphereTables, CacheEvent::Rebuilt));
+        t
+    }
+
     fn sky(&mut self, scene: &Scene, stats: &mut FrameStats) -> Arc<Sky> {
         let key = SkyKey {
             sun: scene.sun.clone(),
@@ -175,7 +192,12 @@ impl RenderManager {
             stats.caches.push((Cache::Sky, CacheEvent::Hit));
             return s.clone();
         }
-        let s = Arc::new(Sky::new(&scene.sun, scene.sky.model, scene.sky.haze));
+        let s = Arc::new(if scene.sky.model == SkyModel::Black {
+            Sky::new(&scene.sun, scene.sky.model, scene.sky.haze)
+        } else {
+            let tables = self.atmosphere_tables(scene.sky.haze, stats);
+            Sky::with_tables(&scene.sun, scene.sky.model, &tables)
+        });
         self.sky = Some((key, s.clone()));
         stats.caches.push((Cache::Sky, CacheEvent::Rebuilt));
         s

@@ -1,53 +1,180 @@
-//! The sky: a small precomputed single-scattering atmosphere (Rayleigh + Mie + ozone on a
-//! spherical planet, after Nishita et al. 1993 and Bruneton's parameters), rebuilt only when
-//! the sun or sky parameters change.
+//! The sky: a precomputed atmosphere (Rayleigh + Mie + ozone on a spherical planet, after
+//! Bruneton's (2017) parameters) with every scattering order, rebuilt only when the sun or sky
+//! parameters change.
+//!
+//! - [`atmosphere`]: the medium and its transmittance table (per haze);
+//! - [`multiple`]: Hillaire's (2020) table of light scattered two or more times (per haze);
+//! - this module: the sky-view table (per sun) — single scattering of the sun plus the
+//!   multiple-scattering table's in-scattering, marched along 64 × 64 view directions;
+//! - [`reference`]: a brute-force Monte Carlo sky with every order, to validate the tables.
 //!
 //! It provides, for a sun of irradiance `E` (outside the atmosphere):
 //! - the **sunlight reaching the scene**: `E · T_atm(sun)`, where `T_atm` is the transmittance
 //!   along the sun's path through the air (air mass), times the fraction of the sun's disk above
 //!   the horizon — so it reddens, darkens and fades smoothly to zero as the sun sets;
-//! - the **sky radiance** in any direction, from a 64 × 64 sky-view table (bilinear), plus the
+//! - the **sky radiance** in any direction, from the sky-view table (bilinear), plus the
 //!   sun disk;
 //! - the **ambient light**: irradiance on a horizontal surface and the mean radiance of the
-//!   upper hemisphere, integrated from the table.
+//!   upper hemisphere, integrated from the sky's own radiance.
 //!
 //! `sky.model = "black"` gives zero sky, zero ambient and unattenuated sunlight above the
 //! horizon (none below).
 //!
-//! Cost: 64 · 64 view rays × 32 steps × 12-step sun paths ≈ 1.6 M density evaluations
-//! (a few ms on two cores) per sun change; a lookup is 4 texel reads.
+//! Cost: the per-haze tables take tens of milliseconds, once; a sun change rebuilds only the
+//! sky-view table (64 · 64 rays × 32 steps, each a density and two table reads); a lookup is
+//! 4 texel reads. The measured times are in `docs/performance.md`.
+
+pub mod atmosphere;
+pub mod multiple;
+pub mod reference;
+pub mod validation;
 
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use crate::scene::{SkyModel, Sun};
+use atmosphere::{
+    ATMOSPHERE_TOP_M, Atmosphere, EARTH_RADIUS_M, GROUND_ALBEDO, OBSERVER, TransmittanceTable,
+    mie_phase, ray_sphere, rayleigh_phase,
+};
+use multiple::MultipleScatteringTable;
 
-const EARTH_RADIUS_M: f64 = 6_360_000.0;
-const ATMOSPHERE_TOP_M: f64 = 6_420_000.0;
-/// Height of the observer (the scene's ground) above sea level.
-const OBSERVER_ALTITUDE_M: f64 = 200.0;
-const RAYLEIGH_SCATTERING: DVec3 = DVec3::new(5.802e-6, 13.558e-6, 33.1e-6);
-const RAYLEIGH_SCALE_HEIGHT_M: f64 = 8000.0;
-const MIE_SCATTERING: f64 = 3.996e-6;
-const MIE_EXTINCTION: f64 = 4.44e-6;
-const MIE_SCALE_HEIGHT_M: f64 = 1200.0;
-const MIE_G: f64 = 0.8;
-const OZONE_ABSORPTION: DVec3 = DVec3::new(0.650e-6, 1.881e-6, 0.085e-6);
-const OZONE_CENTER_M: f64 = 25_000.0;
-const OZONE_HALF_WIDTH_M: f64 = 15_000.0;
 /// Angular radius of the sun's disk.
 pub const SUN_ANGULAR_RADIUS_RAD: f64 = 0.004_65;
-
-/// Diffuse albedo of the planet's surface seen below the horizon (beyond the terrain patch).
-const GROUND_ALBEDO: f64 = 0.12;
-/// Higher scattering orders, missing from the single-scattering table, roughly double the
-/// skylight of a clear day (Bruneton & Neyret 2008, fig. 10); applied to the ambient terms.
-const AMBIENT_MULTIPLE_SCATTERING: f32 = 2.0;
 
 const LUT_AZIMUTH: usize = 64;
 const LUT_ELEVATION: usize = 64;
 const VIEW_STEPS: usize = 32;
-const SUN_STEPS: usize = 12;
+
+/// Which scattering orders the sky-view march includes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Orders {
+    /// The sun's light scattered once (and the sunlit ground).
+    Single,
+    /// Every order: single scattering plus the multiple-scattering table.
+    All,
+}
+
+/// Step `k` of `steps` along a ray of length `len`: its midpoint and length. Steps grow
+/// linearly with the distance (`t = len · u²`, midpoints in `u`), so the first ones resolve the
+/// dense air at the observer's altitude, whose density falls by `e` within about a kilometre
+/// (the aerosols' scale height) of any ray that climbs.
+#[inline]
+fn ray_step(len: f64, k: usize, steps: usize) -> (f64, f64) {
+    let (u0, u1) = (k as f64 / steps as f64, (k + 1) as f64 / steps as f64);
+    let u = 0.5 * (u0 + u1);
+    (len * u * u, len * (u1 * u1 - u0 * u0))
+}
+
+/// The tables of one atmosphere (one `sky.haze`), independent of the sun.
+pub struct AtmosphereTables {
+    /// The medium.
+    pub atmosphere: Atmosphere,
+    /// Transmittance to space.
+    pub transmittance: TransmittanceTable,
+    /// Light scattered two or more times.
+    pub multiple: MultipleScatteringTable,
+}
+
+impl AtmosphereTables {
+    /// Builds the tables for a haze.
+    pub fn new(haze: f64) -> AtmosphereTables {
+        let atmosphere = Atmosphere { haze };
+        let transmittance = TransmittanceTable::new(&atmosphere);
+        let multiple = MultipleScatteringTable::new(&atmosphere, &transmittance);
+        AtmosphereTables {
+            atmosphere,
+            transmittance,
+            multiple,
+        }
+    }
+
+    /// Sky radiance per unit sun irradiance seen from the observer along the unit `d`, for a
+    /// sun in the unit direction `sun`, by marching the view ray (the sky-view table's texel
+    /// function).
+    pub fn scattered_radiance(&self, d: DVec3, sun: DVec3, orders: Orders) -> DVec3 {
+        self.scattered_radiance_row(&[d], sun, orders)[0]
+    }
+
+    /// [`Self::scattered_radiance`] for several directions of one elevation (the same `d.y`).
+    /// Their rays pass through the same altitudes at the same distances, so the air's
+    /// coefficients and the view transmittance are marched once for all of them; only the
+    /// sun's angle differs.
+    pub fn scattered_radiance_row(&self, dirs: &[DVec3], sun: DVec3, orders: Orders) -> Vec<DVec3> {
+        let Some(first) = dirs.first() else {
+            return Vec::new();
+        };
+        let top = ray_sphere(OBSERVER, *first, ATMOSPHERE_TOP_M).unwrap_or(0.0);
+        let ground = ray_sphere(OBSERVER, *first, EARTH_RADIUS_M).filter(|g| *g < top);
+        let len = ground.unwrap_or(top);
+        // A ray that meets the ground stays in the lowest air, where the density barely
+        // changes along it: a third of the steps integrate it as well.
+        let steps = if ground.is_some() {
+            VIEW_STEPS / 3
+        } else {
+            VIEW_STEPS
+        };
+        // The march shared by the row: per step its distance, radius, coefficients and the
+        // transmittance from the observer to its midpoint.
+        struct Step {
+            t: f64,
+            dt: f64,
+            r: f64,
+            coeff: atmosphere::Coefficients,
+            t_view: DVec3,
+        }
+        let mut optical_depth = DVec3::ZERO;
+        let march: Vec<Step> = (0..steps)
+            .map(|k| {
+                let (t, dt) = ray_step(len, k, steps);
+                let r = (OBSERVER + *first * t).length();
+                let coeff = self.atmosphere.at_altitude(r - EARTH_RADIUS_M);
+                let t_view = (-(optical_depth + coeff.extinction * (0.5 * dt))).exp();
+                optical_depth += coeff.extinction * dt;
+                Step {
+                    t,
+                    dt,
+                    r,
+                    coeff,
+                    t_view,
+                }
+            })
+            .collect();
+        let observer_sun = OBSERVER.dot(sun);
+        dirs.iter()
+            .map(|d| {
+                let c = d.dot(sun);
+                let (pr, pm) = (rayleigh_phase(c), mie_phase(c));
+                let mut l = DVec3::ZERO;
+                for s in &march {
+                    let mu_sun = (observer_sun + s.t * c) / s.r;
+                    // Directional sun: the planet shadows it where it is below the sample's
+                    // horizon.
+                    let t_sun = self.transmittance.to_space(s.r, mu_sun);
+                    let mut source =
+                        t_sun * (s.coeff.rayleigh * pr + DVec3::splat(s.coeff.mie * pm));
+                    if orders == Orders::All {
+                        source += s.coeff.scattering()
+                            * self.multiple.lookup(s.r - EARTH_RADIUS_M, mu_sun);
+                    }
+                    l += s.t_view * source * s.dt;
+                }
+                if let Some(t) = ground {
+                    // Lambertian ground lit by the attenuated sun, seen through the air in
+                    // front of it. Lift the point 1 m off the sphere so its own surface does
+                    // not shadow it.
+                    let q = (OBSERVER + *d * t).normalize() * (EARTH_RADIUS_M + 1.0);
+                    let cos_sun = q.normalize().dot(sun).max(0.0);
+                    let t_sun = self.transmittance.from_point(q, sun);
+                    l += (-optical_depth).exp()
+                        * t_sun
+                        * (GROUND_ALBEDO / std::f64::consts::PI * cos_sun);
+                }
+                l
+            })
+            .collect()
+    }
+}
 
 /// The sky for one sun position.
 #[derive(Clone, Debug)]
@@ -78,71 +205,6 @@ pub struct Sky {
     cos_sun_radius: f32,
 }
 
-fn density(h: f64, haze: f64) -> (f64, f64, f64) {
-    let rayleigh = (-h / RAYLEIGH_SCALE_HEIGHT_M).exp();
-    let mie = haze * (-h / MIE_SCALE_HEIGHT_M).exp();
-    let ozone = (1.0 - (h - OZONE_CENTER_M).abs() / OZONE_HALF_WIDTH_M).max(0.0);
-    (rayleigh, mie, ozone)
-}
-
-fn extinction(h: f64, haze: f64) -> DVec3 {
-    let (r, m, o) = density(h, haze);
-    RAYLEIGH_SCATTERING * r + DVec3::splat(MIE_EXTINCTION * m) + OZONE_ABSORPTION * o
-}
-
-/// Distance along a ray from radius-vector `p` (m, planet centre at origin) in direction `d`
-/// to the sphere of radius `r`, if hit ahead.
-fn ray_sphere(p: DVec3, d: DVec3, r: f64) -> Option<f64> {
-    let b = p.dot(d);
-    let c = p.length_squared() - r * r;
-    let disc = b * b - c;
-    if disc < 0.0 {
-        return None;
-    }
-    let s = disc.sqrt();
-    let t0 = -b - s;
-    let t1 = -b + s;
-    if t0 > 0.0 {
-        Some(t0)
-    } else if t1 > 0.0 {
-        Some(t1)
-    } else {
-        None
-    }
-}
-
-/// Transmittance from point `p` toward `d` to the top of the atmosphere (0 if the planet is in
-/// the way), by midpoint quadrature in `steps` steps.
-fn transmittance_to_space(p: DVec3, d: DVec3, haze: f64, steps: usize) -> DVec3 {
-    if let Some(t) = ray_sphere(p, d, EARTH_RADIUS_M) {
-        let to_top = ray_sphere(p, d, ATMOSPHERE_TOP_M).unwrap_or(0.0);
-        if t < to_top {
-            return DVec3::ZERO;
-        }
-    }
-    let Some(len) = ray_sphere(p, d, ATMOSPHERE_TOP_M) else {
-        return DVec3::ONE;
-    };
-    let dt = len / steps as f64;
-    let mut od = DVec3::ZERO;
-    for k in 0..steps {
-        let q = p + d * ((k as f64 + 0.5) * dt);
-        od += extinction(q.length() - EARTH_RADIUS_M, haze) * dt;
-    }
-    (-od).exp()
-}
-
-fn rayleigh_phase(c: f64) -> f64 {
-    3.0 / (16.0 * std::f64::consts::PI) * (1.0 + c * c)
-}
-
-fn mie_phase(c: f64) -> f64 {
-    // Cornette–Shanks, normalised over the sphere.
-    let g = MIE_G;
-    let k = 3.0 / (8.0 * std::f64::consts::PI) * (1.0 - g * g) / (2.0 + g * g);
-    k * (1.0 + c * c) / (1.0 + g * g - 2.0 * g * c).powf(1.5)
-}
-
 /// Fraction of the sun's disk above the horizon for a sun centre at `elevation` (rad).
 pub fn sun_disk_visible_fraction(elevation: f64) -> f64 {
     let x = (elevation / SUN_ANGULAR_RADIUS_RAD).clamp(-1.0, 1.0);
@@ -161,62 +223,81 @@ fn lut_v(elevation: f32) -> f32 {
 }
 
 impl Sky {
-    /// Precomputes the sky for a sun and model.
+    /// Precomputes the sky for a sun and model (building the haze's tables: a caller that
+    /// keeps them across sun changes uses [`Sky::with_tables`]).
     pub fn new(sun: &Sun, model: SkyModel, haze: f64) -> Sky {
+        if model == SkyModel::Black {
+            return Sky::black(sun);
+        }
+        Sky::with_tables(sun, model, &AtmosphereTables::new(haze))
+    }
+
+    fn black(sun: &Sun) -> Sky {
+        let sun_dir = sun.dir_to_sun();
+        let above = if sun_dir.y > 0.0 { 1.0 } else { 0.0 };
+        Sky {
+            model: SkyModel::Black,
+            sun_dir,
+            light_dir: sun_dir,
+            sun_irradiance: sun.irradiance() * above,
+            ambient_irradiance: Vec3::ZERO,
+            ambient_radiance: Vec3::ZERO,
+            lut: Vec::new(),
+            e_sun: sun.irradiance(),
+            sun_disk_radiance: Vec3::ZERO,
+            sun_azimuth: 0.0,
+            cos_sun_radius: 1.0,
+        }
+    }
+
+    /// Precomputes the sky for a sun and model over an atmosphere's tables.
+    pub fn with_tables(sun: &Sun, model: SkyModel, tables: &AtmosphereTables) -> Sky {
+        if model == SkyModel::Black {
+            return Sky::black(sun);
+        }
         let sun_dir = sun.dir_to_sun();
         let e_sun = sun.irradiance();
         let elevation = (sun_dir.y as f64).clamp(-1.0, 1.0).asin();
-        if model == SkyModel::Black {
-            let above = if sun_dir.y > 0.0 { 1.0 } else { 0.0 };
-            return Sky {
-                model,
-                sun_dir,
-                light_dir: sun_dir,
-                sun_irradiance: e_sun * above,
-                ambient_irradiance: Vec3::ZERO,
-                ambient_radiance: Vec3::ZERO,
-                lut: Vec::new(),
-                e_sun,
-                sun_disk_radiance: Vec3::ZERO,
-                sun_azimuth: 0.0,
-                cos_sun_radius: 1.0,
-            };
-        }
-        let observer = DVec3::new(0.0, EARTH_RADIUS_M + OBSERVER_ALTITUDE_M, 0.0);
         let sun_d = sun_dir.as_dvec3();
         // Sunlight at the scene: the path is evaluated with the disk's centre held at least at
         // its upper limb (so the path never grazes into the planet), times the visible
         // fraction of the disk: continuous through sunset.
         let fraction = sun_disk_visible_fraction(elevation);
         let e_eval = elevation.max(SUN_ANGULAR_RADIUS_RAD);
-        let d_eval = DVec3::new(
-            e_eval.cos() * sun_d.x / (sun_d.x.hypot(sun_d.z)).max(1e-12),
-            e_eval.sin(),
-            e_eval.cos() * sun_d.z / (sun_d.x.hypot(sun_d.z)).max(1e-12),
-        );
-        let d_eval = if sun_d.x.hypot(sun_d.z) < 1e-9 {
+        let horizontal_length = sun_d.x.hypot(sun_d.z);
+        let d_eval = if horizontal_length < 1e-9 {
             DVec3::Y
         } else {
-            d_eval
+            DVec3::new(
+                e_eval.cos() * sun_d.x / horizontal_length,
+                e_eval.sin(),
+                e_eval.cos() * sun_d.z / horizontal_length,
+            )
         };
-        let t_sun = transmittance_to_space(observer, d_eval, haze, 256);
+        let t_sun = tables
+            .atmosphere
+            .transmittance_to_space(OBSERVER, d_eval, 256);
         let sun_irradiance = (e_sun.as_dvec3() * t_sun * fraction).as_vec3();
         let omega = 2.0 * std::f64::consts::PI * (1.0 - SUN_ANGULAR_RADIUS_RAD.cos());
         let sun_disk_radiance = (e_sun.as_dvec3() * t_sun / omega).as_vec3();
 
         // Sky-view table in a frame where the sun lies at relative azimuth 0.
         let sun_az = sun_d.x.atan2(sun_d.z);
-        let lut: Vec<Vec3> = (0..LUT_ELEVATION * LUT_AZIMUTH)
+        let rows: Vec<Vec<DVec3>> = (0..LUT_ELEVATION)
             .into_par_iter()
-            .map(|k| {
-                let (ia, ie) = (k % LUT_AZIMUTH, k / LUT_AZIMUTH);
+            .map(|ie| {
                 let el = lut_elevation(ie as f64 / (LUT_ELEVATION - 1) as f64);
-                let rel = std::f64::consts::PI * ia as f64 / (LUT_AZIMUTH - 1) as f64;
-                let az = sun_az + rel;
-                let d = DVec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos());
-                single_scattering(observer, d, sun_d, haze).as_vec3()
+                let dirs: Vec<DVec3> = (0..LUT_AZIMUTH)
+                    .map(|ia| {
+                        let rel = std::f64::consts::PI * ia as f64 / (LUT_AZIMUTH - 1) as f64;
+                        let az = sun_az + rel;
+                        DVec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos())
+                    })
+                    .collect();
+                tables.scattered_radiance_row(&dirs, sun_d, Orders::All)
             })
             .collect();
+        let lut: Vec<Vec3> = rows.iter().flatten().map(DVec3::as_vec3).collect();
         let horizontal = Vec3::new(sun_dir.x, 0.0, sun_dir.z)
             .try_normalize()
             .unwrap_or(Vec3::Z);
@@ -238,7 +319,8 @@ impl Sky {
             sun_azimuth: sun_dir.x.atan2(sun_dir.z),
             cos_sun_radius: SUN_ANGULAR_RADIUS_RAD.cos() as f32,
         };
-        // Ambient: integrate the upper hemisphere (midpoint rule in elevation and azimuth).
+        // Ambient: integrate the sky's own radiance over the upper hemisphere (midpoint rule
+        // in elevation and azimuth).
         let (ne, na) = (32, 64);
         let mut irr = DVec3::ZERO;
         let mut rad = DVec3::ZERO;
@@ -255,9 +337,8 @@ impl Sky {
                 rad += l * d_omega;
             }
         }
-        sky.ambient_irradiance = irr.as_vec3() * AMBIENT_MULTIPLE_SCATTERING;
-        sky.ambient_radiance =
-            (rad / std::f64::consts::TAU).as_vec3() * AMBIENT_MULTIPLE_SCATTERING;
+        sky.ambient_irradiance = irr.as_vec3();
+        sky.ambient_radiance = (rad / std::f64::consts::TAU).as_vec3();
         sky
     }
 
@@ -307,41 +388,6 @@ impl Sky {
             Vec3::ZERO
         }
     }
-}
-
-/// Single-scattered sky radiance per unit sun irradiance, from `observer` along `d`.
-fn single_scattering(observer: DVec3, d: DVec3, sun: DVec3, haze: f64) -> DVec3 {
-    let top = ray_sphere(observer, d, ATMOSPHERE_TOP_M).unwrap_or(0.0);
-    let ground = ray_sphere(observer, d, EARTH_RADIUS_M).filter(|g| *g < top);
-    let len = ground.unwrap_or(top);
-    let dt = len / VIEW_STEPS as f64;
-    let c = d.dot(sun);
-    let (pr, pm) = (rayleigh_phase(c), mie_phase(c));
-    let mut od = DVec3::ZERO;
-    let mut l = DVec3::ZERO;
-    for k in 0..VIEW_STEPS {
-        let q = observer + d * ((k as f64 + 0.5) * dt);
-        let h = q.length() - EARTH_RADIUS_M;
-        let (r, m, _) = density(h, haze);
-        let ext = extinction(h, haze);
-        let t_view = (-(od + ext * (0.5 * dt))).exp();
-        od += ext * dt;
-        // Directional sun: the planet shadows it where it is below the sample's horizon.
-        let t_sun = transmittance_to_space(q, sun, haze, SUN_STEPS);
-        l += t_view
-            * t_sun
-            * (RAYLEIGH_SCATTERING * (r * pr) + DVec3::splat(MIE_SCATTERING * m * pm))
-            * dt;
-    }
-    if ground.is_some() {
-        // Lambertian ground lit by the attenuated sun, seen through the air in front of it.
-        // Lift the point 1 m off the sphere so its own surface does not shadow it.
-        let q = (observer + d * len).normalize() * (EARTH_RADIUS_M + 1.0);
-        let cos_sun = q.normalize().dot(sun).max(0.0);
-        let t_sun = transmittance_to_space(q, sun, haze, SUN_STEPS);
-        l += (-od).exp() * t_sun * (GROUND_ALBEDO / std::f64::consts::PI * cos_sun);
-    }
-    l
 }
 
 #[cfg(test)]
