@@ -209,6 +209,11 @@ struct StudyArgs {
     /// files, or directories of .toml files.
     #[arg(long, value_name = "DIR|FILE|PRESET,...", value_delimiter = ',')]
     scenes: Vec<String>,
+    /// Also validate the sky (the scene's `sky.haze`) against a brute-force Monte Carlo
+    /// integration of the same atmosphere with every scattering order, at sun zenith 0°, 60°
+    /// and 85°, with N paths per channel and quantity (200000 gives about 0.2 % noise).
+    #[arg(long, value_name = "N")]
+    sky_paths: Option<u32>,
 }
 
 /// The preset names `study --scenes` accepts, in the order of `cloudscape::scene::PRESETS`.
@@ -548,6 +553,11 @@ fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
+    if let Some(n) = a.sky_paths
+        && !(1000..=100_000_000).contains(&n)
+    {
+        bail!("--sky-paths = {n} is out of range: expected an integer in [1000, 100000000]");
+    }
     if a.path_spp.iter().any(|n| *n == 0 || *n > 1_000_000) || a.path_reference_spp == 0 {
         bail!(
             "--path-spp {:?} / --path-reference-spp {}: expected integers in [1, 1000000]",
@@ -579,6 +589,15 @@ fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
             &spp,
             a.path_reference_spp,
             &mut on_progress,
+        ));
+    }
+    if let Some(paths) = a.sky_paths {
+        on_progress(0, 1, "sky against the brute-force reference");
+        report.sky = Some(cloudscape::sky::validation::validate_sky(
+            scene.sky.haze,
+            &cloudscape::sky::validation::ZENITHS_DEG,
+            &cloudscape::sky::validation::DIRECTIONS_DEG,
+            paths,
         ));
     }
     bar.finish_and_clear();

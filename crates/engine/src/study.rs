@@ -86,6 +86,9 @@ pub struct StudyReport {
     /// Per scene of `cloudscape study --scenes`: the default integrator's single scattering
     /// against `reference`.
     pub scenes: Vec<SceneRow>,
+    /// The sky against its brute-force reference (`cloudscape study --sky-paths`), when
+    /// asked for.
+    pub sky: Option<crate::sky::validation::SkyValidation>,
 }
 
 /// A setting to measure.
@@ -246,6 +249,7 @@ pub fn run(
             convergence,
             multiple_scattering: None,
             scenes: Vec::new(),
+            sky: None,
         },
         frames,
     )

@@ -109,6 +109,10 @@ pub fn markdown(r: &StudyReport) -> String {
             ));
         }
     }
+    if let Some(v) = &r.sky {
+        s.push_str("\n## Sky (multiple scattering) against the brute-force reference\n\n");
+        s.push_str(&cloudscape::sky::validation::markdown(v));
+    }
     if let Some(m) = &r.multiple_scattering {
         s.push_str(&format!(
             "\n## Multiple scattering (physical mode: black sky, no terrain, no ambient)\n\n\

@@ -2,11 +2,13 @@
 //! Bruneton's (2017) parameters) with every scattering order, rebuilt only when the sun or sky
 //! parameters change.
 //!
-//! - [`atmosphere`]: the medium and its transmittance table (per haze);
-//! - [`multiple`]: Hillaire's (2020) table of light scattered two or more times (per haze);
+//! - [`atmosphere`](crate::sky::atmosphere): the medium and its transmittance table (per haze);
+//! - [`multiple`](crate::sky::multiple): the table of light scattered more than once, after
+//!   Hillaire (2020), as spherical-harmonic moments with the orders iterated (per haze);
 //! - this module: the sky-view table (per sun) — single scattering of the sun plus the
 //!   multiple-scattering table's in-scattering, marched along 64 × 64 view directions;
-//! - [`reference`]: a brute-force Monte Carlo sky with every order, to validate the tables.
+//! - [`reference`](crate::sky::reference): a brute-force Monte Carlo sky with every order,
+//!   to validate the tables.
 //!
 //! It provides, for a sun of irradiance `E` (outside the atmosphere):
 //! - the **sunlight reaching the scene**: `E · T_atm(sun)`, where `T_atm` is the transmittance
@@ -108,9 +110,13 @@ impl AtmosphereTables {
         let ground = ray_sphere(OBSERVER, *first, EARTH_RADIUS_M).filter(|g| *g < top);
         let len = ground.unwrap_or(top);
         // A ray that meets the ground stays in the lowest air, where the density barely
-        // changes along it: a third of the steps integrate it as well.
+        // changes along it: a third of the steps integrate it as well (to 0.5 %, against
+        // the reference of one order).
+        // So does a steep ray, which leaves the dense air within a few kilometres.
         let steps = if ground.is_some() {
             VIEW_STEPS / 3
+        } else if first.y > 0.5 {
+            VIEW_STEPS * 5 / 8
         } else {
             VIEW_STEPS
         };
@@ -122,6 +128,10 @@ impl AtmosphereTables {
             r: f64,
             coeff: atmosphere::Coefficients,
             t_view: DVec3,
+            /// The view's cosine with the local vertical, `(O · d + t) / r`.
+            view_up: f64,
+            /// The multiple-scattering table at this altitude and air.
+            multiple: Option<multiple::InScatteringSlice>,
         }
         let mut optical_depth = DVec3::ZERO;
         let march: Vec<Step> = (0..steps)
@@ -137,6 +147,9 @@ impl AtmosphereTables {
                     r,
                     coeff,
                     t_view,
+                    view_up: (OBSERVER.dot(*first) + t) / r,
+                    multiple: (orders == Orders::All)
+                        .then(|| self.multiple.slice(&coeff, r - EARTH_RADIUS_M)),
                 }
             })
             .collect();
@@ -153,9 +166,15 @@ impl AtmosphereTables {
                     let t_sun = self.transmittance.to_space(s.r, mu_sun);
                     let mut source =
                         t_sun * (s.coeff.rayleigh * pr + DVec3::splat(s.coeff.mie * pm));
-                    if orders == Orders::All {
-                        source += s.coeff.scattering()
-                            * self.multiple.lookup(s.r - EARTH_RADIUS_M, mu_sun);
+                    if let Some(slice) = &s.multiple {
+                        // The view in the point's frame (as `multiple::local_view`, from the
+                        // cosines alone): up, toward the sun's azimuth, across.
+                        let view_y = s.view_up;
+                        let sin_sun = (1.0 - mu_sun * mu_sun).max(1e-12).sqrt();
+                        let view_x = ((c - mu_sun * view_y) / sin_sun).clamp(-1.0, 1.0);
+                        let view_z = (1.0 - view_x * view_x - view_y * view_y).max(0.0).sqrt();
+                        let view = DVec3::new(view_x, view_y, view_z);
+                        source += slice.in_scattering(mu_sun, view);
                     }
                     l += s.t_view * source * s.dt;
                 }

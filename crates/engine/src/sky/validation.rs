@@ -240,9 +240,9 @@ mod tests {
         let v = validate_sky(1.0, &ZENITHS_DEG, &dirs, 20_000);
         for c in &v.checks {
             let bound = match (c.quantity, c.elevation_deg) {
-                ("irradiance", _) => 0.035,
-                (_, el) if el > 20.0 => 0.03,
-                _ => 0.08,
+                ("irradiance", _) => 0.03,
+                (_, el) if el > 20.0 => 0.02,
+                _ => 0.05,
             };
             assert!(c.luminance_error().abs() < bound, "{c:?}");
             assert!(
