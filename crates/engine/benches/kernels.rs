@@ -1,6 +1,7 @@
 //! Criterion benches of the hot kernels, so regressions show up: one density sample, the sun
 //! transmittance (the design's light march and our grid lookup), one cloud row of the default
-//! frame, the sun-depth grid build, and the terrain rasterization of the default frame.
+//! frame, the sun-depth grid build, the terrain rasterization of the default frame, and the
+//! sky's tables (per haze and per sun change).
 //!
 //! `cargo bench --bench kernels` (whole frames: `cloudscape bench`).
 
@@ -10,7 +11,8 @@ use std::sync::Arc;
 use cloudscape::camera::View;
 use cloudscape::math::pixel_jitter;
 use cloudscape::raster::{RasterTarget, rasterize};
-use cloudscape::scene::{Integrator, Scene};
+use cloudscape::scene::{Integrator, Scene, SkyModel};
+use cloudscape::sky::{AtmosphereTables, Sky};
 use cloudscape::terrain::Mesh;
 use cloudscape::volume::density::{CloudMedium, CloudTextures};
 use cloudscape::volume::march::MarchContext;
@@ -137,6 +139,13 @@ fn kernels(c: &mut Criterion) {
     });
     slow.finish();
 
+    c.bench_function("sky atmosphere tables (per haze)", |b| {
+        b.iter(|| AtmosphereTables::new(black_box(1.0)));
+    });
+    let tables = AtmosphereTables::new(fx.scene.sky.haze);
+    c.bench_function("sky view table and ambient (per sun change)", |b| {
+        b.iter(|| Sky::with_tables(black_box(&fx.scene.sun), SkyModel::Atmosphere, &tables));
+    });
     let mesh = Mesh::terrain(&fx.scene.terrain);
     let colors = vec![Vec3::splat(0.2); mesh.positions.len()];
     let n = w as usize * h as usize;
