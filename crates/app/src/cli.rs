@@ -109,12 +109,39 @@ impl SceneSource {
 struct RenderArgs {
     #[command(flatten)]
     source: SceneSource,
-    /// Output image: .png (tone-mapped sRGB) or .exr (linear float32 radiance).
-    #[arg(long, value_name = "FILE")]
+    /// Output image: .png (tone-mapped sRGB) or .exr (linear float32 radiance). With --frames:
+    /// a frame pattern (frames/f_%04d.png or .exr), an animated .apng, or a video (.mp4, .mov,
+    /// .mkv, .webm; needs ffmpeg on PATH).
+    #[arg(short = 'o', long, value_name = "FILE")]
     out: PathBuf,
-    /// Write frame statistics as JSON.
+    /// Write frame statistics as JSON (with --frames: every rendered frame's, and the median
+    /// time a frame).
     #[arg(long, value_name = "FILE.json")]
     stats: Option<PathBuf>,
+    /// Render an animation of N frames of the wind's drift.
+    #[arg(long, value_name = "N")]
+    frames: Option<u32>,
+    /// Frames per second of the animation's clock (`render.time` advances 1/FPS a frame).
+    #[arg(long, default_value_t = 24.0, value_name = "FPS", requires = "frames")]
+    fps: f64,
+    /// `render.time` of the first frame (default: the scene's).
+    #[arg(long, value_name = "SECONDS", requires = "frames")]
+    start_time: Option<f64>,
+    /// Turn the camera around the pivot at this rate (degrees per second of animation time).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        value_name = "DEG",
+        requires = "frames",
+        allow_negative_numbers = true
+    )]
+    orbit_deg_per_s: f64,
+    /// Keep the frames of a sequence already on disk and render only the missing ones.
+    #[arg(long, requires = "frames")]
+    resume: bool,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -260,7 +287,7 @@ struct SceneArgs {
 }
 
 /// Refuses an output path before any work is done: wrong extension or missing directory.
-fn check_output_path(path: &Path, what: &str) -> anyhow::Result<()> {
+pub(crate) fn check_output_path(path: &Path, what: &str) -> anyhow::Result<()> {
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -383,6 +410,71 @@ pub fn run() -> anyhow::Result<ExitCode> {
 
 fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
     let scene = a.source.load()?;
+    if let Some(s) = &a.stats {
+        check_output_path(s, "--stats")?;
+    }
+    if let Some(frames) = a.frames {
+        let timeline = cloudscape::animation::Timeline::new(
+            frames,
+            a.fps,
+            a.start_time.unwrap_or(scene.render.time),
+            a.orbit_deg_per_s,
+        )
+        .map_err(anyhow::Error::msg)?;
+        let target = crate::animate::Target::parse(&a.out)?;
+        if a.resume && !matches!(target, crate::animate::Target::Sequence { .. }) {
+            bail!(
+                "--resume keeps frames of an image sequence; {} is one file, written whole",
+                a.out.display()
+            );
+        }
+        let bar = if a.quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            indicatif::ProgressBar::new(u64::from(frames))
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} frames, ETA {eta}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        let mut progress = |done: u32| bar.set_position(u64::from(done));
+        let summary = crate::animate::render(
+            &scene,
+            timeline,
+            &target,
+            crate::animate::Options {
+                resume: a.resume,
+                stats: a.stats.clone(),
+                progress: &mut progress,
+                cancel: None,
+            },
+        )?;
+        bar.finish_and_clear();
+        eprintln!(
+            "rendered {} of {frames} frames {}×{} in {:.1} s (median {:.0} ms a frame{}) → {}",
+            summary.rendered,
+            scene.render.width,
+            scene.render.height,
+            summary.seconds,
+            summary.frame_ms_median,
+            if summary.kept > 0 {
+                format!(", {} kept from an earlier run", summary.kept)
+            } else {
+                String::new()
+            },
+            crate::animate::describe(&target)
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    if crate::animate::Target::is_pattern(&a.out) {
+        bail!(
+            "--out {}: a frame pattern renders an animation: add --frames N",
+            a.out.display()
+        );
+    }
     if OutputKind::from_path(&a.out).is_none() {
         bail!(
             "--out {}: unknown image type: use .png or .exr",
@@ -390,9 +482,6 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
         );
     }
     check_output_path(&a.out, "--out")?;
-    if let Some(s) = &a.stats {
-        check_output_path(s, "--stats")?;
-    }
     let exposure = scene.render.exposure as f32;
     let mut facade = Facade::new(scene.clone());
     facade.execute(Command::LoadScene(Box::new(scene)))?;

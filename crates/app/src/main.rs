@@ -1,6 +1,7 @@
 //! The `cloudscape` binary: a thin command line over the engine (and, with no arguments, the
 //! viewer). It only parses arguments and builds commands; all work happens in the library.
 
+mod animate;
 mod cli;
 mod report;
 mod viewer;

@@ -723,3 +723,246 @@ fn path_render_reports_samples_and_noise() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("render.spp"), "{}", stderr(&o));
 }
+
+/// The RGB8 pixels of every frame of an animated PNG, and its frame delay.
+fn apng_frames(path: &Path) -> (Vec<Vec<u8>>, (u16, u16)) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let n = reader.info().animation_control().unwrap().num_frames;
+    let mut frames = Vec::new();
+    let mut delay = (0, 0);
+    for _ in 0..n {
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        buf.truncate(info.buffer_size());
+        if let Some(fc) = reader.info().frame_control() {
+            delay = (fc.delay_num, fc.delay_den);
+        }
+        frames.push(buf);
+    }
+    (frames, delay)
+}
+
+#[test]
+fn animation_frames_are_the_scene_at_their_time_and_resume_keeps_what_exists() {
+    let dir = tempfile::tempdir().unwrap();
+    let pattern = dir.path().join("frames/f_%03d.png");
+    let pattern_text = pattern.to_str().unwrap();
+    let args = |extra: &'static [&'static str]| -> Vec<&str> {
+        [
+            &[
+                "render",
+                "-o",
+                pattern_text,
+                "--frames",
+                "4",
+                "--fps",
+                "2",
+                "--start-time",
+                "10",
+                "--orbit-deg-per-s",
+                "20",
+                "--quiet",
+            ][..],
+            &SMALL,
+            extra,
+        ]
+        .concat()
+    };
+    let o = cloudscape(&args(&[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let frame = |k: u32| dir.path().join(format!("frames/f_{k:03}.png"));
+    let pixels = |p: &Path| image::open(p).unwrap().into_rgb8().into_raw();
+    for k in 0..4 {
+        assert!(frame(k).is_file(), "frame {k}");
+    }
+    assert!(!dir.path().join("frames/f_004.png").exists());
+    // Frame 3 is the still of t = 10 + 3/2 s with the camera turned by 20°/s × 1.5 s.
+    let still = dir.path().join("still.png");
+    let yaw = cloudscape::Scene::default().camera.yaw_deg + 30.0;
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "--out",
+                still.to_str().unwrap(),
+                "--set",
+                "render.time=11.5",
+                "--set",
+                &format!("camera.yaw_deg={yaw}"),
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(pixels(&frame(3)), pixels(&still));
+    // The wind moves the clouds from frame to frame.
+    assert_ne!(pixels(&frame(0)), pixels(&frame(1)));
+    // --resume renders only what is missing: a frame on disk is kept as it is.
+    let kept = std::fs::read(frame(0)).unwrap();
+    std::fs::copy(frame(3), frame(0)).unwrap();
+    std::fs::remove_file(frame(2)).unwrap();
+    let o = cloudscape(&args(&["--resume"]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("rendered 1 of 4 frames"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(pixels(&frame(0)), pixels(&frame(3)), "frame 0 was kept");
+    assert!(frame(2).is_file());
+    // Without --resume every frame is rendered again.
+    let o = cloudscape(&args(&[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(frame(0)).unwrap(), kept);
+}
+
+#[test]
+fn animated_png_holds_every_frame_and_its_delay() {
+    let dir = tempfile::tempdir().unwrap();
+    let clip = dir.path().join("clip.apng");
+    let stats = dir.path().join("stats.json");
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "-o",
+                clip.to_str().unwrap(),
+                "--frames",
+                "5",
+                "--fps",
+                "10",
+                "--stats",
+                stats.to_str().unwrap(),
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (frames, delay) = apng_frames(&clip);
+    assert_eq!(frames.len(), 5);
+    assert_eq!(f64::from(delay.0) / f64::from(delay.1), 0.1);
+    assert!(frames.iter().all(|f| f.len() == 64 * 48 * 3));
+    // Consecutive frames differ (the drift), and by little (one tenth of a second of wind).
+    for pair in frames.windows(2) {
+        let changed = pair[0].iter().zip(&pair[1]).filter(|(a, b)| a != b).count();
+        assert!(changed > 0 && changed < pair[0].len() / 2, "{changed}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(v["frames_rendered"], 5);
+    assert_eq!(v["frames"].as_array().unwrap().len(), 5);
+    assert!(v["frame_ms_median"].as_f64().unwrap() > 0.0);
+    // The noise textures are baked once for the whole clip.
+    let rebuilt_textures = v["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| {
+            f["caches"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|c| c[0] == "noise_textures" && c[1] == "rebuilt")
+        })
+        .count();
+    assert_eq!(rebuilt_textures, 1, "{}", v["frames"][1]["caches"]);
+}
+
+#[test]
+fn animation_targets_are_checked_before_any_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |out: &str, extra: &[&str], path_env: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_cloudscape"));
+        c.args([&["render", "-o", out][..], &SMALL, extra].concat());
+        if let Some(p) = path_env {
+            c.env("PATH", p);
+        }
+        c.output().unwrap()
+    };
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let empty = tempfile::tempdir().unwrap();
+    let cases: [(String, &[&str], Option<&str>, &str); 6] = [
+        (d("still.png"), &["--frames", "3"], None, "frame number"),
+        (d("f_%04d.png"), &[], None, "add --frames"),
+        (
+            d("clip.gif"),
+            &["--frames", "3"],
+            None,
+            "unknown animation type",
+        ),
+        (
+            d("clip.mp4"),
+            &["--frames", "3"],
+            empty.path().to_str(),
+            "needs ffmpeg on PATH",
+        ),
+        (
+            d("clip.apng"),
+            &["--frames", "3", "--resume"],
+            None,
+            "--resume",
+        ),
+        (d("f_%04d.png"), &["--frames", "0"], None, "--frames = 0"),
+    ];
+    for (out, extra, path_env, message) in cases {
+        let o = run(&out, extra, path_env);
+        assert_eq!(o.status.code(), Some(2), "{out} {extra:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(message), "{out}: {}", stderr(&o));
+        assert!(
+            std::fs::read_dir(dir.path()).unwrap().next().is_none(),
+            "{out} wrote something"
+        );
+    }
+    // --fps without --frames is a usage error.
+    let o = run(&d("x.png"), &["--fps", "30"], None);
+    assert!(!o.status.success());
+}
+
+#[test]
+fn video_goes_through_ffmpeg_when_it_is_there() {
+    let Some(ffmpeg) = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join("ffmpeg"))
+            .find(|f| f.is_file())
+    }) else {
+        eprintln!("no ffmpeg on PATH: the refusal is tested above");
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let clip = dir.path().join("clip.mp4");
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "-o",
+                clip.to_str().unwrap(),
+                "--frames",
+                "6",
+                "--quiet",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // ffprobe (shipped with ffmpeg) counts the frames.
+    let probe = ffmpeg.with_file_name("ffprobe");
+    let out = Command::new(probe)
+        .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+        .args([
+            "-show_entries",
+            "stream=nb_read_frames,width,height",
+            "-of",
+            "csv=p=0",
+        ])
+        .arg(&clip)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.trim(), "64,48,6", "{text}");
+    let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(names.len(), 1, "no temporary file is left");
+}

@@ -4,6 +4,8 @@
 //! (bounded by depth) → tone map → image. The engine knows nothing of any GUI; the binary's
 //! viewer and CLI both drive it through [`command::Facade`].
 
+/// Animations: frames through the wind's drift, the camera optionally orbiting.
+pub mod animation;
 /// `cloudscape bench`: per-pass times, errors against the reference, the scripted orbit.
 pub mod bench;
 /// The orbit camera and the pinhole projection.

@@ -4,6 +4,7 @@
 //! worker renders a quick preview; when input stops it refines once to full quality and then
 //! nothing more is rendered until something changes (reactive repaint, ~0 % CPU when idle).
 
+mod export;
 pub mod file_dialog;
 mod files;
 mod input;
@@ -134,6 +135,8 @@ pub struct ViewerApp {
     drag_applied: egui::Vec2,
     status: Option<(String, bool)>,
     dialog: Option<FileDialog>,
+    export_dialog: Option<export::ExportDialog>,
+    export_job: Option<export::ExportJob>,
     sun: SunPanel,
     clouds: CloudPanel,
     terrain: TerrainPanel,
@@ -167,6 +170,8 @@ impl ViewerApp {
             drag_applied: egui::Vec2::ZERO,
             status: None,
             dialog: None,
+            export_dialog: None,
+            export_job: None,
             sun: SunPanel,
             clouds: CloudPanel,
             terrain: TerrainPanel,
@@ -258,6 +263,7 @@ impl ViewerApp {
         let canvas_px = self.canvas(ui, &mut commands);
         self.keyboard(ui, &mut commands);
         self.file_dialog(ui.ctx(), &mut commands);
+        self.export_ui(ui.ctx());
 
         let had_input = !commands.is_empty();
         for c in commands {
@@ -358,6 +364,15 @@ impl ViewerApp {
                     }
                     if ui.button("Save screenshot (EXR)…").clicked() {
                         self.dialog = Some(FileDialog::new(Purpose::SaveExr, None));
+                    }
+                    if ui
+                        .add_enabled(
+                            self.export_job.is_none(),
+                            egui::Button::new("Export animation…"),
+                        )
+                        .clicked()
+                    {
+                        self.export_dialog = Some(export::ExportDialog::default());
                     }
                     ui.separator();
                     if ui.button("Quit (Ctrl+Q)").clicked() {

@@ -461,3 +461,80 @@ fn path_accumulates_progressively_and_stops_at_spp() {
     assert_eq!(h.state().latest_stats().unwrap().spp, 24);
     let _ = h.get_by_label("24 / 24 spp (done)");
 }
+
+/// File → Export animation… writes the frames of the current view in the background, with
+/// the progress shown and the UI running; a bad name is refused in the dialog.
+#[test]
+fn export_animation_writes_frames_from_the_dialog() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    h.get_by_role_and_label(Role::Button, "File").click();
+    for _ in 0..4 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Export animation…")
+        .click();
+    for _ in 0..2 {
+        h.step();
+    }
+    assert!(h.state().export_dialog.is_some());
+    // A name without a frame number is refused where it was typed.
+    let d = h.state_mut().export_dialog.as_mut().unwrap();
+    d.frames = 3;
+    d.fps = 10.0;
+    d.path = dir.path().join("still.png").display().to_string();
+    h.step();
+    h.get_by_role_and_label(Role::Button, "Export").click();
+    h.step();
+    h.step();
+    let d = h.state().export_dialog.as_ref().unwrap();
+    assert!(
+        d.error.as_deref().unwrap().contains("frame number"),
+        "{:?}",
+        d.error
+    );
+    assert!(h.state().export_job.is_none());
+    let pattern = dir.path().join("f_%02d.png").display().to_string();
+    h.state_mut().export_dialog.as_mut().unwrap().path = pattern;
+    h.step();
+    h.get_by_role_and_label(Role::Button, "Export").click();
+    h.step();
+    assert!(h.state().export_job.is_some());
+    assert!(h.state().export_dialog.is_none());
+    step_until(&mut h, "the export", |a| a.export_job.is_none());
+    for k in 0..3 {
+        assert!(
+            dir.path().join(format!("f_{k:02}.png")).is_file(),
+            "frame {k}"
+        );
+    }
+    let (msg, is_err) = h.state().status.clone().unwrap();
+    assert!(!is_err && msg.contains("exported 3 frames"), "{msg}");
+    // The frames have the view's size.
+    let stats = h.state().latest_stats().unwrap().clone();
+    let img = image::open(dir.path().join("f_00.png")).unwrap();
+    assert_eq!((img.width(), img.height()), (stats.width, stats.height));
+}
+
+#[test]
+fn a_running_export_can_be_cancelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    let clip = dir.path().join("clip.apng");
+    h.state_mut()
+        .start_export(10_000, 24.0, 0.0, &clip)
+        .unwrap();
+    step_until(&mut h, "the first exported frame", |a| {
+        a.export_job
+            .as_ref()
+            .is_some_and(|j| j.done.load(std::sync::atomic::Ordering::Relaxed) > 0)
+    });
+    h.get_by_role_and_label(Role::Button, "Cancel").click();
+    step_until(&mut h, "the cancellation", |a| a.export_job.is_none());
+    let (msg, is_err) = h.state().status.clone().unwrap();
+    assert!(is_err && msg.contains("cancelled"), "{msg}");
+    // Nothing of a cancelled clip is left: no file, no temporary file.
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+}
