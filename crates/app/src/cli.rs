@@ -192,6 +192,10 @@ struct BenchArgs {
     /// Leave out the skips-and-caches section (the presets).
     #[arg(long)]
     no_skips: bool,
+    /// Frames of the animation section (`render --frames` at 24 fps against frames rendered
+    /// alone); 0 leaves it out.
+    #[arg(long, default_value_t = 24, value_name = "N")]
+    animation_frames: u32,
     /// Also write the numbers as JSON.
     #[arg(long, value_name = "FILE.json")]
     json: Option<PathBuf>,
@@ -536,6 +540,13 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
     cfg.frames = a.frames;
     cfg.runs = a.runs;
     cfg.checks = a.checks;
+    if a.animation_frames > 10_000 {
+        bail!(
+            "--animation-frames = {} is out of range: expected an integer in [0, 10000]",
+            a.animation_frames
+        );
+    }
+    cfg.animation_frames = a.animation_frames;
     if a.no_scaling {
         cfg.scaling_threads.clear();
     } else {

@@ -343,12 +343,18 @@ fn bench_writes_the_contract_keys() {
         "2",
         "--no-scaling",
         "--no-skips",
+        "--animation-frames",
+        "3",
         "--json",
         json.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("seed 240/8") && stdout.contains("Interactive orbit"));
+    assert!(
+        stdout.contains("## Animation: 3 frames at 24 fps"),
+        "{stdout}"
+    );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for key in [
@@ -366,6 +372,7 @@ fn bench_writes_the_contract_keys() {
         "default_cloud_error",
         "frame_cloud_error_mean",
         "frame_cloud_error_max",
+        "animation_frame_ms_median",
     ] {
         let x = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x >= 0.0, "{key} = {}", v[key]);
@@ -377,6 +384,17 @@ fn bench_writes_the_contract_keys() {
     assert_eq!(
         v["interactive"]["cloud_errors"].as_array().map(Vec::len),
         Some(2)
+    );
+    let a = &v["animation"];
+    assert_eq!(a["frames"], 3);
+    for key in ["first_frame_ms", "total_ms"] {
+        assert!(a[key].as_f64().is_some_and(|x| x > 0.0), "{key}: {a}");
+    }
+    assert!(
+        a["alone_frame_ms"]["median"]
+            .as_f64()
+            .is_some_and(|x| x > 0.0),
+        "{a}"
     );
     assert_eq!(v["interactive"]["checks"].as_array().map(Vec::len), Some(2));
     // The orbit's per-pass medians add up to no more than its median frame.

@@ -109,6 +109,24 @@ pub fn markdown(r: &BenchReport) -> String {
         r.interactive_without_temporal_reuse.frame_ms.median
             / r.interactive.frame_ms.median.max(1e-9)
     );
+    if let Some(a) = &r.animation {
+        let _ = writeln!(
+            s,
+            "## Animation: {} frames at {} fps (`render --frames`)\n\n             | | ms per frame (min–max) |\n|---|---|\n             | in order, through one render manager | {:.0} ({:.0}–{:.0}) |\n             | the first of them (builds every cache) | {:.0} |\n             | each alone, a fresh render manager (first, middle, last) | {:.0} ({:.0}–{:.0}) |\n\n             {} frames cost {:.1} s in order, {:.1}× less than one `render` each.\n",
+            a.frames,
+            a.fps,
+            a.frame_ms.median,
+            a.frame_ms.min,
+            a.frame_ms.max,
+            a.first_frame_ms,
+            a.alone_frame_ms.median,
+            a.alone_frame_ms.min,
+            a.alone_frame_ms.max,
+            a.frames,
+            a.total_ms / 1e3,
+            a.alone_frame_ms.median * f64::from(a.frames) / a.total_ms.max(1e-9)
+        );
+    }
     if !r.scaling.is_empty() {
         let _ = writeln!(
             s,

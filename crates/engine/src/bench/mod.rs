@@ -29,7 +29,8 @@ mod report;
 
 use report::percentile_sorted;
 pub use report::{
-    BenchReport, InteractiveResult, OrbitPasses, ScalingRow, SkipRow, Stat, StillResult,
+    AnimationResult, BenchReport, InteractiveResult, OrbitPasses, ScalingRow, SkipRow, Stat,
+    StillResult,
 };
 
 /// The design's method: `seed` at 240 view / 8 light steps.
@@ -59,6 +60,8 @@ pub struct BenchConfig {
     pub scaling_threads: Vec<usize>,
     /// Scenes whose skips and caches are measured (name, scene at the bench size).
     pub skip_scenes: Vec<(String, Scene)>,
+    /// Frames of the animation section (as `render --frames` at 24 fps; 0 skips it).
+    pub animation_frames: u32,
 }
 
 impl BenchConfig {
@@ -72,6 +75,7 @@ impl BenchConfig {
             check_refinement: 0.25,
             scaling_threads: vec![1, 2],
             skip_scenes: Vec::new(),
+            animation_frames: 24,
         }
     }
 }
@@ -473,6 +477,40 @@ fn skips(name: &str, scene: &Scene) -> SkipRow {
 }
 
 /// Runs the bench; `progress` hears what is being measured.
+/// Frames of an animation (`render --frames`, 24 fps) rendered in order through one render
+/// manager, against the same frames each rendered alone by a fresh one (every cache built
+/// again, as N separate runs of `render` would).
+pub fn animation(scene: &Scene, frames: u32) -> Option<AnimationResult> {
+    let timeline = crate::animation::Timeline::new(frames, 24.0, scene.render.time, 0.0).ok()?;
+    let mut r = RenderManager::new();
+    let ms: Vec<f64> = (0..frames)
+        .map(|k| {
+            let t = Instant::now();
+            r.render(&timeline.scene_at(scene, k));
+            ms_since(t)
+        })
+        .collect();
+    // Alone: the first, middle and last frames, each through a fresh manager.
+    let alone: Vec<f64> = [0, frames / 2, frames - 1]
+        .iter()
+        .map(|&k| {
+            let t = Instant::now();
+            RenderManager::new().render(&timeline.scene_at(scene, k));
+            ms_since(t)
+        })
+        .collect();
+    let total: f64 = ms.iter().sum();
+    Some(AnimationResult {
+        frames,
+        fps: timeline.fps,
+        frame_ms: Stat::of(&ms),
+        first_frame_ms: ms[0],
+        total_ms: total,
+        alone_frame_ms: Stat::of(&alone),
+    })
+}
+
+/// The whole bench.
 pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     let t_bench = Instant::now();
     let scene = &cfg.scene;
@@ -520,6 +558,12 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         progress("scaling");
         scaling(&mut r, cfg)
     };
+    let animation = if cfg.animation_frames > 0 {
+        progress("animation frames");
+        animation(scene, cfg.animation_frames)
+    } else {
+        None
+    };
     let mut skip_rows = Vec::new();
     for (name, s) in &cfg.skip_scenes {
         progress(&format!("skips and caches: {name}"));
@@ -560,6 +604,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         interactive,
         interactive_without_temporal_reuse,
         scaling,
+        animation_frame_ms_median: animation.as_ref().map(|a| a.frame_ms.median),
+        animation,
         skips: skip_rows,
         default_render_peak_rss_mib,
         bench_seconds: t_bench.elapsed().as_secs_f64(),

@@ -165,6 +165,23 @@ pub struct SkipRow {
     pub passes_skipped: Vec<Skip>,
 }
 
+/// Frames of an animation rendered in order against frames rendered alone.
+#[derive(Clone, Debug, Serialize)]
+pub struct AnimationResult {
+    /// Frames rendered.
+    pub frames: u32,
+    /// Their rate (frames per second of `render.time`).
+    pub fps: f64,
+    /// Time per frame, in order through one render manager (ms).
+    pub frame_ms: Stat,
+    /// The first of them, which builds every cache (ms).
+    pub first_frame_ms: f64,
+    /// All of them (ms).
+    pub total_ms: f64,
+    /// A frame rendered alone by a fresh render manager (ms): what one `render` per frame costs.
+    pub alone_frame_ms: Stat,
+}
+
 /// The whole bench (also the `--json` file).
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchReport {
@@ -220,6 +237,10 @@ pub struct BenchReport {
     pub interactive_without_temporal_reuse: InteractiveResult,
     /// Time against pixels and threads.
     pub scaling: Vec<ScalingRow>,
+    /// Median time of a frame of an animation rendered in order (ms; `null` when skipped).
+    pub animation_frame_ms_median: Option<f64>,
+    /// The animation section.
+    pub animation: Option<AnimationResult>,
     /// What the skips and caches save, per scene.
     pub skips: Vec<SkipRow>,
     /// Peak resident memory after the still frames of the default integrator (alternated with
