@@ -112,7 +112,7 @@ pub fn markdown(r: &BenchReport) -> String {
     if let Some(a) = &r.animation {
         let _ = writeln!(
             s,
-            "## Animation: {} frames at {} fps (`render --frames`)\n\n             | | ms per frame (min–max) |\n|---|---|\n             | in order, through one render manager | {:.0} ({:.0}–{:.0}) |\n             | the first of them (builds every cache) | {:.0} |\n             | each alone, a fresh render manager (first, middle, last) | {:.0} ({:.0}–{:.0}) |\n\n             {} frames cost {:.1} s in order, {:.1}× less than one `render` each.\n",
+            "## Animation: {} frames at {} fps (`render --frames`)\n\n| | ms per frame (min–max) |\n|---|---|\n| in order, through one render manager | {:.0} ({:.0}–{:.0}) |\n| the first of them (builds every cache) | {:.0} |\n| each alone, a fresh render manager (first, middle, last) | {:.0} ({:.0}–{:.0}) |\n\n{} frames cost {:.1} s in order, {:.1}× less than one `render` each.\n",
             a.frames,
             a.fps,
             a.frame_ms.median,
