@@ -92,14 +92,19 @@ impl Atmosphere {
         if ray_hits_ground(p, d) {
             return DVec3::ZERO;
         }
-        let len = distance_to_top(p, d);
+        (-self.optical_depth(p, d, distance_to_top(p, d), steps)).exp()
+    }
+
+    /// Optical depth from `p` along the unit `d` over `[0, len]`, by midpoint quadrature in
+    /// `steps` steps.
+    pub fn optical_depth(&self, p: DVec3, d: DVec3, len: f64, steps: usize) -> DVec3 {
         let dt = len / steps as f64;
         let mut optical_depth = DVec3::ZERO;
         for k in 0..steps {
             let q = p + d * ((k as f64 + 0.5) * dt);
             optical_depth += self.at(q).extinction * dt;
         }
-        (-optical_depth).exp()
+        optical_depth
     }
 }
 
@@ -195,13 +200,7 @@ impl TransmittanceTable {
                 let dir = DVec3::new((1.0 - mu * mu).max(0.0).sqrt(), mu, 0.0);
                 // Along the exact length `d`, not a re-intersection: at the horizon texel the
                 // ray grazes the ground, where a ground test would flip on rounding.
-                let dt = d / TRANSMITTANCE_STEPS as f64;
-                let mut optical_depth = DVec3::ZERO;
-                for s in 0..TRANSMITTANCE_STEPS {
-                    let q = p + dir * ((s as f64 + 0.5) * dt);
-                    optical_depth += atmosphere.at(q).extinction * dt;
-                }
-                (-optical_depth).exp()
+                (-atmosphere.optical_depth(p, dir, d, TRANSMITTANCE_STEPS)).exp()
             })
             .collect();
         TransmittanceTable { texels }

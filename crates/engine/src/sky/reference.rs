@@ -28,6 +28,21 @@ use super::atmosphere::{
     ray_hits_ground, ray_sphere, rayleigh_phase,
 };
 
+/// Where a free flight ends.
+enum Flight {
+    /// A real collision in the air, scattering with this single-scattering albedo.
+    Collision {
+        /// The collision point.
+        at: DVec3,
+        /// `σ_s / σ_t` there.
+        albedo: f64,
+    },
+    /// On the ground, this far along the ray.
+    Ground(f64),
+    /// Out of the top of the atmosphere.
+    Escape,
+}
+
 /// A Monte Carlo estimate per RGB channel.
 #[derive(Clone, Copy, Debug)]
 pub struct Estimate {
@@ -166,17 +181,7 @@ impl SkyReference {
     /// Optical-depth quadrature from `p` along `d` over `[0, t]` (fine enough that its error
     /// is far below the estimate's noise: 128 midpoint steps of an exponential profile).
     fn transmittance_between(&self, p: DVec3, d: DVec3, t: f64, c: usize) -> f64 {
-        const STEPS: usize = 128;
-        let dt = t / STEPS as f64;
-        let mut tau = 0.0;
-        for k in 0..STEPS {
-            tau += self
-                .atmosphere
-                .at(p + d * ((k as f64 + 0.5) * dt))
-                .extinction[c]
-                * dt;
-        }
-        (-tau).exp()
+        (-self.atmosphere.optical_depth(p, d, t, 128)[c]).exp()
     }
 
     /// Transmittance toward the sun from `p` by ratio tracking (unbiased).
@@ -233,16 +238,12 @@ impl SkyReference {
             if !self.roulette(&mut beta, vertex, rng) {
                 return radiance;
             }
-            // Free flight by delta tracking.
-            let ground = ray_sphere(y, d, EARTH_RADIUS_M);
-            let top = distance_to_top(y, d);
-            let majorant = atm.majorant()[c];
-            let mut t = 0.0;
-            loop {
-                t += -(1.0 - uniform(rng)).ln() / majorant;
-                if let Some(g) = ground
-                    && t >= g
-                {
+            match self.free_flight(y, d, ray_sphere(y, d, EARTH_RADIUS_M), c, rng) {
+                Flight::Collision { at, albedo } => {
+                    beta *= albedo;
+                    y = at;
+                }
+                Flight::Ground(g) => {
                     return radiance
                         + self.walk_from_surface(
                             y + d * g,
@@ -252,16 +253,7 @@ impl SkyReference {
                             rng,
                         );
                 }
-                if t >= top {
-                    return radiance;
-                }
-                let q = y + d * t;
-                let at_q = atm.at(q);
-                if uniform(rng) * majorant < at_q.extinction[c] {
-                    beta *= at_q.scattering()[c] / at_q.extinction[c];
-                    y = q;
-                    break;
-                }
+                Flight::Escape => return radiance,
             }
         }
         radiance
@@ -294,22 +286,47 @@ impl SkyReference {
             return radiance;
         }
         let d = cosine_hemisphere(normal, uniform(rng), uniform(rng));
-        // The next vertex in the air above, by delta tracking (the sphere is convex: the
-        // ray cannot meet the ground again).
-        let atm = &self.atmosphere;
-        let majorant = atm.majorant()[c];
-        let top = distance_to_top(lifted, d);
+        // The next vertex in the air above (the sphere is convex: the ray cannot meet the
+        // ground again).
+        match self.free_flight(lifted, d, None, c, rng) {
+            Flight::Collision { at, albedo } => {
+                radiance + self.walk_from_scattering(at, d, beta * albedo, order + 1, c, rng)
+            }
+            Flight::Ground(_) | Flight::Escape => radiance,
+        }
+    }
+
+    /// A free flight of channel `c` from `p` along `d` by delta tracking against the
+    /// atmosphere's majorant, up to the ground at distance `ground` (if the ray meets it) or
+    /// the top of the atmosphere.
+    fn free_flight(
+        &self,
+        p: DVec3,
+        d: DVec3,
+        ground: Option<f64>,
+        c: usize,
+        rng: &mut Pcg32,
+    ) -> Flight {
+        let majorant = self.atmosphere.majorant()[c];
+        let top = distance_to_top(p, d);
         let mut t = 0.0;
         loop {
             t += -(1.0 - uniform(rng)).ln() / majorant;
-            if t >= top {
-                return radiance;
+            if let Some(g) = ground
+                && t >= g
+            {
+                return Flight::Ground(g);
             }
-            let q = lifted + d * t;
-            let at_q = atm.at(q);
+            if t >= top {
+                return Flight::Escape;
+            }
+            let q = p + d * t;
+            let at_q = self.atmosphere.at(q);
             if uniform(rng) * majorant < at_q.extinction[c] {
-                beta *= at_q.scattering()[c] / at_q.extinction[c];
-                return radiance + self.walk_from_scattering(q, d, beta, order + 1, c, rng);
+                return Flight::Collision {
+                    at: q,
+                    albedo: at_q.scattering()[c] / at_q.extinction[c],
+                };
             }
         }
     }
