@@ -305,7 +305,15 @@ pub fn render(
         match &mut sink {
             Sink::Sequence => {
                 let path = target.frame_path(k).unwrap_or_default();
-                save_image(&path, frame.width, frame.height, &frame.radiance, exposure)?;
+                let scene = facade.scene();
+                save_image(
+                    &path,
+                    frame.width,
+                    frame.height,
+                    &frame.radiance,
+                    exposure,
+                    Some(&scene),
+                )?;
             }
             Sink::Apng { writer, .. } => {
                 writer

@@ -13,10 +13,13 @@ use cloudscape::output::{OutputKind, save_image, save_text};
 use cloudscape::scene::params::{self, ParamValue};
 use cloudscape::scene::parse::{apply_override, load_scene_file};
 
+/// `--version`: the package version and the git commit it was built from.
+const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), env!("CLOUDSCAPE_GIT_SUFFIX"));
+
 #[derive(Parser, Debug)]
 #[command(
     name = "cloudscape",
-    version,
+    version = VERSION,
     about = "CPU renderer of landscapes under volumetric clouds",
     long_about = "CPU renderer of landscapes under volumetric clouds: our own software rasterizer for the \
                   terrain and ray-marched volumetric clouds. With no subcommand, opens the viewer on the \
@@ -60,14 +63,26 @@ enum Cmd {
     /// compared with the reference; writes DIR/study.csv, study.md, study.json,
     /// error_vs_time.png and a few frames as PNG. Takes minutes.
     Study(StudyArgs),
+    /// Print a shell completion script: `cloudscape completions bash > ~/.local/share/bash-completion/completions/cloudscape`.
+    Completions(CompletionsArgs),
+    /// Print the manual page (roff): `cloudscape man > cloudscape.1; man ./cloudscape.1`.
+    Man(ManArgs),
 }
 
 /// Scene selection shared by the subcommands.
 #[derive(Args, Debug, Clone)]
 pub struct SceneSource {
-    /// Scene file (TOML); the bundled default scene when absent.
-    #[arg(long, value_name = "FILE")]
+    /// Scene file: TOML, or a PNG rendered by cloudscape (its scene is embedded); `-` reads
+    /// it from standard input. The bundled default scene when absent.
+    #[arg(value_name = "SCENE")]
     scene: Option<PathBuf>,
+    /// The same as the positional SCENE.
+    #[arg(long = "scene", value_name = "FILE", conflicts_with = "scene")]
+    scene_flag: Option<PathBuf>,
+    /// Quality preset, as in the viewer's Render panel: sets render.view_steps and
+    /// render.light_steps (low 24/6, medium 32/8, high 128/12, ultra 256/16) before --set.
+    #[arg(long, value_name = "PRESET", value_parser = ["low", "medium", "high", "ultra"])]
+    quality: Option<String>,
     /// Override any scene key: --set clouds.density=0.02 (VALUE is TOML; a bare word is a string).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -80,12 +95,25 @@ pub struct SceneSource {
 }
 
 impl SceneSource {
-    /// Loads the scene, applies `--set` in order, then `--width/--height`.
+    /// The scene file named, positionally or with `--scene`.
+    fn path(&self) -> Option<&Path> {
+        self.scene.as_deref().or(self.scene_flag.as_deref())
+    }
+
+    /// Loads the scene, applies `--quality`, `--set` in order, then `--width/--height`.
     pub fn load(&self) -> anyhow::Result<Scene> {
-        let mut scene = match &self.scene {
-            Some(p) => load_scene_file(p)?,
+        let mut scene = match self.path() {
+            Some(p) => read_scene_arg(p)?,
             None => Scene::bundled_default(),
         };
+        if let Some(q) = &self.quality
+            && let Some((_, view, light)) = cloudscape::scene::QUALITY_PRESETS
+                .iter()
+                .find(|(name, ..)| name.eq_ignore_ascii_case(q))
+        {
+            scene.render.view_steps = *view;
+            scene.render.light_steps = *light;
+        }
         for s in &self.set {
             apply_override(&mut scene, s)?;
         }
@@ -97,7 +125,7 @@ impl SceneSource {
             params::set(&mut scene, "render.height", ParamValue::Int(h))
                 .map_err(|m| anyhow::anyhow!("--height: {m}"))?;
         }
-        cloudscape::render::check_scene(&scene).map_err(|m| match &self.scene {
+        cloudscape::render::check_scene(&scene).map_err(|m| match self.path() {
             Some(p) => anyhow::anyhow!("{}: {m}", p.display()),
             None => anyhow::anyhow!(m),
         })?;
@@ -105,11 +133,32 @@ impl SceneSource {
     }
 }
 
+/// Reads the scene a command names: a file, or standard input for `-` (relative paths in it
+/// then resolve against the working directory).
+pub(crate) fn read_scene_arg(path: &Path) -> anyhow::Result<Scene> {
+    use std::io::Read;
+    if path.as_os_str() != "-" {
+        return Ok(load_scene_file(path)?);
+    }
+    let mut bytes = Vec::new();
+    std::io::stdin()
+        .lock()
+        .take(cloudscape::scene::parse::MAX_PNG_HEAD_BYTES)
+        .read_to_end(&mut bytes)
+        .context("cannot read the scene from standard input")?;
+    Ok(cloudscape::scene::parse::load_scene_bytes(
+        &bytes,
+        "<stdin>",
+        Path::new(""),
+    )?)
+}
+
 #[derive(Args, Debug)]
 struct RenderArgs {
     #[command(flatten)]
     source: SceneSource,
-    /// Output image: .png (tone-mapped sRGB) or .exr (linear float32 radiance). With --frames:
+    /// Output image: .png (tone-mapped sRGB, the scene embedded), .exr (linear float32
+    /// radiance) or `-` (PNG on standard output). With --frames:
     /// a frame pattern (frames/f_%04d.png or .exr), an animated .apng, or a video (.mp4, .mov,
     /// .mkv, .webm; needs ffmpeg on PATH).
     #[arg(short = 'o', long, value_name = "FILE")]
@@ -146,8 +195,12 @@ struct RenderArgs {
 
 #[derive(Args, Debug)]
 struct ViewArgs {
-    /// Scene file (TOML) to open.
+    /// Scene file to open: TOML, or a PNG rendered by cloudscape.
+    #[arg(value_name = "SCENE")]
     scene: Option<PathBuf>,
+    /// The same as the positional SCENE.
+    #[arg(long = "scene", value_name = "FILE", conflicts_with = "scene")]
+    scene_flag: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -164,6 +217,24 @@ struct CompareArgs {
     /// Print JSON instead of a line of text.
     #[arg(long)]
     json: bool,
+    /// Exit with status 1 when the relative RMSE over the frame exceeds X (for scripts and
+    /// CI); the numbers are printed either way.
+    #[arg(long, value_name = "X")]
+    max_rel_rmse: Option<f64>,
+}
+
+#[derive(Args, Debug)]
+struct ManArgs {
+    /// Write cloudscape.1 and one page per subcommand (cloudscape-render.1, …) into DIR
+    /// instead of printing the main page.
+    #[arg(long, value_name = "DIR")]
+    dir: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct CompletionsArgs {
+    /// The shell to write completions for.
+    shell: clap_complete::Shell,
 }
 
 #[derive(Args, Debug)]
@@ -210,7 +281,7 @@ struct ExportArgs {
     #[command(flatten)]
     source: SceneSource,
     /// Output directory (created if needed).
-    #[arg(long, value_name = "DIR")]
+    #[arg(short = 'o', long, value_name = "DIR")]
     out: PathBuf,
     /// Grid resolution per axis (N³ cells over the cloud box).
     #[arg(long, default_value_t = 128, value_name = "N")]
@@ -222,7 +293,7 @@ struct StudyArgs {
     #[command(flatten)]
     source: SceneSource,
     /// Output directory (created if needed).
-    #[arg(long, value_name = "DIR")]
+    #[arg(short = 'o', long, value_name = "DIR")]
     out: PathBuf,
     /// Timed frames per setting (the median is reported), after one warm-up.
     #[arg(long, default_value_t = 5, value_name = "N")]
@@ -331,7 +402,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::View(a)) => {
-            let arg = match a.scene {
+            let arg = match a.scene.or(a.scene_flag) {
                 Some(p) => Some((load_scene_file(&p)?, p)),
                 None => None,
             };
@@ -344,6 +415,32 @@ pub fn run() -> anyhow::Result<ExitCode> {
         }
         Some(Cmd::Scene(a)) => {
             print!("{}", cloudscape::scene::scene_to_toml(&a.source.load()?));
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Completions(a)) => {
+            let mut cmd = <Cli as clap::CommandFactory>::command();
+            clap_complete::generate(a.shell, &mut cmd, "cloudscape", &mut std::io::stdout());
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Cmd::Man(a)) => {
+            let cmd = <Cli as clap::CommandFactory>::command();
+            match a.dir {
+                None => clap_mangen::Man::new(cmd)
+                    .render(&mut std::io::stdout().lock())
+                    .context("cannot write the manual page")?,
+                Some(dir) => {
+                    std::fs::create_dir_all(&dir).with_context(|| {
+                        format!("cannot create the directory {}", dir.display())
+                    })?;
+                    clap_mangen::generate_to(cmd, &dir).with_context(|| {
+                        format!("cannot write the manual pages into {}", dir.display())
+                    })?;
+                    eprintln!(
+                        "wrote cloudscape.1 and a page per subcommand into {}",
+                        dir.display()
+                    );
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Render(a)) => render(a),
@@ -393,6 +490,11 @@ pub fn run() -> anyhow::Result<ExitCode> {
             };
             let e = cloudscape::output::compare(&img, &reference, 1.0);
             let c = cloudscape::output::compare_clouds(&img, &reference, clear.as_deref());
+            if let Some(max) = a.max_rel_rmse
+                && !(max.is_finite() && max >= 0.0)
+            {
+                bail!("--max-rel-rmse = {max} is out of range: expected a number ≥ 0");
+            }
             if a.json {
                 let mut v = serde_json::to_value(e)?;
                 if let (Some(obj), serde_json::Value::Object(extra)) =
@@ -407,7 +509,13 @@ pub fn run() -> anyhow::Result<ExitCode> {
                     e.rel_rmse, c.cloud_rel_rmse, c.cloud_pixels, e.max_abs, e.psnr_db
                 );
             }
-            Ok(ExitCode::SUCCESS)
+            match a.max_rel_rmse {
+                Some(max) if e.rel_rmse > max => {
+                    eprintln!("rel_rmse {:.5} exceeds --max-rel-rmse {max}", e.rel_rmse);
+                    Ok(ExitCode::from(1))
+                }
+                _ => Ok(ExitCode::SUCCESS),
+            }
         }
     }
 }
@@ -479,18 +587,42 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
             a.out.display()
         );
     }
-    if OutputKind::from_path(&a.out).is_none() {
+    let to_stdout = a.out.as_os_str() == "-";
+    if !to_stdout && OutputKind::from_path(&a.out).is_none() {
         bail!(
             "--out {}: unknown image type: use .png or .exr",
             a.out.display()
         );
     }
-    check_output_path(&a.out, "--out")?;
+    if !to_stdout {
+        check_output_path(&a.out, "--out")?;
+    }
     let exposure = scene.render.exposure as f32;
     let mut facade = Facade::new(scene.clone());
     facade.execute(Command::LoadScene(Box::new(scene)))?;
     let frame = facade.render();
-    save_image(&a.out, frame.width, frame.height, &frame.radiance, exposure)?;
+    if to_stdout {
+        let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+        cloudscape::output::write_png(
+            &mut out,
+            frame.width,
+            frame.height,
+            &frame.radiance,
+            exposure,
+            Some(&facade.scene()),
+        )
+        .context("cannot write the PNG to standard output")?;
+        std::io::Write::flush(&mut out).context("cannot write the PNG to standard output")?;
+    } else {
+        save_image(
+            &a.out,
+            frame.width,
+            frame.height,
+            &frame.radiance,
+            exposure,
+            Some(&facade.scene()),
+        )?;
+    }
     if let Some(s) = &a.stats {
         let mut json = serde_json::to_value(&frame.stats)?;
         if let (Some(m), Some(obj)) = (cloudscape::bench::peak_rss_mib(), json.as_object_mut()) {
@@ -512,7 +644,11 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
         st.total_ms,
         st.setup_ms,
         st.threads,
-        a.out.display()
+        if to_stdout {
+            "standard output (PNG)".into()
+        } else {
+            a.out.display().to_string()
+        }
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -554,7 +690,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
         cfg.scaling_threads = if cores >= 2 { vec![1, 2] } else { vec![1] };
     }
     if !a.no_skips {
-        let own = match &a.source.scene {
+        let own = match a.source.path() {
             Some(p) => p.display().to_string(),
             None => "default".into(),
         };

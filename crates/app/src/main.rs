@@ -15,6 +15,10 @@ use std::process::ExitCode;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
+    // `RUST_LOG=cloudscape=debug` shows each frame's passes and caches, and the viewer's rates.
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn"))
+        .format_timestamp_millis()
+        .init();
     match cli::run() {
         Ok(code) => code,
         Err(e) => {

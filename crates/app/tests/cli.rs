@@ -984,3 +984,273 @@ fn video_goes_through_ffmpeg_when_it_is_there() {
     let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
     assert_eq!(names.len(), 1, "no temporary file is left");
 }
+
+/// Runs cloudscape with `input` on its standard input.
+fn cloudscape_stdin(args: &[&str], input: &[u8]) -> Output {
+    use std::io::Write;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_cloudscape"))
+        .args(args)
+        .env("RAYON_NUM_THREADS", "2")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run cloudscape");
+    child.stdin.take().unwrap().write_all(input).unwrap();
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn scene_is_positional_in_every_command_with_scene_kept_as_an_alias() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(&scene, "[clouds]\ndensity = 0.031\n").unwrap();
+    let s = scene.to_str().unwrap();
+    let positional = cloudscape(&["scene", s]);
+    let flag = cloudscape(&["scene", "--scene", s]);
+    assert!(positional.status.success(), "{}", stderr(&positional));
+    assert_eq!(positional.stdout, flag.stdout);
+    assert!(String::from_utf8_lossy(&positional.stdout).contains("density = 0.031"));
+    // Both at once is refused by the parser (exit 2, usage error).
+    let both = cloudscape(&["scene", s, "--scene", s]);
+    assert_eq!(both.status.code(), Some(2));
+    // render and export-volume take it positionally too, with -o.
+    let out = dir.path().join("x.png");
+    let o = cloudscape(&[&["render", s, "-o", out.to_str().unwrap()][..], &SMALL].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let vol = dir.path().join("vol");
+    let o = cloudscape(&[
+        "export-volume",
+        s,
+        "-o",
+        vol.to_str().unwrap(),
+        "--res",
+        "8",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(vol.join("density.vol").is_file());
+}
+
+#[test]
+fn png_renders_carry_their_scene_and_reopen_as_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("shot.png");
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "-o",
+                out.to_str().unwrap(),
+                "--set",
+                "sun.zenith_deg=71.5",
+                "--set",
+                "camera.yaw_deg=-33",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let expected = cloudscape(
+        &[
+            &[
+                "scene",
+                "--set",
+                "sun.zenith_deg=71.5",
+                "--set",
+                "camera.yaw_deg=-33",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    let from_png = cloudscape(&["scene", out.to_str().unwrap()]);
+    assert!(from_png.status.success(), "{}", stderr(&from_png));
+    assert_eq!(
+        String::from_utf8_lossy(&from_png.stdout),
+        String::from_utf8_lossy(&expected.stdout)
+    );
+    // Rendering the PNG's scene gives the same picture, bit for bit.
+    let again = dir.path().join("again.png");
+    let o = cloudscape(&[
+        "render",
+        out.to_str().unwrap(),
+        "-o",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (a, b) = (image::open(&out).unwrap(), image::open(&again).unwrap());
+    assert_eq!(a.into_rgb8().into_raw(), b.into_rgb8().into_raw());
+    // A PNG without a scene is refused with one line naming it (exit 2).
+    let plain = dir.path().join("plain.png");
+    image::RgbImage::new(4, 4).save(&plain).unwrap();
+    let o = cloudscape(&["scene", plain.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("plain.png") && e.contains("without an embedded cloudscape scene"),
+        "{e}"
+    );
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+}
+
+#[test]
+fn dash_reads_the_scene_from_stdin_and_writes_the_png_to_stdout() {
+    let o = cloudscape_stdin(
+        &["render", "-", "-o", "-", "--width", "32", "--height", "20"],
+        b"[sun]\nzenith_deg = 40\n",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let img = image::load_from_memory(&o.stdout).unwrap();
+    assert_eq!((img.width(), img.height()), (32, 20));
+    // The PNG on stdout carries the scene too: pipe it back in.
+    let o2 = cloudscape_stdin(&["scene", "-"], &o.stdout);
+    assert!(o2.status.success(), "{}", stderr(&o2));
+    assert!(String::from_utf8_lossy(&o2.stdout).contains("zenith_deg = 40.0"));
+    // Bad scene text on stdin names `<stdin>` and the key.
+    let bad = cloudscape_stdin(&["scene", "-"], b"[clouds]\ndensty = 1\n");
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(stderr(&bad).contains("<stdin>:2"), "{}", stderr(&bad));
+}
+
+#[test]
+fn quality_presets_match_the_viewer_and_set_wins_over_them() {
+    let text = |args: &[&str]| {
+        let o = cloudscape(args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    for (name, view, light) in [
+        ("low", 24, 6),
+        ("medium", 32, 8),
+        ("high", 128, 12),
+        ("ultra", 256, 16),
+    ] {
+        let t = text(&["scene", "--quality", name]);
+        assert!(t.contains(&format!("view_steps = {view}\n")), "{name}: {t}");
+        assert!(
+            t.contains(&format!("light_steps = {light}\n")),
+            "{name}: {t}"
+        );
+    }
+    let t = text(&[
+        "scene",
+        "--quality",
+        "ultra",
+        "--set",
+        "render.view_steps=7",
+    ]);
+    assert!(t.contains("view_steps = 7\n") && t.contains("light_steps = 16\n"));
+    let o = cloudscape(&["scene", "--quality", "insane"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("low"), "{}", stderr(&o));
+}
+
+#[test]
+fn compare_max_rel_rmse_sets_the_exit_status() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a.exr");
+    let b = dir.path().join("b.exr");
+    for (p, z) in [(&a, "40"), (&b, "44")] {
+        let o = cloudscape(
+            &[
+                &["render", "-o", p.to_str().unwrap(), "--set"][..],
+                &[format!("sun.zenith_deg={z}").as_str()],
+                &SMALL,
+            ]
+            .concat(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let json = cloudscape(&["compare", a, b, "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let e = v["rel_rmse"].as_f64().unwrap();
+    assert!(e > 0.0);
+    let loose = format!("{}", e * 1.01);
+    let tight = format!("{}", e * 0.99);
+    assert_eq!(
+        cloudscape(&["compare", a, b, "--max-rel-rmse", &loose])
+            .status
+            .code(),
+        Some(0)
+    );
+    let o = cloudscape(&["compare", a, b, "--max-rel-rmse", &tight]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("exceeds --max-rel-rmse"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        cloudscape(&["compare", a, a, "--max-rel-rmse", "0"])
+            .status
+            .code(),
+        Some(0)
+    );
+    assert_eq!(
+        cloudscape(&["compare", a, b, "--max-rel-rmse", "-1"])
+            .status
+            .code(),
+        Some(2)
+    );
+}
+
+#[test]
+fn completions_man_page_and_version() {
+    for shell in ["bash", "zsh", "fish"] {
+        let o = cloudscape(&["completions", shell]);
+        assert!(o.status.success(), "{shell}: {}", stderr(&o));
+        let t = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            t.contains("cloudscape") && t.contains("export-volume"),
+            "{shell}"
+        );
+    }
+    let man = cloudscape(&["man"]);
+    assert!(man.status.success());
+    let t = String::from_utf8_lossy(&man.stdout);
+    assert!(t.starts_with(".ie") || t.contains(".TH cloudscape"), "{t}");
+    assert!(t.contains("render"));
+    let dir = tempfile::tempdir().unwrap();
+    let o = cloudscape(&["man", "--dir", dir.path().to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dir.path().join("cloudscape.1").is_file());
+    assert!(dir.path().join("cloudscape-render.1").is_file());
+    let v = cloudscape(&["--version"]);
+    let v = String::from_utf8_lossy(&v.stdout);
+    assert_eq!(
+        v.trim(),
+        format!(
+            "cloudscape {}{}",
+            env!("CARGO_PKG_VERSION"),
+            env!("CLOUDSCAPE_GIT_SUFFIX")
+        )
+    );
+    // Built from a git checkout, the commit is named.
+    let in_git = Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if in_git {
+        assert!(v.contains("(git "), "{v}");
+    }
+}
+
+#[test]
+fn rust_log_debug_reports_each_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    let o = Command::new(env!("CARGO_BIN_EXE_cloudscape"))
+        .args([&["render", "-o", out.to_str().unwrap()][..], &SMALL].concat())
+        .env("RAYON_NUM_THREADS", "2")
+        .env("RUST_LOG", "cloudscape=debug")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("frame 64×48"), "{}", stderr(&o));
+    // Without RUST_LOG: no log lines, only the summary.
+    let o = cloudscape(&[&["render", "-o", out.to_str().unwrap()][..], &SMALL].concat());
+    assert!(!stderr(&o).contains("DEBUG"), "{}", stderr(&o));
+}

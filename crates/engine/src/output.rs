@@ -13,6 +13,8 @@ use glam::{Vec3, Vec3A};
 use image::{ImageFormat, Rgb, Rgb32FImage, RgbImage};
 use rayon::prelude::*;
 
+use crate::scene::{Scene, embed};
+
 /// An 8-bit sRGB-encoded, tone-mapped image (not linear).
 pub struct SrgbImage(pub RgbImage);
 
@@ -242,6 +244,9 @@ pub enum EncodeError {
     #[error(transparent)]
     /// Encoding the image failed.
     Image(#[from] image::ImageError),
+    #[error(transparent)]
+    /// Encoding a PNG failed.
+    Png(#[from] png::EncodingError),
 }
 
 /// Writes bytes produced by `write` to `path` atomically: a temporary file in the same
@@ -303,21 +308,32 @@ fn default_permissions() -> Option<std::fs::Permissions> {
     }
 }
 
-/// Saves a frame as PNG (tone-mapped) or EXR (linear), atomically.
+/// Saves a frame as PNG (tone-mapped) or EXR (linear), atomically. A PNG carries `scene`
+/// (its complete TOML, [`embed`]), so the picture reopens as the scene.
 pub fn save_image(
     path: &Path,
     width: u32,
     height: u32,
     radiance: &[Vec3],
     exposure: f32,
+    scene: Option<&Scene>,
 ) -> Result<(), FileError> {
     let kind = OutputKind::from_path(path).ok_or_else(|| FileError::UnknownImageType {
         path: path.to_path_buf(),
     })?;
     match kind {
         OutputKind::Png => {
-            let img = tonemap(width, height, radiance, exposure);
-            write_atomic(path, |w| Ok(img.0.write_to(w, ImageFormat::Png)?))
+            let bytes = tonemap_bytes(radiance, exposure);
+            let text = scene.map(embed::scene_text_for_png);
+            write_atomic(path, |w| {
+                Ok(embed::encode_png(
+                    w,
+                    width,
+                    height,
+                    &bytes,
+                    text.as_deref(),
+                )?)
+            })
         }
         OutputKind::Exr => {
             let mut img = Rgb32FImage::new(width, height);
@@ -327,6 +343,26 @@ pub fn save_image(
             write_atomic(path, |w| Ok(img.write_to(w, ImageFormat::OpenExr)?))
         }
     }
+}
+
+/// Writes a frame as a PNG (tone-mapped, `scene` embedded) to any writer: standard output.
+pub fn write_png(
+    out: &mut impl Write,
+    width: u32,
+    height: u32,
+    radiance: &[Vec3],
+    exposure: f32,
+    scene: Option<&Scene>,
+) -> Result<(), EncodeError> {
+    let bytes = tonemap_bytes(radiance, exposure);
+    let text = scene.map(embed::scene_text_for_png);
+    Ok(embed::encode_png(
+        out,
+        width,
+        height,
+        &bytes,
+        text.as_deref(),
+    )?)
 }
 
 /// Error of an image against a reference of the same size.

@@ -333,6 +333,50 @@ fn fuzzed_scene_files_of_random_bytes_are_refused_cleanly() {
         .unwrap();
 }
 
+/// A render's PNG (its scene embedded) with random bytes changed, cut or inserted: opening it
+/// as a scene either gives a valid scene or a one-line error naming the file.
+#[test]
+fn fuzzed_scene_pngs_are_refused_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("shot.png");
+    let mut scene = Scene::bundled_default();
+    scene.render.width = 6;
+    scene.render.height = 4;
+    let radiance = vec![glam::Vec3::splat(0.3); 24];
+    cloudscape::output::save_image(&path, 6, 4, &radiance, 1.0, Some(&scene)).unwrap();
+    let valid = std::fs::read(&path).unwrap();
+    assert_eq!(load_scene_file(&path).unwrap(), scene);
+    let mut runner = TestRunner::new(Config {
+        cases: fuzz_cases(2000) / 4,
+        failure_persistence: None,
+        ..Config::default()
+    });
+    let edits = proptest::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..6);
+    runner
+        .run(&edits, |edits| {
+            let mut bytes = valid.clone();
+            for (at, byte, op) in edits {
+                let k = at % bytes.len().max(1);
+                match op {
+                    0 if !bytes.is_empty() => bytes[k] = byte,
+                    1 => bytes.truncate(k),
+                    _ => bytes.insert(k, byte),
+                }
+            }
+            std::fs::write(&path, &bytes).unwrap();
+            match load_scene_file(&path) {
+                Ok(s) => assert_valid(&s),
+                Err(e) => {
+                    let msg = e.to_string();
+                    prop_assert!(!msg.contains('\n'));
+                    prop_assert!(msg.starts_with(path.to_str().unwrap()), "{}", msg);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
 /// The corpus: inputs that found bugs or probe edge cases, replayed every run.
 #[test]
 fn fuzz_corpus_replays_cleanly() {

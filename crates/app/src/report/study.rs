@@ -423,6 +423,7 @@ pub fn write_outputs(
             f.height,
             &f.radiance,
             exposure,
+            None,
         )?;
     }
     Ok(())

@@ -35,6 +35,14 @@ impl Purpose {
             Purpose::OpenGrid => "vol",
         }
     }
+    /// Whether the dialog lists `name`: its extension, and for opening a scene also PNG (a
+    /// render or screenshot carries its scene).
+    fn lists(self, name: &Path) -> bool {
+        name.extension().is_some_and(|x| {
+            x.eq_ignore_ascii_case(self.extension())
+                || (self == Purpose::OpenScene && x.eq_ignore_ascii_case("png"))
+        })
+    }
     fn saves(self) -> bool {
         !matches!(self, Purpose::OpenScene | Purpose::OpenGrid)
     }
@@ -95,9 +103,7 @@ impl FileDialog {
                         continue;
                     }
                     let is_dir = e.path().is_dir();
-                    let ext_ok = Path::new(&name)
-                        .extension()
-                        .is_some_and(|x| x.eq_ignore_ascii_case(self.purpose.extension()));
+                    let ext_ok = self.purpose.lists(Path::new(&name));
                     if is_dir || ext_ok {
                         self.entries.push((name, is_dir));
                     }

@@ -4,6 +4,15 @@
 use super::schedule::same_picture;
 use super::*;
 
+/// The file Save writes for a scene opened from `path`: the file itself, except a picture
+/// (its scene is read from the PNG, but saving writes TOML, so Save asks for a name).
+pub(super) fn scene_file_path(path: PathBuf) -> Option<PathBuf> {
+    let picture = path
+        .extension()
+        .is_some_and(|x| x.eq_ignore_ascii_case("png"));
+    (!picture).then_some(path)
+}
+
 impl ViewerApp {
     pub(super) fn file_dialog(&mut self, ctx: &egui::Context, out: &mut Vec<Command>) {
         let Some(d) = &mut self.dialog else { return };
@@ -21,7 +30,7 @@ impl ViewerApp {
                             s.render.height = cur.render.height;
                             out.push(Command::LoadScene(Box::new(s)));
                             self.status = Some((format!("opened {}", path.display()), false));
-                            self.scene_path = Some(path);
+                            self.scene_path = scene_file_path(path);
                         }
                         Err(e) => self.status = Some((e.to_string(), true)),
                     },
@@ -64,7 +73,8 @@ impl ViewerApp {
         match &self.latest {
             Some(f) if f.quality == Quality::Full && same_picture(&f.scene, &current) => {
                 let (w, h, rad) = (f.stats.width, f.stats.height, f.radiance.clone());
-                self.write_image(&path, w, h, &rad, current.render.exposure as f32);
+                let scene = f.scene.clone();
+                self.write_image(&path, w, h, &rad, &scene);
             }
             _ => {
                 self.status = Some((
@@ -83,7 +93,7 @@ impl ViewerApp {
             frame.stats.width,
             frame.stats.height,
             &frame.radiance,
-            frame.scene.render.exposure as f32,
+            &frame.scene,
         );
     }
 
@@ -93,11 +103,14 @@ impl ViewerApp {
         w: u32,
         h: u32,
         radiance: &[glam::Vec3],
-        exposure: f32,
+        scene: &cloudscape::Scene,
     ) {
-        self.status = Some(match save_image(path, w, h, radiance, exposure) {
-            Ok(()) => (format!("saved {}", path.display()), false),
-            Err(e) => (format!("{e:#}"), true),
-        });
+        let exposure = scene.render.exposure as f32;
+        self.status = Some(
+            match save_image(path, w, h, radiance, exposure, Some(scene)) {
+                Ok(()) => (format!("saved {}", path.display()), false),
+                Err(e) => (format!("{e:#}"), true),
+            },
+        );
     }
 }

@@ -144,7 +144,7 @@ pub struct ViewerApp {
     stats: StatsPanel,
     ui_rate: Rate,
     render_rate: Rate,
-    /// `CLOUDSCAPE_VIEWER_LOG=1`: one diagnostics line per second on stderr.
+    /// `RUST_LOG=cloudscape=debug`: one diagnostics line per second.
     log: Option<Instant>,
     last_ms: [f64; 2],
     /// CPU time of recent UI frames (ms), from eframe.
@@ -179,7 +179,7 @@ impl ViewerApp {
             stats: StatsPanel,
             ui_rate: Rate::default(),
             render_rate: Rate::default(),
-            log: std::env::var_os("CLOUDSCAPE_VIEWER_LOG").map(|_| Instant::now()),
+            log: log::log_enabled!(log::Level::Debug).then(Instant::now),
             last_ms: [0.0; 2],
             ui_cpu_ms: VecDeque::new(),
         }
@@ -195,7 +195,7 @@ impl ViewerApp {
             .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
             .unwrap_or_default();
         let (scene, path) = match scene_arg {
-            Some((s, p)) => (s, Some(p)),
+            Some((s, p)) => (s, files::scene_file_path(p)),
             None => match persisted
                 .scene_toml
                 .as_deref()
@@ -250,6 +250,12 @@ impl ViewerApp {
         self.latest.as_ref().map(|f| &f.stats)
     }
 
+    /// The scene the newest frame was rendered from (its size is the frame's).
+    #[cfg(test)]
+    pub fn latest_frame_scene(&self) -> Option<Scene> {
+        self.latest.as_ref().map(|f| f.scene.clone())
+    }
+
     /// The whole UI, one pass: a table of contents.
     pub fn ui_contents(&mut self, ui: &mut egui::Ui) {
         let now = Instant::now();
@@ -285,8 +291,8 @@ impl ViewerApp {
                 .get(cpu.len().saturating_sub(1) * 95 / 100)
                 .copied()
                 .unwrap_or(0.0);
-            eprintln!(
-                "viewer: ui_fps={:.1} ui_cpu_p95_ms={p95:.2} render_fps={:.2} full_ms={:.1} preview_ms={:.1} busy={} cancelled={}",
+            log::debug!(
+                "ui_fps={:.1} ui_cpu_p95_ms={p95:.2} render_fps={:.2} full_ms={:.1} preview_ms={:.1} busy={} cancelled={}",
                 self.ui_rate.per_second(),
                 self.render_rate.per_second(),
                 self.last_ms[0],

@@ -305,13 +305,7 @@ impl TerrainPanel {
     }
 }
 
-/// Named quality presets: (label, view steps, light steps).
-pub const QUALITY_PRESETS: &[(&str, u32, u32)] = &[
-    ("Low", 24, 6),
-    ("Medium", 32, 8),
-    ("High", 128, 12),
-    ("Ultra", 256, 16),
-];
+pub use cloudscape::scene::QUALITY_PRESETS;
 
 /// Render: integrator, quality, resolution scale, animation.
 #[derive(Default)]

@@ -247,6 +247,16 @@ fn screenshots_save_the_full_quality_frame_as_png_and_exr() {
         );
         assert!(stats.width > 10 && stats.height > 10);
     }
+    // The PNG carries the scene of the picture: it opens as that scene (camera included),
+    // and Save would not write TOML over the picture.
+    let png = dir.path().join("shot.png");
+    let reopened = cloudscape::scene::parse::load_scene_file(&png).unwrap();
+    let shown = h.state().latest_frame_scene().unwrap();
+    assert_eq!(reopened, shown);
+    assert_eq!(reopened.camera, h.state().scene().camera);
+    assert_eq!(super::files::scene_file_path(png.clone()), None);
+    let toml = dir.path().join("s.toml");
+    assert_eq!(super::files::scene_file_path(toml.clone()), Some(toml));
 }
 
 /// A slow full-quality render that is running when the worker is dropped (the viewer quits)

@@ -102,6 +102,24 @@ impl RenderManager {
             stats.clouds_ms = ms_since(t);
         }
         stats.total_ms = ms_since(t_frame);
+        log::debug!(
+            "frame {w}×{h} {:?}: {:.1} ms (setup {:.1}, light {:.1}, terrain {:.1}, sky {:.1}, \
+             clouds {:.1}); caches {:?}; skipped {}",
+            quality,
+            stats.total_ms,
+            stats.setup_ms,
+            stats.light_ms,
+            stats.terrain_ms,
+            stats.sky_ms,
+            stats.clouds_ms,
+            stats.caches,
+            stats
+                .passes_skipped
+                .iter()
+                .map(ToString::to_string)
+                .collect::<Vec<_>>()
+                .join("; ")
+        );
         let frame = Frame {
             width: w,
             height: h,

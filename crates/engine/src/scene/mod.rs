@@ -12,6 +12,7 @@
 //!   azimuth `a`: azimuth 0 lies toward +Z, 90 toward +X.
 //! - The wind blows *toward* `wind_dir_deg`, measured like the sun's azimuth.
 
+pub mod embed;
 pub mod params;
 pub mod parse;
 
@@ -22,6 +23,15 @@ pub use parse::{SceneError, parse_scene, scene_to_toml};
 
 /// The bundled default scene, embedded in the binary (also at `assets/scenes/default.toml`).
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../../../assets/scenes/default.toml");
+
+/// The named quality presets of the viewer's Render panel and of `--quality`: name,
+/// `render.view_steps`, `render.light_steps`.
+pub const QUALITY_PRESETS: &[(&str, u32, u32)] = &[
+    ("Low", 24, 6),
+    ("Medium", 32, 8),
+    ("High", 128, 12),
+    ("Ultra", 256, 16),
+];
 
 /// Default of `render.adaptive_tolerance`.
 pub const DEFAULT_ADAPTIVE_TOLERANCE: f64 = 0.15;

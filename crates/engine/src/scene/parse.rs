@@ -202,9 +202,14 @@ pub fn scene_to_toml(scene: &Scene) -> String {
     out
 }
 
-/// Reads and parses a scene file, refusing missing, huge, binary and non-UTF-8 files with a
-/// message that names the file.
+/// PNG files are read up to this many bytes: their scene chunk precedes the image data.
+pub const MAX_PNG_HEAD_BYTES: u64 = 8 << 20;
+
+/// Reads and parses a scene file — TOML, or a PNG written by cloudscape with its scene
+/// embedded ([`embed`](super::embed)) — refusing missing, huge, binary and non-UTF-8 files
+/// with a message that names the file. Relative paths in the scene resolve beside the file.
 pub fn load_scene_file(path: &Path) -> Result<Scene, SceneError> {
+    use std::io::Read;
     let origin = path.display().to_string();
     let fail = |m: String| SceneError {
         origin: origin.clone(),
@@ -215,36 +220,58 @@ pub fn load_scene_file(path: &Path) -> Result<Scene, SceneError> {
     if meta.is_dir() {
         return Err(fail("is a directory, not a scene file".into()));
     }
-    if meta.len() > MAX_SCENE_FILE_BYTES {
+    let mut head = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_PNG_HEAD_BYTES).read_to_end(&mut head))
+        .map_err(|e| fail(format!("cannot read scene file: {e}")))?;
+    if !super::embed::is_png(&head) && meta.len() > MAX_SCENE_FILE_BYTES {
         return Err(fail(format!(
             "scene file is {} bytes; the limit is {} bytes",
             meta.len(),
             MAX_SCENE_FILE_BYTES
         )));
     }
-    let bytes = std::fs::read(path).map_err(|e| fail(format!("cannot read scene file: {e}")))?;
-    if bytes.contains(&0) {
-        return Err(fail("is a binary file, not a TOML scene".into()));
-    }
-    let text = String::from_utf8(bytes).map_err(|e| {
-        fail(format!(
-            "is not UTF-8 text (invalid byte at offset {})",
-            e.utf8_error().valid_up_to()
-        ))
-    })?;
+    load_scene_bytes(&head, &origin, path.parent().unwrap_or(Path::new("")))
+}
+
+/// Parses a scene from the bytes of a scene file (TOML or a cloudscape PNG; at most the first
+/// [`MAX_PNG_HEAD_BYTES`] of a PNG are needed), named `origin` in errors. A relative
+/// `clouds.grid` resolves against `base_dir`.
+pub fn load_scene_bytes(bytes: &[u8], origin: &str, base_dir: &Path) -> Result<Scene, SceneError> {
+    let fail = |m: String| SceneError {
+        origin: origin.to_string(),
+        position: None,
+        message: m,
+    };
+    let text = if super::embed::is_png(bytes) {
+        super::embed::scene_text_from_png(bytes).map_err(|e| fail(e.to_string()))?
+    } else {
+        if bytes.len() as u64 > MAX_SCENE_FILE_BYTES {
+            return Err(fail(format!(
+                "scene is more than {MAX_SCENE_FILE_BYTES} bytes, the limit"
+            )));
+        }
+        if bytes.contains(&0) {
+            return Err(fail("is a binary file, not a TOML scene".into()));
+        }
+        String::from_utf8(bytes.to_vec()).map_err(|e| {
+            fail(format!(
+                "is not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ))
+        })?
+    };
     if text.trim_start_matches('\u{feff}').trim().is_empty() {
         return Err(fail(
-            "is empty: a scene file needs at least one key (without --scene the bundled default \
-             scene is used)"
+            "is empty: a scene file needs at least one key (without a scene argument the \
+             bundled default scene is used)"
                 .into(),
         ));
     }
-    let mut scene = parse_scene(&text, &origin)?;
-    // Paths in a scene file are relative to the file.
+    let mut scene = parse_scene(&text, origin)?;
     let grid = Path::new(&scene.clouds.grid);
     if !scene.clouds.grid.is_empty() && grid.is_relative() {
-        let dir = path.parent().unwrap_or(Path::new(""));
-        scene.clouds.grid = dir.join(grid).to_string_lossy().into_owned();
+        scene.clouds.grid = base_dir.join(grid).to_string_lossy().into_owned();
     }
     Ok(scene)
 }
