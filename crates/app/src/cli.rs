@@ -188,7 +188,8 @@ struct RenderArgs {
     /// Keep the frames of a sequence already on disk and render only the missing ones.
     #[arg(long, requires = "frames")]
     resume: bool,
-    /// No progress bar.
+    /// No progress bar (one shows on a terminal for frames slower than half a second and for
+    /// animations).
     #[arg(short, long)]
     quiet: bool,
 }
@@ -242,6 +243,9 @@ struct StabilityArgs {
     /// Also write the report as JSON: {"cases": [{"name", "pass", ...}], "all_pass"}.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -274,6 +278,9 @@ struct BenchArgs {
     /// produced it (docs/performance.md is one).
     #[arg(long, value_name = "FILE.md")]
     markdown: Option<PathBuf>,
+    /// No progress display (a terminal shows the stage being measured).
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -286,6 +293,9 @@ struct ExportArgs {
     /// Grid resolution per axis (N³ cells over the cloud box).
     #[arg(long, default_value_t = 128, value_name = "N")]
     res: usize,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -316,6 +326,9 @@ struct StudyArgs {
     /// and 85°, with N paths per channel and quantity (200000 gives about 0.2 % noise).
     #[arg(long, value_name = "N")]
     sky_paths: Option<u32>,
+    /// No progress bar.
+    #[arg(short, long)]
+    quiet: bool,
 }
 
 /// The preset names `study --scenes` accepts, in the order of `cloudscape::scene::PRESETS`.
@@ -451,7 +464,17 @@ pub fn run() -> anyhow::Result<ExitCode> {
             if let Some(j) = &a.json {
                 check_output_path(j, "--json")?;
             }
-            let report = cloudscape::stability::run();
+            let bar = crate::progress::bar(
+                1,
+                "{elapsed_precise} [{bar:30}] {pos}/{len} groups: {msg}",
+                a.quiet,
+            );
+            let report = cloudscape::stability::run_observed(&mut |done, total, next| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+                bar.set_message(next.to_string());
+            });
+            bar.finish_and_clear();
             print!("{}", crate::report::stability::markdown(&report));
             let failed = report.cases.iter().filter(|c| !c.pass).count();
             println!("{} passed, {failed} failed", report.cases.len() - failed);
@@ -540,17 +563,10 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
                 a.out.display()
             );
         }
-        let bar = if a.quiet {
-            indicatif::ProgressBar::hidden()
-        } else {
-            indicatif::ProgressBar::new(u64::from(frames))
-        };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} frames, ETA {eta}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        let bar = crate::progress::bar(
+            u64::from(frames),
+            "{elapsed_precise} [{bar:30}] {pos}/{len} frames, ETA {eta}",
+            a.quiet,
         );
         let mut progress = |done: u32| bar.set_position(u64::from(done));
         let summary = crate::animate::render(
@@ -600,7 +616,14 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
     let exposure = scene.render.exposure as f32;
     let mut facade = Facade::new(scene.clone());
     facade.execute(Command::LoadScene(Box::new(scene)))?;
-    let frame = facade.render();
+    let observed = cloudscape::render::FrameProgress::new();
+    let frame = crate::progress::watch(
+        &observed,
+        "of the frame",
+        a.quiet,
+        std::time::Duration::from_millis(500),
+        || facade.render_observed(&observed),
+    );
     if to_stdout {
         let mut out = std::io::BufWriter::new(std::io::stdout().lock());
         cloudscape::output::write_png(
@@ -703,9 +726,12 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let t0 = std::time::Instant::now();
+    let spinner = crate::progress::spinner(a.quiet);
     let report = run(&cfg, &mut |stage| {
-        eprintln!("[{:>6.1} s] {stage}", t0.elapsed().as_secs_f64());
+        log::info!("[{:>6.1} s] {stage}", t0.elapsed().as_secs_f64());
+        spinner.set_message(stage.to_string());
     });
+    spinner.finish_and_clear();
     let report_md = markdown(&report);
     print!("{report_md}");
     if let Some(j) = &a.json {
@@ -737,7 +763,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
-    use cloudscape::export::{MAX_RES, exported_view, sample_grid, scene_medium};
+    use cloudscape::export::{MAX_RES, exported_view, sample_grid_observed, scene_medium};
     let scene = a.source.load()?;
     if a.res == 0 || a.res > MAX_RES {
         bail!(
@@ -751,7 +777,14 @@ fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
     let medium = scene_medium(&scene).map_err(|m| anyhow::anyhow!("nothing to export: {m}"))?;
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create the directory {}", a.out.display()))?;
-    let grid = sample_grid(&medium, a.res);
+    let observed = cloudscape::render::FrameProgress::new();
+    let grid = crate::progress::watch(
+        &observed,
+        "of the grid",
+        a.quiet,
+        std::time::Duration::from_millis(300),
+        || sample_grid_observed(&medium, a.res, &observed),
+    );
     let view = exported_view(&scene, &grid);
     let vol = a.out.join("density.vol");
     cloudscape::volume::vol_file::write_vol(&vol, &grid)?;
@@ -783,12 +816,7 @@ fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
     }
     std::fs::create_dir_all(&a.out)
         .with_context(|| format!("cannot create the directory {}", a.out.display()))?;
-    let bar = indicatif::ProgressBar::new(1);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let bar = crate::progress::bar(1, "{elapsed_precise} [{bar:30}] {pos}/{len} {msg}", a.quiet);
     if let Some(n) = a.sky_paths
         && !(1000..=100_000_000).contains(&n)
     {

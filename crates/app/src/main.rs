@@ -3,6 +3,7 @@
 
 mod animate;
 mod cli;
+mod progress;
 mod report;
 mod viewer;
 

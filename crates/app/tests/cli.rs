@@ -1254,3 +1254,51 @@ fn rust_log_debug_reports_each_frame() {
     let o = cloudscape(&[&["render", "-o", out.to_str().unwrap()][..], &SMALL].concat());
     assert!(!stderr(&o).contains("DEBUG"), "{}", stderr(&o));
 }
+
+/// Long jobs draw a progress bar on a terminal (`script` gives the command one), and nothing
+/// when stderr is piped or with `--quiet`.
+#[test]
+fn progress_bars_show_on_a_terminal_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.png");
+    let args = format!(
+        "{} render -o {} --width 160 --height 120 --set render.integrator=reference",
+        env!("CARGO_BIN_EXE_cloudscape"),
+        out.display()
+    );
+    let Ok(tty) = Command::new("script")
+        .args(["-qec", &args, "/dev/null"])
+        .env("RAYON_NUM_THREADS", "2")
+        .output()
+    else {
+        eprintln!("no `script` here: the terminal half of this test is skipped");
+        return;
+    };
+    assert!(tty.status.success());
+    let shown = String::from_utf8_lossy(&tty.stdout);
+    assert!(shown.contains("% of the frame"), "{shown}");
+    let quiet = Command::new("script")
+        .args(["-qec", &format!("{args} --quiet"), "/dev/null"])
+        .output()
+        .unwrap();
+    assert!(!String::from_utf8_lossy(&quiet.stdout).contains("% of the frame"));
+    let piped = cloudscape(&[
+        "render",
+        "-o",
+        out.to_str().unwrap(),
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--set",
+        "render.integrator=reference",
+    ]);
+    assert!(piped.status.success());
+    assert_eq!(
+        stderr(&piped).trim().lines().count(),
+        1,
+        "{}",
+        stderr(&piped)
+    );
+    assert!(!stderr(&piped).contains("ETA"));
+}

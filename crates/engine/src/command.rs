@@ -198,6 +198,14 @@ impl Facade {
         let scene = self.scene();
         self.renderer.render(&scene)
     }
+
+    /// Renders the current scene at full quality, counting its long passes off in `progress`
+    /// (for a progress bar on another thread).
+    pub fn render_observed(&mut self, progress: &crate::render::FrameProgress) -> Frame {
+        let scene = self.scene();
+        self.renderer
+            .render_observed(&scene, crate::Quality::Full, progress)
+    }
 }
 
 #[cfg(test)]

@@ -9,7 +9,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::camera::View;
-use crate::render::{CloudSource, CloudsToDraw, GridError, NoClouds, clouds_to_draw};
+use crate::render::{
+    CloudSource, CloudsToDraw, FrameProgress, GridError, NoClouds, clouds_to_draw,
+};
 use crate::scene::{CloudShape, Scene, SkyModel};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
@@ -87,17 +89,27 @@ pub fn scene_medium(scene: &Scene) -> Result<CloudMedium, NoMedium> {
 
 /// Samples σt at the centres of an `res`³ grid over the medium's box.
 pub fn sample_grid(medium: &CloudMedium, res: usize) -> VolGrid {
+    sample_grid_observed(medium, res, &FrameProgress::new())
+}
+
+/// [`sample_grid`], counting the `res` z slices off in `progress` (for a progress bar).
+pub fn sample_grid_observed(medium: &CloudMedium, res: usize, progress: &FrameProgress) -> VolGrid {
     let res = res.clamp(1, MAX_RES);
     let bounds = medium.bounds;
     let cell = bounds.size() / res as f32;
-    let values = (0..res * res * res)
-        .into_par_iter()
-        .map(|idx| {
-            let (i, j, k) = (idx % res, (idx / res) % res, idx / (res * res));
-            let p = bounds.min + cell * (Vec3::new(i as f32, j as f32, k as f32) + 0.5);
-            medium.sigma_t(p)
-        })
-        .collect();
+    progress.announce(res as u64);
+    let mut values = vec![0.0f32; res * res * res];
+    values
+        .par_chunks_mut(res * res)
+        .enumerate()
+        .for_each(|(k, slice)| {
+            for (idx, v) in slice.iter_mut().enumerate() {
+                let (i, j) = (idx % res, idx / res);
+                let p = bounds.min + cell * (Vec3::new(i as f32, j as f32, k as f32) + 0.5);
+                *v = medium.sigma_t(p);
+            }
+            progress.advance(1);
+        });
     VolGrid {
         res: [res; 3],
         bounds,

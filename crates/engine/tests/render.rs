@@ -767,3 +767,32 @@ fn a_moving_camera_reuses_the_raster_buffers_exactly() {
         }
     }
 }
+
+/// A reference frame counts its cloud rows off, and a path frame its rows per sample: at the
+/// end all announced work is done, and the picture is the one rendered without watching.
+#[test]
+fn progress_counts_the_long_passes_to_completion() {
+    let p = cloudscape::render::FrameProgress::new();
+    for (overrides, rows) in [
+        (&["render.integrator=reference"][..], None),
+        (
+            &["render.integrator=path", "render.spp=3"][..],
+            Some(3 * 24),
+        ),
+    ] {
+        let mut s = scene(overrides);
+        s.render.width = 32;
+        s.render.height = 24;
+        let watched = RenderManager::new().render_observed(&s, cloudscape::Quality::Full, &p);
+        let (done, total) = p.counts();
+        assert!(total > 0, "{overrides:?}: no work announced");
+        assert_eq!(done, total, "{overrides:?}");
+        if let Some(r) = rows {
+            assert_eq!(total, r);
+        } else {
+            assert!(total <= 24, "{total} cloud rows of 24");
+        }
+        assert_eq!(p.fraction(), Some(1.0));
+        assert_eq!(watched.radiance, RenderManager::new().render(&s).radiance);
+    }
+}

@@ -467,11 +467,17 @@ fn cancelled_render_stops_and_leaves_the_caches_clean() {
         })
     };
     // A reference frame of this size takes seconds; the flag arrives after 0.1 s.
-    let out = r.render_cancellable(&s, Quality::Full, &cancel);
+    let progress = cloudscape::render::FrameProgress::new();
+    let out = r.render_cancellable(&s, Quality::Full, &cancel, &progress);
     setter.join().unwrap();
     assert!(out.is_none(), "the render ignored the cancel flag");
+    let (done, total) = progress.counts();
+    assert!(total > 0 && done < total, "{done} of {total} rows");
     let pre_set = AtomicBool::new(true);
-    assert!(r.render_cancellable(&s, Quality::Full, &pre_set).is_none());
+    assert!(
+        r.render_cancellable(&s, Quality::Full, &pre_set, &progress)
+            .is_none()
+    );
     let mut small = s.clone();
     small.render.width = 32;
     small.render.height = 24;

@@ -39,8 +39,47 @@ impl ViewerApp {
                     }
                 };
                 self.canvas_input(ui, &response, rect.height(), out);
+                self.slow_frame_progress(ui, rect);
             });
         px
+    }
+
+    /// A full-quality frame slower than [`SLOW_FRAME`]: a progress bar over the canvas's
+    /// bottom-left corner, with Cancel (the picture stays as it is until the next change).
+    fn slow_frame_progress(&mut self, ui: &egui::Ui, canvas: egui::Rect) {
+        let Some((elapsed, fraction)) = self.worker.slow_render(SLOW_FRAME) else {
+            return;
+        };
+        let text = match fraction {
+            Some(f) => format!(
+                "rendering {:.0} % · {:.1} s",
+                f * 100.0,
+                elapsed.as_secs_f64()
+            ),
+            None => format!("rendering · {:.1} s", elapsed.as_secs_f64()),
+        };
+        egui::Area::new(egui::Id::unique("slow-frame-progress"))
+            .order(egui::Order::Foreground)
+            .fixed_pos(canvas.left_bottom() + egui::vec2(12.0, -48.0))
+            .show(ui.ctx(), |ui| {
+                egui::Frame::popup(ui.style()).show(ui, |ui| {
+                    ui.horizontal(|ui| {
+                        ui.add(
+                            egui::ProgressBar::new(fraction.unwrap_or(0.0) as f32)
+                                .desired_width(260.0)
+                                .text(text),
+                        );
+                        if ui.button("Cancel").clicked() {
+                            self.worker.cancel_running();
+                            self.status = Some((
+                                "frame cancelled: change anything to render again".into(),
+                                false,
+                            ));
+                        }
+                    });
+                });
+            });
+        ui.ctx().request_repaint_after(Duration::from_millis(100));
     }
 
     /// The movement of the current drag since the last call, measured from the press origin

@@ -32,6 +32,9 @@ use file_dialog::{DialogResult, FileDialog, Purpose};
 use panels::{CloudPanel, RenderPanel, StatsPanel, SunPanel, TerrainPanel};
 use worker::{RenderRequest, RenderWorker, RenderedFrame};
 
+/// A full-quality frame that takes longer than this shows a progress bar with Cancel.
+pub const SLOW_FRAME: Duration = Duration::from_millis(500);
+
 /// Degrees of yaw/pitch per point of left-drag.
 pub const ORBIT_DEG_PER_POINT: f64 = 0.3;
 /// Zoom: the distance is multiplied by `exp(−scroll · ZOOM_PER_SCROLL_POINT)`.

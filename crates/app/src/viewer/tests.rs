@@ -548,3 +548,41 @@ fn a_running_export_can_be_cancelled() {
     // Nothing of a cancelled clip is left: no file, no temporary file.
     assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
 }
+
+/// A slow full-quality frame shows its progress over the canvas; Cancel stops it, the picture
+/// stays, and nothing renders again until the scene changes.
+#[test]
+fn slow_frames_show_progress_and_cancel() {
+    let mut s = small_scene(&["render.integrator=reference"]);
+    s.terrain.resolution = 16;
+    let view = ViewSettings {
+        resolution_scale: 0.6,
+        paused: true,
+        ..ViewSettings::default()
+    };
+    let app = ViewerApp::new(s, None, view);
+    let mut h = Harness::builder()
+        .with_size([900.0, 600.0])
+        .build_ui_state(|ui, app: &mut ViewerApp| app.ui_contents(ui), app);
+    step_until(&mut h, "the progress bar", |a| {
+        a.worker.slow_render(super::SLOW_FRAME).is_some()
+    });
+    // An area is measured on its first frame and drawn from the second.
+    h.step();
+    h.step();
+    let before = h.state().worker.cancelled_count();
+    h.get_by_label("Cancel").click();
+    h.step();
+    step_until(&mut h, "the cancellation", |a| {
+        a.worker.cancelled_count() > before && !a.worker.is_busy()
+    });
+    for _ in 0..5 {
+        h.step();
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        !h.state().worker.is_busy(),
+        "the cancelled frame was asked for again"
+    );
+    assert!(h.query_by_label("Cancel").is_none());
+}

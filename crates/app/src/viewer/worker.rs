@@ -20,6 +20,7 @@ pub const STALE_AFTER: Duration = Duration::from_millis(500);
 pub const PATH_BATCH: Duration = Duration::from_millis(250);
 
 use cloudscape::output::tonemap_bytes;
+use cloudscape::render::FrameProgress;
 use cloudscape::{FrameStats, Quality, RenderManager, Scene};
 use glam::Vec3;
 
@@ -58,6 +59,8 @@ struct Shared {
     cancel: AtomicBool,
     /// Renders cancelled so far (diagnostics and tests).
     cancelled: Arc<std::sync::atomic::AtomicU64>,
+    /// How far the render in flight has got.
+    progress: FrameProgress,
     wake: Condvar,
     repaint: Mutex<Option<egui::Context>>,
 }
@@ -75,6 +78,7 @@ impl RenderWorker {
             mailbox: Mutex::new(Mailbox::default()),
             cancel: AtomicBool::new(false),
             cancelled: Arc::new(std::sync::atomic::AtomicU64::new(0)),
+            progress: FrameProgress::new(),
             wake: Condvar::new(),
             repaint: Mutex::new(None),
         });
@@ -118,6 +122,23 @@ impl RenderWorker {
     #[cfg(test)]
     pub fn cancel_counter(&self) -> Arc<std::sync::atomic::AtomicU64> {
         self.shared.cancelled.clone()
+    }
+
+    /// The full-quality render in flight once it has run at least `after`: how long it has
+    /// run, and the fraction done (when its passes announced their work).
+    pub fn slow_render(&self, after: Duration) -> Option<(Duration, Option<f64>)> {
+        let m = self.shared.mailbox.lock().ok()?;
+        match m.running {
+            Some((Quality::Full, started)) if started.elapsed() >= after => {
+                Some((started.elapsed(), self.shared.progress.fraction()))
+            }
+            _ => None,
+        }
+    }
+
+    /// Stops the render in flight (the user's Cancel); nothing of it is shown.
+    pub fn cancel_running(&self) {
+        self.shared.cancel.store(true, Ordering::Relaxed);
     }
 
     /// How many renders were cancelled so far.
@@ -207,7 +228,12 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
             }
         };
         let mut work = || {
-            let frame = renderer.render_cancellable(&req.scene, req.quality, &shared.cancel)?;
+            let frame = renderer.render_cancellable(
+                &req.scene,
+                req.quality,
+                &shared.cancel,
+                &shared.progress,
+            )?;
             let exposure = req.scene.render.exposure as f32;
             let rgb = tonemap_bytes(&frame.radiance, exposure);
             Some((frame, rgb))

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use glam::Vec3;
 
-use super::{Frame, FrameStats, Quality, RenderManager, filled};
+use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
 use crate::scene::{Integrator, Scene};
 
@@ -16,6 +16,7 @@ pub(super) struct FrameContext<'a> {
     pub view: &'a View,
     pub quality: Quality,
     pub cancel: &'a AtomicBool,
+    pub progress: &'a FrameProgress,
 }
 
 fn ms_since(t: Instant) -> f64 {
@@ -30,6 +31,7 @@ impl RenderManager {
         scene: &Scene,
         quality: Quality,
         cancel: &AtomicBool,
+        progress: &FrameProgress,
     ) -> (Frame, bool) {
         let (w, h) = (scene.render.width.max(1), scene.render.height.max(1));
         let n = w as usize * h as usize;
@@ -46,6 +48,7 @@ impl RenderManager {
             view: &view,
             quality,
             cancel,
+            progress,
         };
 
         // 1. Setup: the caches that outlive frames.

@@ -27,6 +27,7 @@ pub mod clouds;
 mod frame;
 pub mod passes;
 pub mod path;
+pub mod progress;
 pub mod setup;
 
 use std::sync::Arc;
@@ -53,6 +54,7 @@ use clouds::temporal::CloudHistory;
 pub use clouds::temporal::{TEMPORAL_MAX_EYE_MOVE, TEMPORAL_MAX_GAP_S};
 pub use passes::light::{PREVIEW_MAX_DRIFT_CELLS, PREVIEW_MAX_VIEW_STEPS};
 pub use passes::sky::PREVIEW_SKY_STRIDE;
+pub use progress::FrameProgress;
 pub use setup::PREVIEW_COARSE_MESH;
 pub use setup::{CloudSource, CloudsToDraw, GridError, clouds_to_draw, load_grid};
 
@@ -207,7 +209,26 @@ impl RenderManager {
 
     /// Renders one frame of a validated scene.
     pub fn render_with(&mut self, scene: &Scene, quality: Quality) -> Frame {
-        self.render_frame(scene, quality, &AtomicBool::new(false)).0
+        self.render_frame(
+            scene,
+            quality,
+            &AtomicBool::new(false),
+            &FrameProgress::new(),
+        )
+        .0
+    }
+
+    /// Renders one frame, counting its long passes off in `progress` (reset first), for a
+    /// progress bar on another thread.
+    pub fn render_observed(
+        &mut self,
+        scene: &Scene,
+        quality: Quality,
+        progress: &FrameProgress,
+    ) -> Frame {
+        progress.reset();
+        self.render_frame(scene, quality, &AtomicBool::new(false), progress)
+            .0
     }
 
     /// Renders one frame unless `cancel` is set meanwhile: the long passes (terrain shading
@@ -218,8 +239,10 @@ impl RenderManager {
         scene: &Scene,
         quality: Quality,
         cancel: &AtomicBool,
+        progress: &FrameProgress,
     ) -> Option<Frame> {
-        let (frame, cancelled) = self.render_frame(scene, quality, cancel);
+        progress.reset();
+        let (frame, cancelled) = self.render_frame(scene, quality, cancel, progress);
         (!cancelled).then_some(frame)
     }
 }

@@ -183,17 +183,31 @@ fn uniform_ray(integrator: Integrator, sigma: f32, l: f32, h: f32, steps: u32) -
 
 /// Runs every case.
 pub fn run() -> Report {
+    run_observed(&mut |_, _, _| {})
+}
+
+/// [`run`], telling `progress(done, total, next group)` before each group of cases and
+/// `progress(total, total, "")` at the end.
+pub fn run_observed(progress: &mut dyn FnMut(usize, usize, &str)) -> Report {
+    type Group = fn(&mut Vec<CaseResult>);
+    let groups: [(&str, Group); 10] = [
+        ("stiff and thin media", stiff_media),
+        ("phase function", phase_function),
+        ("sun positions", sun_positions),
+        ("cameras", cameras),
+        ("sizes and geometry", sizes_and_geometry),
+        ("time", time),
+        ("convergence", convergence),
+        ("reference convergence", reference_convergence),
+        ("accepted extremes", accepted_extremes),
+        ("determinism", determinism),
+    ];
     let mut cases = Vec::new();
-    stiff_media(&mut cases);
-    phase_function(&mut cases);
-    sun_positions(&mut cases);
-    cameras(&mut cases);
-    sizes_and_geometry(&mut cases);
-    time(&mut cases);
-    convergence(&mut cases);
-    reference_convergence(&mut cases);
-    accepted_extremes(&mut cases);
-    determinism(&mut cases);
+    for (k, (name, group)) in groups.iter().enumerate() {
+        progress(k, groups.len(), name);
+        group(&mut cases);
+    }
+    progress(groups.len(), groups.len(), "");
     let all_pass = cases.iter().all(|c| c.pass);
     Report { cases, all_pass }
 }

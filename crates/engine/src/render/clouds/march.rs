@@ -10,7 +10,7 @@ use super::layer::{CloudLayer, CloudPixel};
 use super::temporal::{Reprojection, clamp_to_fresh_neighbours};
 use crate::camera::View;
 use crate::math::pixel_jitter;
-use crate::render::filled;
+use crate::render::{FrameProgress, filled};
 use crate::volume::march::MarchContext;
 
 /// Where the view ray of a pixel runs inside the cloud box, bounded by the terrain, in view
@@ -81,9 +81,11 @@ pub(in crate::render) fn march_cloud_layer(
     footprint: Option<[u32; 4]>,
     history: Option<&Reprojection<'_>>,
     cancel: &AtomicBool,
+    progress: &FrameProgress,
 ) -> CloudLayer {
     let (w, h) = (view.width as usize, view.height as usize);
     let [x0, x1, y0, y1] = footprint.unwrap_or([0, view.width, 0, view.height]);
+    progress.announce(u64::from(y1.saturating_sub(y0)));
     let mut pixels = filled(CloudPixel::CLEAR, w * h);
     let mut reused = vec![false; w * h];
     let counts: [u64; 4] = pixels
@@ -121,6 +123,7 @@ pub(in crate::render) fn march_cloud_layer(
                 c[1] += r.density_samples as u64;
                 c[2] += r.light_samples as u64;
             }
+            progress.advance(1);
             c
         })
         .reduce(|| [0; 4], |a, b| std::array::from_fn(|k| a[k] + b[k]));

@@ -35,6 +35,7 @@ impl RenderManager {
             view,
             quality,
             cancel,
+            progress,
         } = *frame;
         let cancelled = || cancel.load(Ordering::Relaxed);
         let clouds_culled = scene.render.skip_empty
@@ -81,6 +82,7 @@ impl RenderManager {
                                 footprint,
                                 reuse.as_ref(),
                                 cancel,
+                                progress,
                             )
                         });
                         let phase = reuse.as_ref().map_or(0, |r| r.phase_index + 1);

@@ -32,6 +32,7 @@ impl RenderManager {
             view,
             quality,
             cancel,
+            ..
         } = *frame;
         let cancelled = || cancel.load(Ordering::Relaxed);
         let (w, h) = (view.width, view.height);

@@ -94,6 +94,7 @@ impl RenderManager {
             view,
             quality,
             cancel,
+            progress,
         } = *frame;
         let (w, h) = (view.width as usize, view.height as usize);
         let heightfield = setup.mesh.as_deref().and_then(Heightfield::from_lattice);
@@ -130,6 +131,7 @@ impl RenderManager {
         };
         let started = Instant::now();
         let mut samples_this_frame = 0u32;
+        progress.announce(u64::from(target - acc.samples.min(target)) * h as u64);
         while acc.samples < target {
             let k = acc.samples;
             let pass: Option<Vec<PathSample>> = (0..h)
@@ -138,19 +140,15 @@ impl RenderManager {
                     if cancel.load(Ordering::Relaxed) {
                         return None;
                     }
-                    Some(
-                        (0..w)
-                            .map(|i| {
-                                let mut rng = SampleStream::new(
-                                    i as u32,
-                                    j as u32,
-                                    k,
-                                    scene.render.sample_seed,
-                                );
-                                path_scene.radiance(view.ray(i as u32, j as u32), &mut rng)
-                            })
-                            .collect::<Vec<_>>(),
-                    )
+                    let row = (0..w)
+                        .map(|i| {
+                            let mut rng =
+                                SampleStream::new(i as u32, j as u32, k, scene.render.sample_seed);
+                            path_scene.radiance(view.ray(i as u32, j as u32), &mut rng)
+                        })
+                        .collect::<Vec<_>>();
+                    progress.advance(1);
+                    Some(row)
                 })
                 .collect::<Option<Vec<Vec<PathSample>>>>()
                 .map(|rows| rows.into_iter().flatten().collect());
