@@ -59,6 +59,10 @@ enum Cmd {
     /// binary grid format, values at cell centres) and the camera and light in world
     /// coordinates as DIR/scene.json, for an external renderer.
     ExportVolume(ExportArgs),
+    /// Write the terrain mesh (world metres, Y up) with normals and vertex colours as Wavefront
+    /// OBJ (.obj) or binary glTF (.glb): the surface albedo, or with --shaded the colours the
+    /// renderer gives the vertices (sun, sky, cloud shadows at render.time).
+    ExportTerrain(ExportTerrainArgs),
     /// Error against run time: every integrator's quality knob swept, each setting timed and
     /// compared with the reference; writes DIR/study.csv, study.md, study.json,
     /// error_vs_time.png and a few frames as PNG. Takes minutes.
@@ -299,6 +303,19 @@ struct ExportArgs {
 }
 
 #[derive(Args, Debug)]
+struct ExportTerrainArgs {
+    #[command(flatten)]
+    source: SceneSource,
+    /// Output mesh: .obj or .glb.
+    #[arg(short = 'o', long, value_name = "FILE")]
+    out: PathBuf,
+    /// Vertex colours as rendered (Lambert sun with cloud shadows plus sky ambient, linear
+    /// radiance) instead of the albedo `terrain.diffuse × terrain.color`.
+    #[arg(long)]
+    shaded: bool,
+}
+
+#[derive(Args, Debug)]
 struct StudyArgs {
     #[command(flatten)]
     source: SceneSource,
@@ -459,6 +476,7 @@ pub fn run() -> anyhow::Result<ExitCode> {
         Some(Cmd::Render(a)) => render(a),
         Some(Cmd::Bench(a)) => bench(a),
         Some(Cmd::ExportVolume(a)) => export_volume(a),
+        Some(Cmd::ExportTerrain(a)) => export_terrain(a),
         Some(Cmd::Study(a)) => study(a),
         Some(Cmd::Stability(a)) => {
             if let Some(j) = &a.json {
@@ -797,6 +815,57 @@ fn export_volume(a: ExportArgs) -> anyhow::Result<ExitCode> {
         vol.display(),
         grid.res[0],
         grid.max()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn export_terrain(a: ExportTerrainArgs) -> anyhow::Result<ExitCode> {
+    use cloudscape::terrain::mesh_file::{MeshFormat, write_glb, write_obj};
+    let mut scene = a.source.load()?;
+    let Some(format) = MeshFormat::from_path(&a.out) else {
+        bail!(
+            "--out {}: unknown mesh type: use .obj or .glb",
+            a.out.display()
+        );
+    };
+    check_output_path(&a.out, "--out")?;
+    if !scene.terrain.enabled {
+        bail!("nothing to export: terrain.enabled = false");
+    }
+    let (mesh, colors) = if a.shaded {
+        // One small frame shades every vertex; the picture itself is not needed.
+        scene.render.width = 16;
+        scene.render.height = 16;
+        scene.render.skip_empty = false;
+        let mut renderer = cloudscape::RenderManager::new();
+        renderer.render(&scene);
+        let (mesh, colors) = renderer
+            .terrain_shading()
+            .context("the renderer shaded no terrain")?;
+        (mesh, colors.as_ref().clone())
+    } else {
+        let map = cloudscape::terrain::load_heightmap(&scene.terrain)?;
+        let mesh = std::sync::Arc::new(cloudscape::terrain::Mesh::terrain(
+            &scene.terrain,
+            map.as_deref(),
+        ));
+        let albedo = glam::DVec3::from_array(scene.terrain.color) * scene.terrain.diffuse;
+        let colors = vec![albedo.as_vec3(); mesh.positions.len()];
+        (mesh, colors)
+    };
+    cloudscape::output::write_atomic(&a.out, |w| {
+        match format {
+            MeshFormat::Obj => write_obj(w, &mesh, &colors)?,
+            MeshFormat::Glb => write_glb(w, &mesh, &colors)?,
+        }
+        Ok(())
+    })?;
+    eprintln!(
+        "wrote {} ({} vertices, {} triangles, {} colours)",
+        a.out.display(),
+        mesh.positions.len(),
+        mesh.indices.len(),
+        if a.shaded { "shaded" } else { "albedo" }
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -1302,3 +1302,171 @@ fn progress_bars_show_on_a_terminal_only() {
     );
     assert!(!stderr(&piped).contains("ETA"));
 }
+
+/// The terrain goes out as OBJ and glb with the same vertices: the glb read back by the
+/// `gltf` crate, the OBJ parsed here; heights within the scene's relief, normals unit length,
+/// and `--shaded` colours darker where cloud shadows fall than in the sun.
+#[test]
+fn export_terrain_writes_obj_and_glb_of_the_same_mesh() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("t.obj");
+    let glb = dir.path().join("t.glb");
+    let set = ["--set", "terrain.resolution=24"];
+    for out in [&obj, &glb] {
+        let o = cloudscape(&[&["export-terrain", "-o", out.to_str().unwrap()][..], &set].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let text = std::fs::read_to_string(&obj).unwrap();
+    let verts: Vec<[f32; 6]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let v: Vec<f32> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            v.try_into().unwrap()
+        })
+        .collect();
+    assert_eq!(verts.len(), 25 * 25);
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with("f ")).count(),
+        24 * 24 * 2
+    );
+    assert!(verts.iter().all(|v| (0.0..=300.0).contains(&v[1])));
+    // Albedo colours: terrain.diffuse × terrain.color of the default scene.
+    let want = [0.42 * 0.45, 0.62 * 0.45, 0.24 * 0.45];
+    assert!(
+        verts
+            .iter()
+            .all(|v| (0..3).all(|k| (v[3 + k] - want[k]).abs() < 1e-6))
+    );
+
+    let (doc, buffers, _) = gltf::import(&glb).unwrap();
+    let prim = doc.meshes().next().unwrap().primitives().next().unwrap();
+    let reader = prim.reader(|b| Some(&buffers[b.index()]));
+    let positions: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
+    let normals: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
+    let indices: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+    assert_eq!(positions.len(), verts.len());
+    for (p, v) in positions.iter().zip(&verts) {
+        assert_eq!(p, &[v[0], v[1], v[2]]);
+    }
+    assert!(normals.iter().all(|n| {
+        let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        (l - 1.0).abs() < 1e-5 && n[1] > 0.0
+    }));
+    assert_eq!(indices.len(), 24 * 24 * 6);
+
+    // Shaded: the sun at 45°, dense overcast shadows part of the ground.
+    let shaded = dir.path().join("s.obj");
+    let o = cloudscape(&[
+        "export-terrain",
+        "-o",
+        shaded.to_str().unwrap(),
+        "--shaded",
+        "--set",
+        "terrain.resolution=24",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let lum: Vec<f32> = std::fs::read_to_string(&shaded)
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            l.split(' ')
+                .skip(3)
+                .map(|x| x.parse::<f32>().unwrap())
+                .sum()
+        })
+        .collect();
+    let (lo, hi) = lum
+        .iter()
+        .fold((f32::MAX, 0.0f32), |(a, b), &x| (a.min(x), b.max(x)));
+    assert!(lo > 0.0 && hi > 2.0 * lo, "shadowed {lo}, lit {hi}");
+    // Bad output types are refused before any work.
+    let o = cloudscape(&["export-terrain", "-o", "t.stl"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("use .obj or .glb"), "{}", stderr(&o));
+}
+
+/// A real DEM in, the terrain out: `assets/dem/elev.tif` (terra's Luxembourg elevation, LZW
+/// int16 with no-data) imported as `terrain.heightmap`, exported as OBJ, and every vertex
+/// height compared with the DEM as Python's tifffile decodes it. With 100 m samples and the
+/// mesh's vertices on the sample columns, a vertex's height is the DEM sample (x aligned) or
+/// the mean of two rows (the 90 rows sit half a sample off the vertex rows); no-data samples
+/// take the lowest valid height.
+#[test]
+fn a_real_dem_round_trips_through_the_obj_export() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dem = root.join("assets/dem/elev.tif");
+    let csv =
+        std::fs::read_to_string(root.join("crates/app/tests/data/elev_tifffile.csv")).unwrap();
+    let rows: Vec<Vec<i32>> = csv
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!((rows.len(), rows[0].len()), (90, 95));
+    let lowest = rows
+        .iter()
+        .flatten()
+        .filter(|&&v| v != -32768)
+        .min()
+        .copied()
+        .unwrap();
+    assert_eq!(lowest, 141);
+    let sample = |r: usize, c: usize| {
+        let v = rows[r.min(89)][c.min(94)];
+        f64::from(if v == -32768 { lowest } else { v })
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("lux.obj");
+    let o = cloudscape(&[
+        "export-terrain",
+        "-o",
+        obj.to_str().unwrap(),
+        "--set",
+        &format!("terrain.heightmap={}", toml_string(dem.to_str().unwrap())),
+        "--set",
+        "terrain.heightmap_extent_m=9500",
+        "--set",
+        "terrain.extent=9400",
+        "--set",
+        "terrain.resolution=94",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let verts: Vec<[f64; 3]> = std::fs::read_to_string(&obj)
+        .unwrap()
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').take(3).map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2]]
+        })
+        .collect();
+    assert_eq!(verts.len(), 95 * 95);
+    let (mut worst, mut highest) = (0.0f64, 0.0f64);
+    for (k, v) in verts.iter().enumerate() {
+        let (i, j) = (k % 95, k / 95);
+        assert!((v[0] - (-4700.0 + 100.0 * i as f64)).abs() < 1e-3);
+        assert!((v[2] - (-4700.0 + 100.0 * j as f64)).abs() < 1e-3);
+        // Vertex row j lies at DEM row j − 2.5 (clamped to the edge rows).
+        let expected = match j {
+            0..=2 => sample(0, i),
+            92.. => sample(89, i),
+            _ => 0.5 * (sample(j - 3, i) + sample(j - 2, i)),
+        };
+        worst = worst.max((v[1] - expected).abs());
+        highest = highest.max(expected);
+    }
+    assert!(worst < 1e-3, "worst vertex height error {worst} m");
+    // The heights span the DEM's range (its 547 m peak averaged with the row beside it).
+    let (lo, hi) = verts
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v[1]), b.max(v[1])));
+    assert_eq!((lo, hi), (141.0, highest));
+    assert!(highest > 530.0);
+}
+
+/// A string as a TOML value for `--set`.
+fn toml_string(s: &str) -> String {
+    format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
+}

@@ -146,7 +146,7 @@ fn kernels(c: &mut Criterion) {
     c.bench_function("sky view table and ambient (per sun change)", |b| {
         b.iter(|| Sky::with_tables(black_box(&fx.scene.sun), SkyModel::Atmosphere, &tables));
     });
-    let mesh = Mesh::terrain(&fx.scene.terrain);
+    let mesh = Mesh::terrain(&fx.scene.terrain, None);
     let colors = vec![Vec3::splat(0.2); mesh.positions.len()];
     let n = w as usize * h as usize;
     let (mut color, mut inv_depth) = (vec![Vec3::ZERO; n], vec![0.0f32; n]);

@@ -377,6 +377,52 @@ fn fuzzed_scene_pngs_are_refused_cleanly() {
         .unwrap();
 }
 
+/// Heightmaps with random bytes changed, cut or inserted — the shipped GeoTIFF DEM and a
+/// 16-bit PNG — are read or refused with one line naming the file; never a panic, never a
+/// non-finite height.
+#[test]
+fn fuzzed_heightmaps_are_refused_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("h.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_fn(7, 5, |i, j| {
+        image::Luma([(i * 9000 + j * 1000) as u16])
+    })
+    .save(&png)
+    .unwrap();
+    let tif = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/dem/elev.tif");
+    let sources = [std::fs::read(&png).unwrap(), std::fs::read(tif).unwrap()];
+    let path = dir.path().join("fuzzed");
+    let mut runner = TestRunner::new(Config {
+        cases: fuzz_cases(2000) / 4,
+        failure_persistence: None,
+        ..Config::default()
+    });
+    let edits = proptest::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..6);
+    runner
+        .run(&(0..2usize, edits), |(which, edits)| {
+            let mut bytes = sources[which].clone();
+            for (at, byte, op) in edits {
+                let k = at % bytes.len().max(1);
+                match op {
+                    0 if !bytes.is_empty() => bytes[k] = byte,
+                    1 => bytes.truncate(k.max(8)),
+                    _ => bytes.insert(k, byte),
+                }
+            }
+            std::fs::write(&path, &bytes).unwrap();
+            match cloudscape::terrain::Heightmap::read(&path) {
+                Ok(m) => prop_assert!(m.samples.iter().all(|v| v.is_finite())),
+                Err(e) => {
+                    let msg = e.to_string();
+                    prop_assert!(!msg.contains('\n'));
+                    prop_assert!(msg.contains(path.to_str().unwrap()), "{}", msg);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
 /// The corpus: inputs that found bugs or probe edge cases, replayed every run.
 #[test]
 fn fuzz_corpus_replays_cleanly() {
@@ -384,7 +430,13 @@ fn fuzz_corpus_replays_cleanly() {
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "vol") {
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.starts_with("heightmap_") {
+            match cloudscape::terrain::Heightmap::read(&path) {
+                Ok(m) => assert!(m.samples.iter().all(|v| v.is_finite())),
+                Err(e) => assert!(!e.to_string().contains('\n'), "{name}: {e}"),
+            }
+        } else if path.extension().is_some_and(|e| e == "vol") {
             match read_vol(&path) {
                 Ok(g) => assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0)),
                 Err(e) => assert!(!e.message().contains('\n'), "{}: {e}", path.display()),

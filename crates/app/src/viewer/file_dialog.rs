@@ -15,6 +15,7 @@ pub enum Purpose {
     SaveExr,
     /// A σt grid (`.vol`) for `clouds.shape = "grid"`.
     OpenGrid,
+    OpenHeightmap,
 }
 
 impl Purpose {
@@ -25,6 +26,7 @@ impl Purpose {
             Purpose::SavePng => "Save screenshot (PNG)",
             Purpose::SaveExr => "Save screenshot (EXR, linear radiance)",
             Purpose::OpenGrid => "Open density grid (.vol)",
+            Purpose::OpenHeightmap => "Open heightmap (16-bit PNG or GeoTIFF)",
         }
     }
     pub fn extension(self) -> &'static str {
@@ -33,6 +35,7 @@ impl Purpose {
             Purpose::SavePng => "png",
             Purpose::SaveExr => "exr",
             Purpose::OpenGrid => "vol",
+            Purpose::OpenHeightmap => "png",
         }
     }
     /// Whether the dialog lists `name`: its extension, and for opening a scene also PNG (a
@@ -41,10 +44,15 @@ impl Purpose {
         name.extension().is_some_and(|x| {
             x.eq_ignore_ascii_case(self.extension())
                 || (self == Purpose::OpenScene && x.eq_ignore_ascii_case("png"))
+                || (self == Purpose::OpenHeightmap
+                    && (x.eq_ignore_ascii_case("tif") || x.eq_ignore_ascii_case("tiff")))
         })
     }
     fn saves(self) -> bool {
-        !matches!(self, Purpose::OpenScene | Purpose::OpenGrid)
+        !matches!(
+            self,
+            Purpose::OpenScene | Purpose::OpenGrid | Purpose::OpenHeightmap
+        )
     }
 }
 

@@ -40,6 +40,26 @@ impl ViewerApp {
                         }
                     }
                     Purpose::SavePng | Purpose::SaveExr => self.save_screenshot(path),
+                    Purpose::OpenHeightmap => {
+                        match cloudscape::terrain::heightmap::load_cached(&path) {
+                            Ok(map) => {
+                                out.push(Command::Override(format!(
+                                    "terrain.heightmap={}",
+                                    toml::Value::String(path.display().to_string())
+                                )));
+                                self.status = Some((
+                                    format!(
+                                        "terrain from {} ({} × {} samples)",
+                                        path.display(),
+                                        map.width,
+                                        map.height
+                                    ),
+                                    false,
+                                ));
+                            }
+                            Err(e) => self.status = Some((e.to_string(), true)),
+                        }
+                    }
                     Purpose::OpenGrid => {
                         out.push(Command::Override(format!(
                             "clouds.grid={}",

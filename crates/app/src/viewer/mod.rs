@@ -367,6 +367,9 @@ impl ViewerApp {
                     if ui.button("Open density grid (.vol)…").clicked() {
                         self.dialog = Some(FileDialog::new(Purpose::OpenGrid, None));
                     }
+                    if ui.button("Open heightmap (PNG, GeoTIFF)…").clicked() {
+                        self.dialog = Some(FileDialog::new(Purpose::OpenHeightmap, None));
+                    }
                     ui.separator();
                     if ui.button("Save screenshot (PNG)…").clicked() {
                         self.dialog = Some(FileDialog::new(Purpose::SavePng, None));

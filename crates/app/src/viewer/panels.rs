@@ -275,7 +275,43 @@ pub struct TerrainPanel;
 impl TerrainPanel {
     pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
         checkbox(ui, scene, "terrain.enabled", "Terrain", out);
-        float_slider(ui, scene, "terrain.relief", "Relief", 0.0..=2000.0, out);
+        if scene.terrain.heightmap.is_empty() {
+            float_slider(ui, scene, "terrain.relief", "Relief", 0.0..=2000.0, out);
+        } else {
+            let name = std::path::Path::new(&scene.terrain.heightmap)
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+            ui.horizontal(|ui| {
+                ui.label(format!("Heightmap: {name}"))
+                    .on_hover_text(&scene.terrain.heightmap);
+                if ui
+                    .button("Noise")
+                    .on_hover_text("Back to the Perlin terrain")
+                    .clicked()
+                {
+                    out.push(Command::SetParam {
+                        key: "terrain.heightmap".into(),
+                        value: ParamValue::Text(String::new()),
+                    });
+                }
+            });
+            float_slider(
+                ui,
+                scene,
+                "terrain.heightmap_extent_m",
+                "Map extent (0 = extent)",
+                0.0..=200000.0,
+                out,
+            );
+            float_slider(
+                ui,
+                scene,
+                "terrain.height_scale_m",
+                "Height scale (0 = auto)",
+                0.0..=5000.0,
+                out,
+            );
+        }
         float_slider(ui, scene, "terrain.extent", "Extent", 1000.0..=50000.0, out);
         int_slider(
             ui,

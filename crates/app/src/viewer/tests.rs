@@ -586,3 +586,54 @@ fn slow_frames_show_progress_and_cancel() {
     );
     assert!(h.query_by_label("Cancel").is_none());
 }
+
+/// File → Open heightmap: the shipped DEM becomes the terrain (a frame of it draws the
+/// terrain), the Terrain panel shows it, and a file that is not a heightmap is refused in the
+/// status line without changing the scene.
+#[test]
+fn opening_a_heightmap_makes_it_the_terrain() {
+    let dem = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/dem/elev.tif");
+    let mut h = harness(small_scene(&[]));
+    h.step();
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenHeightmap, Some(&dem)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    h.step();
+    let s = h.state().scene();
+    assert_eq!(s.terrain.heightmap, dem.display().to_string());
+    step_until(&mut h, "a frame of the heightmap", |a| {
+        a.shown_scene()
+            .is_some_and(|s| !s.terrain.heightmap.is_empty())
+    });
+    assert!(
+        h.state()
+            .latest_stats()
+            .is_some_and(|st| st.triangles_drawn > 0)
+    );
+    h.get_by_label("Terrain & sky").click();
+    h.step();
+    h.step();
+    assert!(h.query_by_label("Heightmap: elev.tif").is_some());
+    // Not a heightmap: refused, the scene keeps the DEM.
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.png");
+    std::fs::write(&bad, b"not a png").unwrap();
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenHeightmap, Some(&bad)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    assert_eq!(
+        h.state().scene().terrain.heightmap,
+        dem.display().to_string()
+    );
+    let status = h.state().status.clone().unwrap_or_default();
+    assert!(
+        status.1 && status.0.contains("neither a PNG nor a TIFF"),
+        "{status:?}"
+    );
+}

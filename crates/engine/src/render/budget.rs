@@ -57,6 +57,9 @@ pub enum SceneCheckError {
     /// `shape = "grid"` without a readable, valid grid.
     #[error(transparent)]
     Grid(#[from] GridError),
+    /// `terrain.heightmap` names a file that is not a usable heightmap.
+    #[error(transparent)]
+    Heightmap(#[from] crate::terrain::HeightmapError),
 }
 
 fn gib(bytes: u64) -> f64 {
@@ -85,6 +88,9 @@ pub fn check_scene(scene: &Scene) -> Result<(), SceneCheckError> {
     check_memory(scene)?;
     if scene.clouds.shape == CloudShape::Grid {
         load_grid(&scene.clouds)?;
+    }
+    if scene.terrain.enabled {
+        crate::terrain::load_heightmap(&scene.terrain)?;
     }
     Ok(())
 }

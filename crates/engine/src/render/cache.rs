@@ -95,6 +95,8 @@ pub enum Skip {
     TerrainOutsideFrame,
     /// `terrain.enabled = false`.
     TerrainDisabled,
+    /// The heightmap of `terrain.heightmap` could not be read.
+    TerrainUnreadable(crate::terrain::HeightmapError),
     /// The cloud box lies outside the view frustum.
     CloudsOutsideFrame,
     /// Only the terrain's colour changed: the last cloud layer was composited again.
@@ -128,6 +130,7 @@ impl fmt::Display for Skip {
             }
             Skip::TerrainOutsideFrame => f.write_str("terrain (outside the frame)"),
             Skip::TerrainDisabled => f.write_str("terrain (terrain.enabled = false)"),
+            Skip::TerrainUnreadable(e) => write!(f, "terrain ({e})"),
             Skip::CloudsOutsideFrame => f.write_str("clouds (cloud box outside the frame)"),
             Skip::CloudLayerReused => {
                 f.write_str("clouds (cloud layer reused: only terrain colour changed)")

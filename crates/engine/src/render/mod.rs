@@ -175,6 +175,9 @@ pub struct RenderManager {
     /// The last frame's terrain visibility buffer, for frames from the same camera.
     visibility: Option<(VisibilityKey, Arc<Visibility>)>,
     grid_id: Option<usize>,
+    /// The heightmap the mesh was built from (its address), so a file replaced on disk
+    /// rebuilds the mesh and what was shaded on it.
+    heightmap_id: Option<usize>,
     /// The `path` integrator's running sums for the last scene it rendered.
     path: Option<path::PathAccumulation>,
     /// How long one `path` frame may add samples before it returns the picture so far (at
@@ -187,6 +190,14 @@ impl RenderManager {
     /// A manager with every cache empty.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The full terrain mesh and the Gouraud colours of its vertices (sun, sky ambient, cloud
+    /// shadows) as the last full-quality frame shaded them; `None` before such a frame.
+    pub fn terrain_shading(&self) -> Option<(Arc<Mesh>, Arc<Vec<Vec3>>)> {
+        let (_, mesh) = self.mesh.as_ref()?;
+        let (_, colors) = self.shading.as_ref()?;
+        (colors.len() == mesh.positions.len()).then(|| (mesh.clone(), colors.clone()))
     }
 
     /// Drops what belongs to one moment of the scene (cloud medium, sun-depth grid, terrain

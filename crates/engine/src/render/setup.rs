@@ -8,7 +8,7 @@ use super::cache::{Cache, CacheEvent, NoClouds, SkyKey, mesh_key};
 use super::{FrameStats, Quality, RenderManager};
 use crate::scene::{CloudShape, Clouds, Scene, SkyModel, Terrain};
 use crate::sky::{AtmosphereTables, Sky};
-use crate::terrain::Mesh;
+use crate::terrain::{HeightmapError, Mesh, load_heightmap};
 use crate::volume::density::CloudTextures;
 use crate::volume::vol_file::{VolError, VolGrid, load_cached};
 
@@ -91,6 +91,8 @@ pub(super) struct Setup {
     pub clouds: CloudsToDraw,
     /// The mesh to draw (the coarse copy in a preview), when the terrain is on.
     pub mesh: Option<Arc<Mesh>>,
+    /// Why there is no mesh although the terrain is on: its heightmap cannot be read.
+    pub terrain_error: Option<HeightmapError>,
     /// The noise textures, for procedural Worley clouds.
     pub textures: Option<Arc<CloudTextures>>,
     pub sky: Arc<Sky>,
@@ -111,14 +113,23 @@ impl RenderManager {
             self.forget_frame_data();
         }
         self.grid_id = grid_id;
-        let mesh = scene.terrain.enabled.then(|| {
-            let full = self.mesh(&scene.terrain, stats);
-            match (&self.preview_mesh, quality) {
+        let mut terrain_error = None;
+        let mesh = match scene
+            .terrain
+            .enabled
+            .then(|| self.mesh(&scene.terrain, stats))
+        {
+            Some(Ok(full)) => Some(match (&self.preview_mesh, quality) {
                 // A preview draws the mesh on every second vertex (a quarter of the triangles).
                 (Some(coarse), Quality::Preview) if PREVIEW_COARSE_MESH => coarse.clone(),
                 _ => full,
+            }),
+            Some(Err(e)) => {
+                terrain_error = Some(e);
+                None
             }
-        });
+            None => None,
+        };
         let textures = match (&clouds, scene.clouds.shape) {
             (CloudsToDraw::Draw(_), CloudShape::Worley) => {
                 Some(self.textures(scene.clouds.seed, stats))
@@ -129,24 +140,33 @@ impl RenderManager {
         Setup {
             clouds,
             mesh,
+            terrain_error,
             textures,
             sky,
         }
     }
 
-    fn mesh(&mut self, t: &Terrain, stats: &mut FrameStats) -> Arc<Mesh> {
+    fn mesh(&mut self, t: &Terrain, stats: &mut FrameStats) -> Result<Arc<Mesh>, HeightmapError> {
         let key = mesh_key(t);
+        let map = load_heightmap(t)?;
+        let map_id = map.as_ref().map(|m| Arc::as_ptr(m) as usize);
+        if map_id != self.heightmap_id {
+            self.forget_frame_data();
+            self.visibility = None;
+        }
         if let Some((k, m)) = &self.mesh
             && *k == key
+            && map_id == self.heightmap_id
         {
             stats.caches.push((Cache::TerrainMesh, CacheEvent::Hit));
-            return m.clone();
+            return Ok(m.clone());
         }
-        let m = Arc::new(Mesh::terrain(t));
+        self.heightmap_id = map_id;
+        let m = Arc::new(Mesh::terrain(t, map.as_deref()));
         self.preview_mesh = m.coarsened(t.resolution as usize).map(Arc::new);
         self.mesh = Some((key, m.clone()));
         stats.caches.push((Cache::TerrainMesh, CacheEvent::Rebuilt));
-        m
+        Ok(m)
     }
 
     fn textures(&mut self, seed: u32, stats: &mut FrameStats) -> Arc<CloudTextures> {

@@ -26,21 +26,20 @@ pub fn is_png(bytes: &[u8]) -> bool {
     bytes.starts_with(&PNG_SIGNATURE)
 }
 
-/// The scene's TOML as a PNG embeds it: [`scene_to_toml`], with a relative `clouds.grid` made
-/// absolute when the file exists, since the picture may be opened from anywhere.
+/// The scene's TOML as a PNG embeds it: [`scene_to_toml`], with relative file paths
+/// (`clouds.grid`, `terrain.heightmap`) made absolute where the file exists, since the picture
+/// may be opened from anywhere.
 pub fn scene_text_for_png(scene: &Scene) -> String {
-    let grid = Path::new(&scene.clouds.grid);
-    if scene.clouds.grid.is_empty() || grid.is_absolute() {
-        return scene_to_toml(scene);
-    }
-    match std::fs::canonicalize(grid) {
-        Ok(abs) => {
-            let mut s = scene.clone();
-            s.clouds.grid = abs.to_string_lossy().into_owned();
-            scene_to_toml(&s)
+    let mut s = scene.clone();
+    for path in [&mut s.clouds.grid, &mut s.terrain.heightmap] {
+        if !path.is_empty()
+            && Path::new(path.as_str()).is_relative()
+            && let Ok(abs) = std::fs::canonicalize(path.as_str())
+        {
+            *path = abs.to_string_lossy().into_owned();
         }
-        Err(_) => scene_to_toml(scene),
     }
+    scene_to_toml(&s)
 }
 
 /// Why a PNG holds no scene.
@@ -126,7 +125,7 @@ pub fn encode_png(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::scene::parse::parse_scene;
 
@@ -182,7 +181,7 @@ mod tests {
         // IHDR: width and height at bytes 16..24; fix the chunk's CRC after the edit.
         bytes[16..20].copy_from_slice(&100_000u32.to_be_bytes());
         bytes[20..24].copy_from_slice(&100_000u32.to_be_bytes());
-        let crc = crc32(&bytes[12..29]);
+        let crc = png_crc32(&bytes[12..29]);
         bytes[29..33].copy_from_slice(&crc.to_be_bytes());
         assert_eq!(
             scene_text_from_png(&bytes),
@@ -193,14 +192,14 @@ mod tests {
         );
         bytes[16..20].copy_from_slice(&16_384u32.to_be_bytes());
         bytes[20..24].copy_from_slice(&16_384u32.to_be_bytes());
-        let crc = crc32(&bytes[12..29]);
+        let crc = png_crc32(&bytes[12..29]);
         bytes[29..33].copy_from_slice(&crc.to_be_bytes());
         let text = scene_text_from_png(&bytes).unwrap();
         assert!(text.contains("width = 8"));
     }
 
-    /// CRC-32 (ISO 3309) as PNG chunks use it; for editing test files only.
-    fn crc32(data: &[u8]) -> u32 {
+    /// CRC-32 (ISO 3309) as PNG chunks use it; for editing test files.
+    pub(crate) fn png_crc32(data: &[u8]) -> u32 {
         let mut crc = 0xffff_ffffu32;
         for &b in data {
             crc ^= u32::from(b);

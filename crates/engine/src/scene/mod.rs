@@ -319,6 +319,12 @@ pub struct Terrain {
     pub color: [f64; 3],
     /// Diffuse reflectance k_d; the surface albedo is `diffuse × color`.
     pub diffuse: f64,
+    /// `terrain.heightmap`: a PNG or GeoTIFF file, or "" for the Perlin noise.
+    pub heightmap: String,
+    /// `terrain.heightmap_extent_m` (0 = `extent`).
+    pub heightmap_extent_m: f64,
+    /// `terrain.height_scale_m` (0 = automatic).
+    pub height_scale_m: f64,
 }
 
 /// `[sky]`.
@@ -409,6 +415,9 @@ impl Default for Scene {
                 octaves: 5,
                 color: [0.42, 0.62, 0.24],
                 diffuse: 0.45,
+                heightmap: String::new(),
+                heightmap_extent_m: 0.0,
+                height_scale_m: 0.0,
             },
             sky: Sky {
                 model: SkyModel::Atmosphere,

@@ -118,10 +118,10 @@ pub enum Kind {
     Choice(&'static [&'static str]),
     /// Three floats, each within the range.
     Vec3(Range),
-    /// A file path: empty, or ending in `.ext`; at most 4096 bytes.
+    /// A file path: empty, or ending in one of `exts`; at most 4096 bytes.
     Path {
-        /// The file extension required (without the dot).
-        ext: &'static str,
+        /// The file extensions allowed (without the dot).
+        exts: &'static [&'static str],
     },
 }
 
@@ -134,7 +134,10 @@ impl Kind {
             Kind::Bool => "true or false".to_string(),
             Kind::Choice(c) => format!("one of {}", c.join(", ")),
             Kind::Vec3(r) => format!("[x, y, z] with each component in {r}"),
-            Kind::Path { ext } => format!("a path to a .{ext} file, or \"\""),
+            Kind::Path { exts } => {
+                let names: Vec<String> = exts.iter().map(|e| format!(".{e}")).collect();
+                format!("a path to a {} file, or \"\"", names.join(" / "))
+            }
         }
     }
 }
@@ -225,14 +228,14 @@ impl ParamSpec {
             (Kind::Bool, ParamValue::Bool(_)) => true,
             (Kind::Choice(c), ParamValue::Choice(s)) => c.contains(s),
             (Kind::Vec3(r), ParamValue::Vec3(v)) => v.iter().all(|x| r.contains(*x)),
-            (Kind::Path { ext }, ParamValue::Text(t)) => {
+            (Kind::Path { exts }, ParamValue::Text(t)) => {
                 t.is_empty()
                     || (t.len() <= 4096
                         && !t.contains('\0')
                         && std::path::Path::new(t)
                             .extension()
                             .and_then(|e| e.to_str())
-                            .is_some_and(|e| e.eq_ignore_ascii_case(ext)))
+                            .is_some_and(|e| exts.iter().any(|x| e.eq_ignore_ascii_case(x))))
             }
             _ => false,
         };
@@ -751,7 +754,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
         ),
         ParamSpec {
             key: "clouds.grid",
-            kind: Kind::Path { ext: "vol" },
+            kind: Kind::Path { exts: &["vol"] },
             unit: "",
             doc: "σt grid (1/m) for `shape = \"grid\"`, in Mitsuba's `.vol` format (e.g. from `cloudscape export-volume`); relative paths are relative to the scene file.",
             get: |s| ParamValue::Text(s.clouds.grid.clone()),
@@ -820,6 +823,34 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             Range::closed(0.0, 1.0),
             "",
             "Diffuse reflectance k_d (albedo = diffuse × color)."
+        ),
+        ParamSpec {
+            key: "terrain.heightmap",
+            kind: Kind::Path {
+                exts: &["png", "tif", "tiff"],
+            },
+            unit: "",
+            doc: "Heights from a file instead of the Perlin noise: a grayscale PNG (16 or 8 bits) or a GeoTIFF DEM (one band), sampled bilinearly; relative paths are relative to the scene file.",
+            get: |s| ParamValue::Text(s.terrain.heightmap.clone()),
+            set: |s, v| {
+                if let ParamValue::Text(t) = v {
+                    s.terrain.heightmap = t;
+                }
+            },
+        },
+        float!(
+            "terrain.heightmap_extent_m",
+            terrain.heightmap_extent_m,
+            Range::closed(0.0, 1.0e6),
+            "m",
+            "Side of the square the heightmap covers (its longer side), centred on the origin, north (row 0) toward −Z; 0 = `terrain.extent`."
+        ),
+        float!(
+            "terrain.height_scale_m",
+            terrain.height_scale_m,
+            Range::closed(0.0, 1.0e5),
+            "m",
+            "Metres per heightmap unit: a PNG sample at full scale is this high, a GeoTIFF sample is multiplied by it; 0 = automatic (`terrain.relief` for a PNG, 1 for a GeoTIFF in metres)."
         ),
         choice!(
             "sky.model",

@@ -269,9 +269,10 @@ pub fn load_scene_bytes(bytes: &[u8], origin: &str, base_dir: &Path) -> Result<S
         ));
     }
     let mut scene = parse_scene(&text, origin)?;
-    let grid = Path::new(&scene.clouds.grid);
-    if !scene.clouds.grid.is_empty() && grid.is_relative() {
-        scene.clouds.grid = base_dir.join(grid).to_string_lossy().into_owned();
+    for path in [&mut scene.clouds.grid, &mut scene.terrain.heightmap] {
+        if !path.is_empty() && Path::new(path.as_str()).is_relative() {
+            *path = base_dir.join(path.as_str()).to_string_lossy().into_owned();
+        }
     }
     Ok(scene)
 }

@@ -240,7 +240,7 @@ mod tests {
     fn terrain_hits_match_brute_force() {
         let mut t = crate::scene::Scene::default().terrain;
         t.resolution = 32;
-        let m = Mesh::terrain(&t);
+        let m = Mesh::terrain(&t, None);
         let h = Heightfield::from_lattice(&m).expect("lattice");
         let mut found = 0;
         for k in 0..200u32 {

@@ -5,6 +5,8 @@
 //! normals are the normalised average of the unit normals of the adjacent faces.
 
 pub mod heightfield;
+pub mod heightmap;
+pub mod mesh_file;
 
 use glam::Vec3;
 use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
@@ -12,6 +14,16 @@ use rayon::prelude::*;
 
 use crate::math::Aabb;
 use crate::scene::Terrain;
+pub use heightmap::{Heightmap, HeightmapError};
+
+/// The heightmap of `terrain.heightmap` (read once per file version), or `None` for the
+/// Perlin terrain.
+pub fn load_heightmap(t: &Terrain) -> Result<Option<std::sync::Arc<Heightmap>>, HeightmapError> {
+    if t.heightmap.is_empty() {
+        return Ok(None);
+    }
+    heightmap::load_cached(std::path::Path::new(&t.heightmap)).map(Some)
+}
 
 /// A triangle mesh with per-vertex normals, counter-clockwise seen from above (+Y).
 #[derive(Clone, Debug, Default)]
@@ -45,8 +57,9 @@ impl Mesh {
         }
     }
 
-    /// Builds the terrain mesh of a scene's `[terrain]` table.
-    pub fn terrain(t: &Terrain) -> Mesh {
+    /// Builds the terrain mesh of a scene's `[terrain]` table: the Perlin fBm, or the heights
+    /// of `heightmap` (the file of `terrain.heightmap`, [`load_heightmap`]) when given.
+    pub fn terrain(t: &Terrain, heightmap: Option<&Heightmap>) -> Mesh {
         let n = t.resolution as usize;
         let verts = n + 1;
         let extent = t.extent;
@@ -55,14 +68,25 @@ impl Mesh {
             .set_frequency(t.frequency)
             .set_persistence(0.5)
             .set_lacunarity(2.0);
+        let map_extent = if t.heightmap_extent_m > 0.0 {
+            t.heightmap_extent_m
+        } else {
+            extent
+        };
+        let scale = heightmap.map_or(1.0, |m| m.scale(t.height_scale_m, t.relief));
         let heights: Vec<f32> = (0..verts * verts)
             .into_par_iter()
             .map(|k| {
                 let (i, j) = (k % verts, k / verts);
                 let x = -extent * 0.5 + extent * i as f64 / n as f64;
                 let z = -extent * 0.5 + extent * j as f64 / n as f64;
-                let v = fbm.get([x, z]).clamp(-1.0, 1.0);
-                (t.relief * 0.5 * (v + 1.0)) as f32
+                match heightmap {
+                    Some(m) => m.height_at(x, z, map_extent, scale) as f32,
+                    None => {
+                        let v = fbm.get([x, z]).clamp(-1.0, 1.0);
+                        (t.relief * 0.5 * (v + 1.0)) as f32
+                    }
+                }
             })
             .collect();
         Mesh::from_heightmap(n, extent as f32, &heights)
@@ -192,8 +216,8 @@ mod tests {
         let t = crate::scene::Scene::default().terrain;
         let mut small = t.clone();
         small.resolution = 32;
-        let a = Mesh::terrain(&small);
-        let b = Mesh::terrain(&small);
+        let a = Mesh::terrain(&small, None);
+        let b = Mesh::terrain(&small, None);
         assert_eq!(a.positions, b.positions);
         let Aabb { min: lo, max: hi } = a.bounds();
         assert!(lo.y >= 0.0 && hi.y <= small.relief as f32 && hi.y > lo.y);
@@ -202,7 +226,7 @@ mod tests {
     fn coarsened_mesh_keeps_every_second_vertex() {
         let t = crate::scene::Scene::default().terrain;
         let n = t.resolution as usize;
-        let full = Mesh::terrain(&t);
+        let full = Mesh::terrain(&t, None);
         let coarse = full.coarsened(n).expect("even resolution");
         let c = n / 2 + 1;
         assert_eq!(coarse.positions.len(), c * c);

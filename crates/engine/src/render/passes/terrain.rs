@@ -151,7 +151,10 @@ impl RenderManager {
                 terrain_vis = Some(vis);
                 stats.passes_run.push(Pass::Terrain);
             }
-            None => stats.passes_skipped.push(Skip::TerrainDisabled),
+            None => stats.passes_skipped.push(match &setup.terrain_error {
+                Some(e) => Skip::TerrainUnreadable(e.clone()),
+                None => Skip::TerrainDisabled,
+            }),
         }
         terrain_vis
     }
