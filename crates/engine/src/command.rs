@@ -20,6 +20,9 @@ use crate::scene::{CameraSettings, Scene, SceneError};
 pub enum Command {
     /// Replace the whole scene (from a file, a preset or a test); the camera resets to it.
     LoadScene(Box<Scene>),
+    /// Go back to an earlier state of the same scene (undo, redo): scene and camera as given,
+    /// the camera that Reset returns to unchanged.
+    RestoreScene(Box<Scene>),
     /// Set one scene key (validated against the registry).
     SetParam {
         /// The dotted key, e.g. `clouds.density`.
@@ -137,6 +140,7 @@ impl Facade {
                 check_scene(&scene)?;
                 self.load(*scene);
             }
+            Command::RestoreScene(scene) => self.commit(*scene, false)?,
             Command::SetParam { key, value } => {
                 let mut s = self.scene();
                 params::set(&mut s, &key, value)?;

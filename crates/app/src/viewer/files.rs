@@ -23,61 +23,33 @@ impl ViewerApp {
             DialogResult::Chosen(path) => {
                 self.dialog = None;
                 match purpose {
-                    Purpose::OpenScene => match load_scene_file(&path) {
-                        Ok(mut s) => {
-                            let cur = self.facade.scene();
-                            s.render.width = cur.render.width;
-                            s.render.height = cur.render.height;
-                            out.push(Command::LoadScene(Box::new(s)));
-                            self.status = Some((format!("opened {}", path.display()), false));
-                            self.scene_path = scene_file_path(path);
-                        }
-                        Err(e) => self.status = Some((e.to_string(), true)),
-                    },
+                    Purpose::OpenScene | Purpose::OpenGrid => self.open_path(&path, out),
+                    Purpose::OpenHeightmap => self.open_heightmap(&path, out),
                     Purpose::SaveScene => {
                         if self.save_scene(&path) {
                             self.scene_path = Some(path);
+                            if self.quit_after_save {
+                                self.may_close = true;
+                                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+                            }
                         }
+                        self.quit_after_save = false;
                     }
                     Purpose::SavePng | Purpose::SaveExr => self.save_screenshot(path),
-                    Purpose::OpenHeightmap => {
-                        match cloudscape::terrain::heightmap::load_cached(&path) {
-                            Ok(map) => {
-                                out.push(Command::Override(format!(
-                                    "terrain.heightmap={}",
-                                    toml::Value::String(path.display().to_string())
-                                )));
-                                self.status = Some((
-                                    format!(
-                                        "terrain from {} ({} × {} samples)",
-                                        path.display(),
-                                        map.width,
-                                        map.height
-                                    ),
-                                    false,
-                                ));
-                            }
-                            Err(e) => self.status = Some((e.to_string(), true)),
-                        }
-                    }
-                    Purpose::OpenGrid => {
-                        out.push(Command::Override(format!(
-                            "clouds.grid={}",
-                            toml::Value::String(path.display().to_string())
-                        )));
-                        out.push(Command::Override("clouds.shape=grid".into()));
-                        self.status = Some((format!("clouds from {}", path.display()), false));
-                    }
                 }
             }
         }
     }
 
-    /// Saves the current scene as TOML, atomically.
+    /// Saves the current scene as TOML, atomically. Over a scene file, only the keys that
+    /// changed are rewritten: the file's comments, key order and left-out keys stay.
     pub fn save_scene(&mut self, path: &Path) -> bool {
-        match save_text(path, &scene_to_toml(&self.scene())) {
+        let text = super::editor::scene_text_to_save(path, &self.scene());
+        match save_text(path, &text) {
             Ok(()) => {
                 self.status = Some((format!("saved {}", path.display()), false));
+                self.mark_clean();
+                self.note_recent(path);
                 true
             }
             Err(e) => {
@@ -91,7 +63,12 @@ impl ViewerApp {
     pub fn save_screenshot(&mut self, path: PathBuf) {
         let current = self.scene();
         match &self.latest {
-            Some(f) if f.quality == Quality::Full && same_picture(&f.scene, &current) => {
+            Some(f)
+                if f.quality == Quality::Full
+                    && same_picture(&f.scene, &current)
+                    && (f.stats.width, f.stats.height)
+                        == (current.render.width, current.render.height) =>
+            {
                 let (w, h, rad) = (f.stats.width, f.stats.height, f.radiance.clone());
                 let scene = f.scene.clone();
                 self.write_image(&path, w, h, &rad, &scene);

@@ -2,6 +2,17 @@
 
 use super::*;
 
+/// The largest rectangle of `width : height` centred in `canvas` (bars on two sides).
+pub(super) fn letterbox(canvas: egui::Rect, width: u32, height: u32) -> egui::Rect {
+    let aspect = width.max(1) as f32 / height.max(1) as f32;
+    let size = if canvas.width() > canvas.height() * aspect {
+        egui::vec2(canvas.height() * aspect, canvas.height())
+    } else {
+        egui::vec2(canvas.width(), canvas.width() / aspect)
+    };
+    egui::Rect::from_center_size(canvas.center(), size)
+}
+
 impl ViewerApp {
     /// The central canvas: shows the newest frame, turns mouse input into camera commands.
     /// Returns the render size in pixels (None while the canvas has no area).
@@ -16,30 +27,30 @@ impl ViewerApp {
             .show(ui, |ui| {
                 let rect = ui.available_rect_before_wrap();
                 let ppp = ui.ctx().pixels_per_point();
-                let scale = self.view.resolution_scale.clamp(0.05, 1.0);
-                let (w, h) = (
-                    (rect.width() * ppp * scale).round(),
-                    (rect.height() * ppp * scale).round(),
-                );
+                let (w, h) = ((rect.width() * ppp).round(), (rect.height() * ppp).round());
                 if w >= 1.0 && h >= 1.0 {
                     px = Some((w.min(16384.0) as u32, h.min(16384.0) as u32));
                 }
+                // The scene's own resolution, fitted into the canvas with its aspect ratio.
+                let scene = self.facade.scene();
+                let fitted = letterbox(rect, scene.render.width, scene.render.height);
                 let sense = egui::Sense::click_and_drag();
                 let response = match &self.texture {
-                    Some(t) => ui.add(
+                    Some(t) => ui.put(
+                        fitted,
                         egui::Image::new(t)
-                            .fit_to_exact_size(rect.size())
+                            .fit_to_exact_size(fitted.size())
                             .sense(sense)
                             .alt_text("Rendered frame"),
                     ),
                     None => {
-                        let r = ui.allocate_rect(rect, sense);
-                        ui.put(rect, egui::Label::new("rendering…"));
+                        let r = ui.allocate_rect(fitted, sense);
+                        ui.put(fitted, egui::Label::new("rendering…"));
                         r
                     }
                 };
-                self.canvas_input(ui, &response, rect.height(), out);
-                self.slow_frame_progress(ui, rect);
+                self.canvas_input(ui, &response, fitted.height(), out);
+                self.slow_frame_progress(ui, fitted);
             });
         px
     }
@@ -181,7 +192,8 @@ impl ViewerApp {
         });
         // Outside the input closure: the viewport command needs the context's write lock.
         if ui.input(|i| i.modifiers.command && i.key_pressed(Key::Q)) {
-            ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
+            let ctx = ui.ctx().clone();
+            self.request_quit(&ctx);
         }
     }
 }

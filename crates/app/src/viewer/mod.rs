@@ -4,6 +4,7 @@
 //! worker renders a quick preview; when input stops it refines once to full quality and then
 //! nothing more is rendered until something changes (reactive repaint, ~0 % CPU when idle).
 
+mod editor;
 mod export;
 pub mod file_dialog;
 mod files;
@@ -52,7 +53,8 @@ pub use cloudscape::scene::PRESETS;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ViewSettings {
-    /// Render resolution = canvas size in pixels × this.
+    /// The viewer renders the scene's resolution (`render.width × render.height`) × this
+    /// (screenshots and exports always use the scene's own).
     pub resolution_scale: f32,
     /// Preview resolution relative to the full render while interacting.
     pub preview_scale: f32,
@@ -64,7 +66,7 @@ pub struct ViewSettings {
 impl Default for ViewSettings {
     fn default() -> Self {
         ViewSettings {
-            resolution_scale: 0.75,
+            resolution_scale: 1.0,
             preview_scale: cloudscape::render::PREVIEW_SCALE,
             paused: false,
             animation_speed: 10.0,
@@ -80,6 +82,8 @@ struct Persisted {
     view: ViewSettings,
     scene_toml: Option<String>,
     scene_path: Option<PathBuf>,
+    /// Scene files opened or saved lately, newest first.
+    recent: Vec<PathBuf>,
 }
 
 /// A rolling rate counter.
@@ -118,6 +122,8 @@ struct FrameKey {
     /// `path`: the samples per pixel already on screen when this refinement was asked for
     /// (each request continues the accumulation until `render.spp`).
     samples: u32,
+    /// The render scale it was asked at (its bits).
+    scale_bits: u32,
 }
 
 pub struct ViewerApp {
@@ -130,6 +136,22 @@ pub struct ViewerApp {
     shown: Option<FrameKey>,
     /// Requests not answered yet, oldest first (the worker may drop superseded ones).
     in_flight: VecDeque<(u64, FrameKey)>,
+    /// The scene as last opened or saved (without the clock), for the dirty marker.
+    clean: Scene,
+    /// A scene was just opened: mark it clean once its command has run.
+    clean_pending: bool,
+    undoer: egui::util::undoer::Undoer<Scene>,
+    /// The window title last sent.
+    title: String,
+    /// Quitting waits for the unsaved-changes question.
+    confirm_quit: bool,
+    /// The user chose to quit as things are.
+    may_close: bool,
+    /// Close once the Save dialog has saved.
+    quit_after_save: bool,
+    recent: Vec<PathBuf>,
+    /// The canvas size in pixels (for Render → Fit canvas).
+    canvas_px: Option<(u32, u32)>,
     next_id: u64,
     last_input: Option<Instant>,
     last_anim: Option<Instant>,
@@ -157,10 +179,20 @@ pub struct ViewerApp {
 impl ViewerApp {
     /// A viewer on a scene (no persistence); used by tests and as the base of [`Self::from_creation`].
     pub fn new(scene: Scene, scene_path: Option<PathBuf>, view: ViewSettings) -> ViewerApp {
+        let clean = editor::edit_state(&scene);
         ViewerApp {
             facade: Facade::new(scene),
             view,
             scene_path,
+            clean,
+            clean_pending: false,
+            undoer: egui::util::undoer::Undoer::default(),
+            title: String::new(),
+            confirm_quit: false,
+            may_close: false,
+            quit_after_save: false,
+            recent: Vec::new(),
+            canvas_px: None,
             worker: RenderWorker::spawn(),
             texture: None,
             latest: None,
@@ -208,7 +240,8 @@ impl ViewerApp {
                 _ => (Scene::bundled_default(), None),
             },
         };
-        let app = ViewerApp::new(scene, path, persisted.view);
+        let mut app = ViewerApp::new(scene, path, persisted.view);
+        app.recent = persisted.recent;
         app.worker.set_repaint_context(&cc.egui_ctx);
         app
     }
@@ -270,7 +303,10 @@ impl ViewerApp {
         self.menu_bar(ui, &mut commands);
         self.side_panel(ui, &mut commands);
         let canvas_px = self.canvas(ui, &mut commands);
+        self.canvas_px = canvas_px;
         self.keyboard(ui, &mut commands);
+        self.shortcuts(ui.ctx(), &mut commands);
+        self.dropped_files(ui.ctx(), &mut commands);
         self.file_dialog(ui.ctx(), &mut commands);
         self.export_ui(ui.ctx());
 
@@ -278,11 +314,16 @@ impl ViewerApp {
         for c in commands {
             self.execute(c);
         }
+        if self.clean_pending {
+            self.clean_pending = false;
+            self.mark_clean();
+        }
+        self.editor_frame(ui.ctx());
         if had_input {
             self.last_input = Some(now);
         }
-        if let Some(px) = canvas_px {
-            self.schedule_render(ui.ctx(), px, now);
+        if canvas_px.is_some() {
+            self.schedule_render(ui.ctx(), now);
         }
         if let Some(t) = self.log
             && now.duration_since(t) >= Duration::from_secs(1)
@@ -345,20 +386,45 @@ impl ViewerApp {
         egui::Panel::top("menu").show(ui, |ui| {
             egui::MenuBar::new().ui(ui, |ui| {
                 ui.menu_button("File", |ui| {
-                    if ui.button("Open scene…").clicked() {
+                    let ctx = ui.ctx().clone();
+                    let sc = |s: &egui::KeyboardShortcut| ctx.format_shortcut(s);
+                    if ui
+                        .add(egui::Button::new("Open scene…").shortcut_text(sc(&editor::OPEN)))
+                        .clicked()
+                    {
                         self.dialog = Some(FileDialog::new(
                             Purpose::OpenScene,
                             self.scene_path.as_deref(),
                         ));
                     }
+                    ui.add_enabled_ui(!self.recent.is_empty(), |ui| {
+                        ui.menu_button("Open recent", |ui| {
+                            for p in self.recent.clone() {
+                                if ui.button(p.display().to_string()).clicked() {
+                                    self.open_path(&p, out);
+                                }
+                            }
+                        });
+                    });
                     if ui
-                        .add_enabled(self.scene_path.is_some(), egui::Button::new("Save scene"))
+                        .add(egui::Button::new("Save scene").shortcut_text(sc(&editor::SAVE)))
                         .clicked()
-                        && let Some(p) = self.scene_path.clone()
                     {
-                        self.save_scene(&p);
+                        match self.scene_path.clone() {
+                            Some(p) => {
+                                self.save_scene(&p);
+                            }
+                            None => {
+                                self.dialog = Some(FileDialog::new(Purpose::SaveScene, None));
+                            }
+                        }
                     }
-                    if ui.button("Save scene as…").clicked() {
+                    if ui
+                        .add(
+                            egui::Button::new("Save scene as…").shortcut_text(sc(&editor::SAVE_AS)),
+                        )
+                        .clicked()
+                    {
                         self.dialog = Some(FileDialog::new(
                             Purpose::SaveScene,
                             self.scene_path.as_deref(),
@@ -371,6 +437,16 @@ impl ViewerApp {
                         self.dialog = Some(FileDialog::new(Purpose::OpenHeightmap, None));
                     }
                     ui.separator();
+                    if ui
+                        .add(
+                            egui::Button::new("Quick screenshot")
+                                .shortcut_text(sc(&editor::SCREENSHOT)),
+                        )
+                        .on_hover_text("A PNG beside the scene file, named by the time")
+                        .clicked()
+                    {
+                        self.quick_screenshot();
+                    }
                     if ui.button("Save screenshot (PNG)…").clicked() {
                         self.dialog = Some(FileDialog::new(Purpose::SavePng, None));
                     }
@@ -387,8 +463,39 @@ impl ViewerApp {
                         self.export_dialog = Some(export::ExportDialog::default());
                     }
                     ui.separator();
-                    if ui.button("Quit (Ctrl+Q)").clicked() {
-                        ui.ctx().send_viewport_cmd(egui::ViewportCommand::Close);
+                    if ui
+                        .add(egui::Button::new("Quit").shortcut_text("Ctrl+Q"))
+                        .clicked()
+                    {
+                        self.request_quit(&ctx);
+                    }
+                });
+                ui.menu_button("Edit", |ui| {
+                    let ctx = ui.ctx().clone();
+                    let current = editor::edit_state(&self.facade.scene());
+                    let (can_undo, can_redo) = (
+                        self.undoer.has_undo(&current),
+                        self.undoer.has_redo(&current),
+                    );
+                    if ui
+                        .add_enabled(
+                            can_undo,
+                            egui::Button::new("Undo")
+                                .shortcut_text(ctx.format_shortcut(&editor::UNDO)),
+                        )
+                        .clicked()
+                    {
+                        self.undo(out);
+                    }
+                    if ui
+                        .add_enabled(
+                            can_redo,
+                            egui::Button::new("Redo")
+                                .shortcut_text(ctx.format_shortcut(&editor::REDO)),
+                        )
+                        .clicked()
+                    {
+                        self.redo(out);
                     }
                 });
                 ui.menu_button("Presets", |ui| {
@@ -452,13 +559,17 @@ impl ViewerApp {
                     egui::CollapsingHeader::new("Clouds")
                         .default_open(true)
                         .show(ui, |ui| self.clouds.ui(ui, &scene, out));
+                    egui::CollapsingHeader::new("Camera")
+                        .default_open(false)
+                        .show(ui, |ui| panels::CameraPanel.ui(ui, &scene, out));
                     egui::CollapsingHeader::new("Terrain & sky")
                         .default_open(false)
                         .show(ui, |ui| self.terrain.ui(ui, &scene, out));
                     egui::CollapsingHeader::new("Render")
                         .default_open(true)
                         .show(ui, |ui| {
-                            self.render.ui(ui, &scene, &mut self.view, out);
+                            self.render
+                                .ui(ui, &scene, &mut self.view, self.canvas_px, out);
                             if ui.button("Reset view").clicked() {
                                 out.push(Command::ResetCamera);
                             }
@@ -495,6 +606,7 @@ impl eframe::App for ViewerApp {
             view: self.view.clone(),
             scene_toml: Some(scene_to_toml(&self.facade.scene())),
             scene_path: self.scene_path.clone(),
+            recent: self.recent.clone(),
         };
         eframe::set_value(storage, eframe::APP_KEY, &p);
     }

@@ -268,6 +268,68 @@ impl CloudPanel {
     }
 }
 
+/// Camera: the orbit's pivot, distance, yaw, pitch and field of view, as numbers.
+#[derive(Default)]
+pub struct CameraPanel;
+
+impl CameraPanel {
+    pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
+        let c = &scene.camera;
+        ui.horizontal(|ui| {
+            ui.label("Pivot");
+            let mut p = c.pivot;
+            let mut changed = false;
+            for (v, axis) in p.iter_mut().zip(["x ", "y ", "z "]) {
+                changed |= ui
+                    .add(
+                        egui::DragValue::new(v)
+                            .speed(10.0)
+                            .prefix(axis)
+                            .suffix(" m"),
+                    )
+                    .changed();
+            }
+            if changed && p != c.pivot {
+                out.push(Command::SetParam {
+                    key: "camera.pivot".into(),
+                    value: ParamValue::Vec3(p),
+                });
+            }
+        });
+        for (key, label, value, speed, unit) in [
+            ("camera.distance", "Distance", c.distance, 10.0, " m"),
+            ("camera.yaw_deg", "Yaw", c.yaw_deg, 0.5, "°"),
+            ("camera.pitch_deg", "Pitch", c.pitch_deg, 0.5, "°"),
+            ("camera.fov_y_deg", "Field of view", c.fov_y_deg, 0.2, "°"),
+        ] {
+            let mut v = value;
+            let range = params::find(key).map_or(f64::MIN..=f64::MAX, |s| match s.kind {
+                params::Kind::Float(r) => r.min..=r.max,
+                _ => f64::MIN..=f64::MAX,
+            });
+            ui.horizontal(|ui| {
+                ui.label(label);
+                if ui
+                    .add(
+                        egui::DragValue::new(&mut v)
+                            .speed(speed)
+                            .range(range)
+                            .suffix(unit),
+                    )
+                    .on_hover_text(key)
+                    .changed()
+                    && v != value
+                {
+                    out.push(Command::SetParam {
+                        key: key.into(),
+                        value: ParamValue::Float(v),
+                    });
+                }
+            });
+        }
+    }
+}
+
 /// Terrain: relief, extent, grid, noise, material, seed.
 #[derive(Default)]
 pub struct TerrainPanel;
@@ -353,6 +415,7 @@ impl RenderPanel {
         ui: &mut Ui,
         scene: &Scene,
         view: &mut ViewSettings,
+        canvas_px: Option<(u32, u32)>,
         out: &mut Vec<Command>,
     ) {
         choice(ui, scene, "render.integrator", "Integrator", out);
@@ -412,12 +475,45 @@ impl RenderPanel {
             0.0..=0.5,
             out,
         );
+        ui.horizontal(|ui| {
+            let (mut w, mut h) = (scene.render.width, scene.render.height);
+            ui.label("Resolution");
+            let dw = ui.add(egui::DragValue::new(&mut w).range(1..=16384).suffix(" px"));
+            ui.label("×");
+            let dh = ui.add(egui::DragValue::new(&mut h).range(1..=16384).suffix(" px"));
+            if (dw.changed() || dh.changed()) && (w, h) != (scene.render.width, scene.render.height)
+            {
+                out.push(Command::Resize {
+                    width: w,
+                    height: h,
+                });
+            }
+            if let Some((cw, ch)) = canvas_px
+                && ui
+                    .button("Fit canvas")
+                    .on_hover_text("The canvas's size in pixels")
+                    .clicked()
+            {
+                out.push(Command::Resize {
+                    width: cw,
+                    height: ch,
+                });
+            }
+        })
+        .response
+        .on_hover_text(
+            "render.width × render.height: the size of renders, screenshots and exports; the \
+             canvas shows it fitted with its aspect ratio",
+        );
         ui.add(
             Slider::new(&mut view.resolution_scale, 0.2..=1.0)
-                .text("Resolution scale")
+                .text("Render scale")
                 .suffix(" ×"),
         )
-        .on_hover_text("Render resolution = canvas size × this");
+        .on_hover_text(
+            "The viewer renders the resolution × this (faster on slow machines); screenshots \
+             and exports use the full resolution",
+        );
         ui.horizontal(|ui| {
             let label = if view.paused { "Play" } else { "Pause" };
             if ui.button(label).on_hover_text("Space").clicked() {

@@ -6,19 +6,14 @@ use super::*;
 impl ViewerApp {
     /// Decides what to render next: resize, animation step, preview while interacting, one
     /// full-quality refinement when input stops, nothing when nothing changed.
-    pub(super) fn schedule_render(
-        &mut self,
-        ctx: &egui::Context,
-        (w, h): (u32, u32),
-        now: Instant,
-    ) {
-        let cur = self.facade.scene();
-        if (cur.render.width, cur.render.height) != (w, h) {
-            self.execute(Command::Resize {
-                width: w,
-                height: h,
-            });
-        }
+    pub(super) fn schedule_render(&mut self, ctx: &egui::Context, now: Instant) {
+        // The scene's resolution × the viewer's render scale; a pending screenshot wants the
+        // scene's own.
+        let scale = if self.pending_screenshot.is_some() {
+            1.0
+        } else {
+            self.view.resolution_scale.clamp(0.1, 1.0)
+        };
         let animating = self.animating() && self.pending_screenshot.is_none();
         if animating {
             if !self.worker.is_busy() {
@@ -53,6 +48,7 @@ impl ViewerApp {
             quality,
             refined: false,
             samples: 0,
+            scale_bits: scale.to_bits(),
         };
         // Progressive refinement: once the full frame of this scene is on screen, if it
         // interpolated pixels (adaptive sampling), the same frame with every cloud pixel
@@ -96,9 +92,9 @@ impl ViewerApp {
                 .is_some_and(|s| s.quality == Quality::Full && s.scene == key.scene);
         if !already && !full_shown {
             let scene = match quality {
-                Quality::Preview => preview_scene(&key.scene, self.view.preview_scale),
-                Quality::Full if key.refined => refined_scene(&key.scene),
-                Quality::Full => key.scene.clone(),
+                Quality::Preview => preview_scene(&key.scene, self.view.preview_scale * scale),
+                Quality::Full if key.refined => preview_scene(&refined_scene(&key.scene), scale),
+                Quality::Full => preview_scene(&key.scene, scale),
             };
             self.next_id += 1;
             self.worker.request(RenderRequest {

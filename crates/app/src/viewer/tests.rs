@@ -160,11 +160,8 @@ fn save_then_open_round_trips_the_scene_exactly() {
     h.get_by_role_and_label(Role::Button, "Open").click();
     h.step();
     h.step();
-    let mut reopened = h.state().scene();
-    // The canvas decides the image size; everything else comes from the file.
-    reopened.render.width = saved.render.width;
-    reopened.render.height = saved.render.height;
-    assert_eq!(reopened, saved);
+    // Everything comes from the file, the resolution included.
+    assert_eq!(h.state().scene(), saved);
 }
 
 #[test]
@@ -477,7 +474,7 @@ fn path_accumulates_progressively_and_stops_at_spp() {
 #[test]
 fn export_animation_writes_frames_from_the_dialog() {
     let dir = tempfile::tempdir().unwrap();
-    let mut h = harness(small_scene(&[]));
+    let mut h = harness(small_scene(&["render.width=200", "render.height=150"]));
     wait_first_frame(&mut h);
     h.get_by_role_and_label(Role::Button, "File").click();
     for _ in 0..4 {
@@ -521,10 +518,13 @@ fn export_animation_writes_frames_from_the_dialog() {
     }
     let (msg, is_err) = h.state().status.clone().unwrap();
     assert!(!is_err && msg.contains("exported 3 frames"), "{msg}");
-    // The frames have the view's size.
-    let stats = h.state().latest_stats().unwrap().clone();
+    // The frames have the scene's resolution.
+    let s = h.state().scene();
     let img = image::open(dir.path().join("f_00.png")).unwrap();
-    assert_eq!((img.width(), img.height()), (stats.width, stats.height));
+    assert_eq!(
+        (img.width(), img.height()),
+        (s.render.width, s.render.height)
+    );
 }
 
 #[test]
@@ -613,8 +613,12 @@ fn opening_a_heightmap_makes_it_the_terrain() {
             .latest_stats()
             .is_some_and(|st| st.triangles_drawn > 0)
     );
-    h.get_by_label("Terrain & sky").click();
-    h.step();
+    // Fold the sections above so the Terrain section is in view.
+    for header in ["Sun", "Clouds", "Terrain & sky"] {
+        // The section's header comes before any widget of the same name.
+        h.get_all_by_label(header).next().unwrap().click();
+        h.step();
+    }
     h.step();
     assert!(h.query_by_label("Heightmap: elev.tif").is_some());
     // Not a heightmap: refused, the scene keeps the DEM.
@@ -636,4 +640,162 @@ fn opening_a_heightmap_makes_it_the_terrain() {
         status.1 && status.0.contains("neither a PNG nor a TIFF"),
         "{status:?}"
     );
+}
+
+/// A file dropped on the window, as the integration hands it to egui.
+#[derive(Debug)]
+struct Dropped(std::path::PathBuf);
+
+impl egui::DroppedFile for Dropped {
+    fn path(&self) -> &std::path::Path {
+        &self.0
+    }
+    fn bytes(&self) -> Result<Vec<u8>, String> {
+        std::fs::read(&self.0).map_err(|e| e.to_string())
+    }
+}
+
+/// The scene's resolution is its own: kept when a file opens, shown fitted with its aspect
+/// ratio, and set from the Render panel (Fit canvas takes the canvas's pixels).
+#[test]
+fn the_scene_resolution_is_kept_and_letterboxed() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wide.toml");
+    std::fs::write(
+        &path,
+        "[render]\nwidth = 400\nheight = 100\nview_steps = 16\n",
+    )
+    .unwrap();
+    let mut h = harness(small_scene(&[]));
+    wait_first_frame(&mut h);
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenScene, Some(&path)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    let s = h.state().scene();
+    assert_eq!((s.render.width, s.render.height), (400, 100));
+    // The full frame rendered is the scene's size × the render scale (the panel's slider
+    // holds it at its least, 0.2).
+    let scale = h.state().view.resolution_scale;
+    let want = (
+        (400.0 * scale).round() as u32,
+        (100.0 * scale).round() as u32,
+    );
+    step_until(&mut h, "a full frame of the wide scene", |a| {
+        a.latest_stats()
+            .is_some_and(|st| (st.width, st.height) == want)
+    });
+    h.step();
+    let r = h.get_by_label("Rendered frame").rect();
+    assert!((r.width() / r.height() - 4.0).abs() < 0.05, "{r:?}");
+    // Fold the sections above so the Render section is in view.
+    for header in ["Sun", "Clouds"] {
+        h.get_all_by_label(header).next().unwrap().click();
+        h.step();
+    }
+    h.step();
+    h.get_by_role_and_label(Role::Button, "Fit canvas").click();
+    h.step();
+    let s = h.state().scene();
+    let canvas = h.state().canvas_px.unwrap();
+    assert_eq!((s.render.width, s.render.height), canvas);
+    assert!(canvas.0 > 100 && canvas.1 > 100);
+}
+
+/// Ctrl+Z takes back a slider drag as one step and a camera move as another; Ctrl+Shift+Z
+/// brings them back; Edit shows them.
+#[test]
+fn undo_and_redo_take_back_edits_a_drag_at_a_time() {
+    let mut h = harness(small_scene(&[]));
+    for _ in 0..8 {
+        h.step();
+    }
+    let start = h.state().scene();
+    // One drag: three values a quarter second apart, then a still second.
+    for v in [0.3, 0.35, 0.4] {
+        h.get_by_role_and_label(Role::Slider, "Coverage")
+            .set_value_accesskit(v);
+        h.step();
+    }
+    for _ in 0..8 {
+        h.step();
+    }
+    let after_drag = h.state().scene();
+    assert_eq!(after_drag.clouds.coverage, 0.4);
+    h.key_press(egui::Key::ArrowLeft);
+    for _ in 0..8 {
+        h.step();
+    }
+    assert_ne!(h.state().scene().camera, start.camera);
+    let cmd = egui::Modifiers::COMMAND;
+    h.key_press_modifiers(cmd, egui::Key::Z);
+    h.step();
+    let s = h.state().scene();
+    assert_eq!(
+        (s.camera.clone(), s.clouds.coverage),
+        (start.camera.clone(), 0.4)
+    );
+    h.key_press_modifiers(cmd, egui::Key::Z);
+    h.step();
+    assert_eq!(h.state().scene().clouds.coverage, start.clouds.coverage);
+    h.key_press_modifiers(cmd | egui::Modifiers::SHIFT, egui::Key::Z);
+    h.step();
+    assert_eq!(h.state().scene().clouds.coverage, 0.4);
+}
+
+/// The title names the file and marks unsaved changes; quitting with them asks first; saving
+/// clears the mark and keeps the file's comments; dropped files open; recent files are kept.
+#[test]
+fn title_dirty_marker_quit_question_drop_and_recent() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("mine.toml");
+    std::fs::write(
+        &path,
+        "# my favourite sky\n[clouds]\ncoverage = 0.5 # fair\n",
+    )
+    .unwrap();
+    let scene = load_scene_file(&path).unwrap();
+    let mut s = small_scene(&[]);
+    s.clouds = scene.clouds.clone();
+    let mut h = harness(s);
+    h.step();
+    // Dropping the file opens it.
+    h.input_mut()
+        .dropped_files
+        .push(std::sync::Arc::new(Dropped(path.clone())));
+    h.step();
+    h.step();
+    assert_eq!(h.state().window_title(), "mine.toml — cloudscape");
+    assert_eq!(
+        h.state().recent.first(),
+        Some(&path.canonicalize().unwrap())
+    );
+    h.get_by_role_and_label(Role::Slider, "Coverage")
+        .set_value_accesskit(0.7);
+    h.step();
+    assert_eq!(h.state().window_title(), "mine.toml • — cloudscape");
+    let ctx = h.ctx.clone();
+    h.state_mut().request_quit(&ctx);
+    h.step();
+    h.step();
+    assert!(h.query_by_label("Unsaved changes").is_some());
+    h.get_by_role_and_label(Role::Button, "Cancel").click();
+    h.step();
+    h.step();
+    assert!(h.query_by_label("Unsaved changes").is_none());
+    // Ctrl+S saves over the file, keeping its comments.
+    h.key_press_modifiers(egui::Modifiers::COMMAND, egui::Key::S);
+    h.step();
+    assert_eq!(h.state().window_title(), "mine.toml — cloudscape");
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        text.starts_with("# my favourite sky\n[clouds]\ncoverage = 0.7 # fair\n"),
+        "{text}"
+    );
+    // Moving the camera is a change too; the wind's clock is not.
+    h.key_press(egui::Key::ArrowUp);
+    h.step();
+    assert!(h.state().is_dirty());
 }
