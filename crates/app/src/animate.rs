@@ -306,14 +306,27 @@ pub fn render(
             Sink::Sequence => {
                 let path = target.frame_path(k).unwrap_or_default();
                 let scene = facade.scene();
-                save_image(
-                    &path,
-                    frame.width,
-                    frame.height,
-                    &frame.radiance,
-                    exposure,
-                    Some(&scene),
-                )?;
+                match (
+                    OutputKind::from_path(&path),
+                    facade.renderer().frame_layers(&facade.scene()),
+                ) {
+                    (Some(OutputKind::Exr), Some(layers)) => cloudscape::output::save_exr_layers(
+                        &path,
+                        frame.width,
+                        frame.height,
+                        &frame.radiance,
+                        &layers,
+                        &scene,
+                    )?,
+                    _ => save_image(
+                        &path,
+                        frame.width,
+                        frame.height,
+                        &frame.radiance,
+                        exposure,
+                        Some(&scene),
+                    )?,
+                }
             }
             Sink::Apng { writer, .. } => {
                 writer

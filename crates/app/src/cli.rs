@@ -654,6 +654,18 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
         )
         .context("cannot write the PNG to standard output")?;
         std::io::Write::flush(&mut out).context("cannot write the PNG to standard output")?;
+    } else if let (Some(OutputKind::Exr), Some(layers)) = (
+        OutputKind::from_path(&a.out),
+        facade.renderer().frame_layers(&facade.scene()),
+    ) {
+        cloudscape::output::save_exr_layers(
+            &a.out,
+            frame.width,
+            frame.height,
+            &frame.radiance,
+            &layers,
+            &facade.scene(),
+        )?;
     } else {
         save_image(
             &a.out,

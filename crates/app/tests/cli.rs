@@ -1470,3 +1470,74 @@ fn a_real_dem_round_trips_through_the_obj_export() {
 fn toml_string(s: &str) -> String {
     format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
 }
+
+/// An EXR render carries its layers and camera: the composite is `clouds + clouds.T ·
+/// terrain` wherever terrain is drawn, `worldToCamera` puts the pivot straight ahead at the
+/// camera's distance, and the header's scene is the scene rendered.
+#[test]
+fn exr_renders_carry_layers_and_the_camera() {
+    use exr::prelude::*;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.exr");
+    let o = cloudscape(&[&["render", "-o", out.to_str().unwrap()][..], &SMALL].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let image = read_all_flat_layers_from_file(&out).unwrap();
+    let layer = &image.layer_data[0];
+    let channel = |name: &str| -> Vec<f32> {
+        let c = layer
+            .channel_data
+            .list
+            .iter()
+            .find(|c| c.name.to_string() == name)
+            .unwrap_or_else(|| panic!("no channel {name}"));
+        c.sample_data.values_as_f32().collect()
+    };
+    let (r, cr, ct, tr, z) = (
+        channel("R"),
+        channel("clouds.R"),
+        channel("clouds.T"),
+        channel("terrain.R"),
+        channel("depth.Z"),
+    );
+    for name in ["G", "B", "clouds.G", "clouds.B", "terrain.G", "terrain.B"] {
+        assert_eq!(channel(name).len(), 64 * 48);
+    }
+    let mut terrain_px = 0;
+    let mut cloudy_px = 0;
+    for k in 0..r.len() {
+        assert!((0.0..=1.0).contains(&ct[k]));
+        cloudy_px += usize::from(ct[k] < 0.99);
+        if z[k].is_finite() {
+            terrain_px += 1;
+            assert!(z[k] > 0.0);
+            let composite = cr[k] + ct[k] * tr[k];
+            assert!(
+                (r[k] - composite).abs() <= 1e-5 + 1e-4 * r[k].abs(),
+                "pixel {k}"
+            );
+        }
+    }
+    assert!(
+        terrain_px > 100 && cloudy_px > 10,
+        "{terrain_px} terrain, {cloudy_px} cloudy"
+    );
+    // The camera: the default pivot (0, 800, 0) lies on the view axis at distance 16000 m.
+    let m = layer.attributes.world_to_camera.unwrap();
+    let p = [0.0f32, 800.0, 0.0, 1.0];
+    let cam: Vec<f32> = (0..3)
+        .map(|c| (0..4).map(|r| p[r] * m[r * 4 + c]).sum())
+        .collect();
+    assert!(cam[0].abs() < 0.1 && cam[1].abs() < 0.1, "{cam:?}");
+    assert!((cam[2] - 16000.0).abs() < 1.0, "{cam:?}");
+    assert_eq!(layer.attributes.vertical_field_of_view, Some(50.0));
+    let Some(AttributeValue::Text(text)) =
+        layer.attributes.other.get(&Text::from("cloudscape:scene"))
+    else {
+        panic!("no scene in the header");
+    };
+    let scene = cloudscape::scene::parse_scene(&text.to_string(), "x.exr").unwrap();
+    assert_eq!((scene.render.width, scene.render.height), (64, 48));
+    // `compare` still reads the composite.
+    let o = cloudscape(&["compare", out.to_str().unwrap(), out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

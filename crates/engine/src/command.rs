@@ -203,6 +203,11 @@ impl Facade {
         self.renderer.render(&scene)
     }
 
+    /// The render manager (its caches hold the last frame's layers).
+    pub fn renderer(&self) -> &RenderManager {
+        &self.renderer
+    }
+
     /// Renders the current scene at full quality, counting its long passes off in `progress`
     /// (for a progress bar on another thread).
     pub fn render_observed(&mut self, progress: &crate::render::FrameProgress) -> Frame {

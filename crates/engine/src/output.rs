@@ -462,6 +462,83 @@ pub fn compare(a: &[Vec3], reference: &[Vec3], exposure: f32) -> ImageError {
     }
 }
 
+/// Saves a frame as a multi-channel EXR, atomically: the composite `R G B`, then its layers
+/// `clouds.R G B` (radiance the clouds scatter to the eye), `clouds.T` (their transmittance),
+/// `terrain.R G B` and `depth.Z` (distance along the view axis, m; infinite where there is no
+/// terrain), all linear float32, with the camera in the header: `worldToCamera` (OpenEXR's
+/// convention: row vectors, left-handed, y up, z forward), the vertical field of view, and the
+/// complete scene TOML in the text attribute `cloudscape:scene`.
+pub fn save_exr_layers(
+    path: &Path,
+    width: u32,
+    height: u32,
+    radiance: &[Vec3],
+    layers: &crate::render::FrameLayers,
+    scene: &Scene,
+) -> Result<(), FileError> {
+    use exr::prelude::*;
+    let (w, h) = (width as usize, height as usize);
+    let channel = |name: &str, v: Vec<f32>| AnyChannel::new(name, FlatSamples::F32(v));
+    let rgb = |prefix: &str, v: &[Vec3]| {
+        [(0, "R"), (1, "G"), (2, "B")].map(|(k, c)| {
+            channel(
+                &format!("{prefix}{c}"),
+                v.iter().map(|p| p.to_array()[k]).collect(),
+            )
+        })
+    };
+    let mut channels: Vec<AnyChannel<FlatSamples>> = Vec::new();
+    channels.extend(rgb("", radiance));
+    channels.extend(rgb("clouds.", &layers.clouds));
+    channels.push(channel("clouds.T", layers.clouds_t.clone()));
+    channels.extend(rgb("terrain.", &layers.terrain));
+    channels.push(channel("depth.Z", layers.depth.clone()));
+    let view = crate::camera::View::new(&scene.camera, width, height);
+    let (e, r, u, f) = (view.eye, view.right, view.up, view.forward);
+    let world_to_camera = [
+        r.x,
+        u.x,
+        f.x,
+        0.0, //
+        r.y,
+        u.y,
+        f.y,
+        0.0, //
+        r.z,
+        u.z,
+        f.z,
+        0.0, //
+        -e.dot(r),
+        -e.dot(u),
+        -e.dot(f),
+        1.0,
+    ];
+    let mut attributes = LayerAttributes {
+        software_name: Some(Text::from("cloudscape")),
+        world_to_camera: Some(world_to_camera),
+        vertical_field_of_view: Some(scene.camera.fov_y_deg as f32),
+        ..LayerAttributes::default()
+    };
+    let text = embed::scene_text_for_png(scene);
+    attributes.other.insert(
+        Text::from("cloudscape:scene"),
+        AttributeValue::Text(Text::new_or_none(text.as_str()).unwrap_or_default()),
+    );
+    let layer = Layer::new(
+        (w, h),
+        attributes,
+        Encoding::FAST_LOSSLESS,
+        AnyChannels::sort(channels.into()),
+    );
+    let image = Image::from_layer(layer);
+    write_atomic(path, |out| {
+        image
+            .write()
+            .to_buffered(out)
+            .map_err(|e| EncodeError::Io(std::io::Error::other(e.to_string())))
+    })
+}
+
 /// Reads an EXR written by [`save_image`] back as linear radiance.
 pub fn load_exr(path: &Path) -> Result<(u32, u32, Vec<Vec3>), FileError> {
     let img = image::open(path)

@@ -58,6 +58,21 @@ pub use progress::FrameProgress;
 pub use setup::PREVIEW_COARSE_MESH;
 pub use setup::{CloudSource, CloudsToDraw, GridError, clouds_to_draw, load_grid};
 
+/// A frame's parts, row 0 on top, for compositing elsewhere: the frame is
+/// `clouds + clouds_t · background`, the background being `terrain` where it is drawn and the
+/// sky elsewhere.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameLayers {
+    /// Radiance the clouds scatter toward the eye (linear RGB).
+    pub clouds: Vec<Vec3>,
+    /// Transmittance of the clouds along the view ray (1 = clear).
+    pub clouds_t: Vec<f32>,
+    /// The terrain's radiance where it is drawn (zero elsewhere).
+    pub terrain: Vec<Vec3>,
+    /// Distance along the view axis to the terrain (m); infinite where there is none.
+    pub depth: Vec<f32>,
+}
+
 /// A rendered frame: linear radiance, row 0 on top.
 #[derive(Clone, Debug)]
 pub struct Frame {
@@ -190,6 +205,55 @@ impl RenderManager {
     /// A manager with every cache empty.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The separate layers of the full-quality frame of `scene` just rendered (from the
+    /// caches it left: the cloud layer, the terrain's visibility buffer and vertex colours,
+    /// each used only when its key is this scene's); `None` for the `path` integrator, which
+    /// does not separate them.
+    pub fn frame_layers(&self, scene: &Scene) -> Option<FrameLayers> {
+        if scene.render.integrator == crate::scene::Integrator::Path {
+            return None;
+        }
+        let (width, height) = (scene.render.width, scene.render.height);
+        let n = width as usize * height as usize;
+        let cloud_key = CloudLayerKey::new(scene, Quality::Full, self.reference_refinement);
+        let (clouds, clouds_t) = match &self.cloud_layer {
+            Some((k, layer)) if *k == cloud_key && layer.pixels.len() == n => (
+                layer.pixels.iter().map(|p| p.radiance).collect(),
+                layer.pixels.iter().map(|p| p.transmittance).collect(),
+            ),
+            _ => (vec![Vec3::ZERO; n], vec![1.0; n]),
+        };
+        let mut terrain = vec![Vec3::ZERO; n];
+        let mut depth = vec![f32::INFINITY; n];
+        if let (Some((vk, vis)), Some((_, colors)), Some((_, mesh))) =
+            (&self.visibility, &self.shading, &self.mesh)
+            && scene.terrain.enabled
+            && vk.camera == scene.camera
+            && vk.size == (width, height)
+            && vis.triangle.len() == n
+            && colors.len() == mesh.positions.len()
+        {
+            crate::raster::resolve(
+                &mesh.indices,
+                colors,
+                &vis.triangle,
+                &vis.weights,
+                &mut terrain,
+            );
+            for (d, inv) in depth.iter_mut().zip(&vis.inv_depth) {
+                if *inv > 0.0 {
+                    *d = 1.0 / inv;
+                }
+            }
+        }
+        Some(FrameLayers {
+            clouds,
+            clouds_t,
+            terrain,
+            depth,
+        })
     }
 
     /// The full terrain mesh and the Gouraud colours of its vertices (sun, sky ambient, cloud
