@@ -372,6 +372,14 @@ fn fuzzed_scene_pngs_are_refused_cleanly() {
                     prop_assert!(msg.starts_with(path.to_str().unwrap()), "{}", msg);
                 }
             }
+            // The same bytes on standard input (`cloudscape scene -`).
+            match cloudscape::scene::parse::load_scene_bytes(&bytes, "<stdin>", dir.path()) {
+                Ok(s) => assert_valid(&s),
+                Err(e) => {
+                    let msg = e.to_string();
+                    prop_assert!(!msg.contains('\n') && msg.starts_with("<stdin>"), "{}", msg);
+                }
+            }
             Ok(())
         })
         .unwrap();
