@@ -391,6 +391,17 @@ struct SceneArgs {
     source: SceneSource,
 }
 
+/// Writes to standard output. A reader that stops early (`cloudscape keys | head`) closes the
+/// pipe: that ends the output quietly, as it does for other command-line tools.
+pub(crate) fn emit(text: &str) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r.context("cannot write to standard output"),
+    }
+}
+
 /// Refuses an output path before any work is done: wrong extension or missing directory.
 pub(crate) fn check_output_path(path: &Path, what: &str) -> anyhow::Result<()> {
     let dir = match path.parent() {
@@ -440,24 +451,30 @@ pub fn run() -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Keys) => {
-            print!("{}", params::markdown_table());
+            emit(&params::markdown_table())?;
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Scene(a)) => {
-            print!("{}", cloudscape::scene::scene_to_toml(&a.source.load()?));
+            emit(&cloudscape::scene::scene_to_toml(&a.source.load()?))?;
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Completions(a)) => {
             let mut cmd = <Cli as clap::CommandFactory>::command();
-            clap_complete::generate(a.shell, &mut cmd, "cloudscape", &mut std::io::stdout());
+            let mut script = Vec::new();
+            clap_complete::generate(a.shell, &mut cmd, "cloudscape", &mut script);
+            emit(&String::from_utf8_lossy(&script))?;
             Ok(ExitCode::SUCCESS)
         }
         Some(Cmd::Man(a)) => {
             let cmd = <Cli as clap::CommandFactory>::command();
             match a.dir {
-                None => clap_mangen::Man::new(cmd)
-                    .render(&mut std::io::stdout().lock())
-                    .context("cannot write the manual page")?,
+                None => {
+                    let mut page = Vec::new();
+                    clap_mangen::Man::new(cmd)
+                        .render(&mut page)
+                        .context("cannot write the manual page")?;
+                    emit(&String::from_utf8_lossy(&page))?;
+                }
                 Some(dir) => {
                     std::fs::create_dir_all(&dir).with_context(|| {
                         format!("cannot create the directory {}", dir.display())
@@ -493,9 +510,12 @@ pub fn run() -> anyhow::Result<ExitCode> {
                 bar.set_message(next.to_string());
             });
             bar.finish_and_clear();
-            print!("{}", crate::report::stability::markdown(&report));
             let failed = report.cases.iter().filter(|c| !c.pass).count();
-            println!("{} passed, {failed} failed", report.cases.len() - failed);
+            emit(&format!(
+                "{}{} passed, {failed} failed\n",
+                crate::report::stability::markdown(&report),
+                report.cases.len() - failed
+            ))?;
             if let Some(j) = &a.json {
                 save_text(j, &(serde_json::to_string_pretty(&report)? + "\n"))?;
             }
@@ -543,12 +563,12 @@ pub fn run() -> anyhow::Result<ExitCode> {
                 {
                     obj.extend(extra);
                 }
-                println!("{}", serde_json::to_string_pretty(&v)?);
+                emit(&(serde_json::to_string_pretty(&v)? + "\n"))?;
             } else {
-                println!(
-                    "rel_rmse {:.5}  cloud_rel_rmse {:.5} ({} cloud px)  max_abs {:.4}  psnr {:.2} dB",
+                emit(&format!(
+                    "rel_rmse {:.5}  cloud_rel_rmse {:.5} ({} cloud px)  max_abs {:.4}  psnr {:.2} dB\n",
                     e.rel_rmse, c.cloud_rel_rmse, c.cloud_pixels, e.max_abs, e.psnr_db
-                );
+                ))?;
             }
             match a.max_rel_rmse {
                 Some(max) if e.rel_rmse > max => {
@@ -763,7 +783,7 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
     });
     spinner.finish_and_clear();
     let report_md = markdown(&report);
-    print!("{report_md}");
+    emit(&report_md)?;
     if let Some(j) = &a.json {
         save_text(j, &(serde_json::to_string_pretty(&report)? + "\n"))?;
     }
@@ -947,7 +967,7 @@ fn study(a: StudyArgs) -> anyhow::Result<ExitCode> {
     }
     bar.finish_and_clear();
     write_outputs(&a.out, &report, &frames, scene.render.exposure as f32)?;
-    print!("{}", markdown(&report));
+    emit(&markdown(&report))?;
     eprintln!(
         "wrote {}/study.csv, study.md, study.json, error_vs_time.png and {} frames",
         a.out.display(),

@@ -1541,3 +1541,26 @@ fn exr_renders_carry_layers_and_the_camera() {
     let o = cloudscape(&["compare", out.to_str().unwrap(), out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// A reader that closes the pipe early (`cloudscape completions bash | head -1`) ends the
+/// output quietly: no panic, no error, status 0.
+#[test]
+fn a_closed_stdout_ends_the_output_quietly() {
+    for args in [
+        &["completions", "bash"][..],
+        &["man"],
+        &["keys"],
+        &["scene"],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_cloudscape"))
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+        assert!(stderr(&out).is_empty(), "{args:?}: {}", stderr(&out));
+    }
+}
