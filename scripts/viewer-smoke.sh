@@ -29,7 +29,7 @@ sleep 1
 "$bin" >"$work/viewer.log" 2>&1 &
 viewer=$!
 for _ in $(seq 1 60); do
-  win=$(xdotool search --name '^cloudscape$' 2>/dev/null | head -1 || true)
+  win=$(xdotool search --name 'cloudscape$' 2>/dev/null | head -1 || true)
   [ -n "$win" ] && break
   sleep 0.5
 done
