@@ -14,6 +14,7 @@ pub mod camera;
 pub mod command;
 /// `cloudscape export-volume`: the σt grid (`.vol`) and the view for an external renderer.
 pub mod export;
+mod file_cache;
 /// Rays, boxes, the robust slab test, deterministic per-pixel hashing.
 pub mod math;
 /// Tileable 3D Worley noise baked into periodic textures, trilinear sampling.

@@ -333,6 +333,21 @@ fn fuzzed_scene_files_of_random_bytes_are_refused_cleanly() {
         .unwrap();
 }
 
+/// `bytes` with each edit applied: `(position, byte, 0)` overwrites, `1` cuts the file there
+/// (never below `keep` bytes), `2` inserts.
+fn mutated(bytes: &[u8], edits: &[(usize, u8, u8)], keep: usize) -> Vec<u8> {
+    let mut bytes = bytes.to_vec();
+    for &(at, byte, op) in edits {
+        let k = at % bytes.len().max(1);
+        match op {
+            0 if !bytes.is_empty() => bytes[k] = byte,
+            1 => bytes.truncate(k.max(keep)),
+            _ => bytes.insert(k, byte),
+        }
+    }
+    bytes
+}
+
 /// A render's PNG (its scene embedded) with random bytes changed, cut or inserted: opening it
 /// as a scene either gives a valid scene or a one-line error naming the file.
 #[test]
@@ -354,15 +369,7 @@ fn fuzzed_scene_pngs_are_refused_cleanly() {
     let edits = proptest::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..6);
     runner
         .run(&edits, |edits| {
-            let mut bytes = valid.clone();
-            for (at, byte, op) in edits {
-                let k = at % bytes.len().max(1);
-                match op {
-                    0 if !bytes.is_empty() => bytes[k] = byte,
-                    1 => bytes.truncate(k),
-                    _ => bytes.insert(k, byte),
-                }
-            }
+            let bytes = mutated(&valid, &edits, 0);
             std::fs::write(&path, &bytes).unwrap();
             match load_scene_file(&path) {
                 Ok(s) => assert_valid(&s),
@@ -408,15 +415,8 @@ fn fuzzed_heightmaps_are_refused_cleanly() {
     let edits = proptest::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..6);
     runner
         .run(&(0..2usize, edits), |(which, edits)| {
-            let mut bytes = sources[which].clone();
-            for (at, byte, op) in edits {
-                let k = at % bytes.len().max(1);
-                match op {
-                    0 if !bytes.is_empty() => bytes[k] = byte,
-                    1 => bytes.truncate(k.max(8)),
-                    _ => bytes.insert(k, byte),
-                }
-            }
+            // Cuts keep the 8-byte signature, so the reader for the format is the one tested.
+            let bytes = mutated(&sources[which], &edits, 8);
             std::fs::write(&path, &bytes).unwrap();
             match cloudscape::terrain::Heightmap::read(&path) {
                 Ok(m) => prop_assert!(m.samples.iter().all(|v| v.is_finite())),

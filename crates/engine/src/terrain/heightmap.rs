@@ -12,8 +12,8 @@
 //! Files are checked before any pixel is decoded: at most [`MAX_HEIGHTMAP_FILE_BYTES`], and
 //! from their headers at most [`MAX_HEIGHTMAP_SIDE`] samples a side.
 
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::path::Path;
+use std::sync::Arc;
 
 /// Largest heightmap side (samples): a 8192² map is 256 MiB of f32 heights.
 pub const MAX_HEIGHTMAP_SIDE: u32 = 8192;
@@ -238,31 +238,20 @@ fn read_tiff(bytes: &[u8]) -> Result<Heightmap, String> {
     })
 }
 
-type CacheEntry = (PathBuf, Option<std::time::SystemTime>, u64, Arc<Heightmap>);
-static CACHE: Mutex<Option<CacheEntry>> = Mutex::new(None);
+static CACHE: crate::file_cache::FileCache<Heightmap> = crate::file_cache::FileCache::new();
 
 /// Reads a heightmap through a one-entry cache keyed by path, modification time and size, so
 /// the scene check and the mesh build read a file once, and a file replaced on disk is read
 /// again.
 pub fn load_cached(path: &Path) -> Result<Arc<Heightmap>, HeightmapError> {
-    let meta = std::fs::metadata(path).map_err(|e| HeightmapError {
-        path: path.display().to_string(),
-        message: format!("cannot read: {e}"),
-    })?;
-    let (mtime, len) = (meta.modified().ok(), meta.len());
-    if let Ok(c) = CACHE.lock()
-        && let Some((p, m, l, g)) = c.as_ref()
-        && p == path
-        && *m == mtime
-        && *l == len
-    {
-        return Ok(g.clone());
-    }
-    let g = Arc::new(Heightmap::read(path)?);
-    if let Ok(mut c) = CACHE.lock() {
-        *c = Some((path.to_path_buf(), mtime, len, g.clone()));
-    }
-    Ok(g)
+    CACHE.get_or_read(
+        path,
+        |e| HeightmapError {
+            path: path.display().to_string(),
+            message: format!("cannot read: {e}"),
+        },
+        Heightmap::read,
+    )
 }
 
 #[cfg(test)]

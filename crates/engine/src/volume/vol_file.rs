@@ -8,8 +8,8 @@
 //! faces (the outer half cells hold the face value), and σt = 0 outside the bbox.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::path::Path;
+use std::sync::Arc;
 
 use glam::Vec3;
 
@@ -275,28 +275,16 @@ pub fn write_vol(path: &Path, grid: &VolGrid) -> Result<(), crate::output::FileE
     })
 }
 
-type CacheEntry = (PathBuf, Option<std::time::SystemTime>, u64, Arc<VolGrid>);
-static CACHE: Mutex<Option<CacheEntry>> = Mutex::new(None);
+static CACHE: crate::file_cache::FileCache<VolGrid> = crate::file_cache::FileCache::new();
 
 /// Reads a grid through a one-entry cache keyed by path, modification time and size, so the
 /// scene check and the renderer read a file once.
 pub fn load_cached(path: &Path) -> Result<Arc<VolGrid>, VolError> {
-    let meta = std::fs::metadata(path)
-        .map_err(|e| VolError(format!("{}: cannot read: {e}", path.display())))?;
-    let (mtime, len) = (meta.modified().ok(), meta.len());
-    if let Ok(c) = CACHE.lock()
-        && let Some((p, m, l, g)) = c.as_ref()
-        && p == path
-        && *m == mtime
-        && *l == len
-    {
-        return Ok(g.clone());
-    }
-    let g = Arc::new(read_vol(path)?);
-    if let Ok(mut c) = CACHE.lock() {
-        *c = Some((path.to_path_buf(), mtime, len, g.clone()));
-    }
-    Ok(g)
+    CACHE.get_or_read(
+        path,
+        |e| VolError(format!("{}: cannot read: {e}", path.display())),
+        read_vol,
+    )
 }
 
 #[cfg(test)]
