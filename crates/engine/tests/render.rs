@@ -796,3 +796,68 @@ fn progress_counts_the_long_passes_to_completion() {
         assert_eq!(watched.radiance, RenderManager::new().render(&s).radiance);
     }
 }
+
+/// The shipped OpenVDB asset, written by OpenVDB (Z-up, 16-bit floats) from a field this
+/// renderer exported: read and placed by `assets/vdb/cumulus.toml`'s keys, it stands the right way
+/// up on `clouds.altitude`, centred, with the field's cell size and values (times the asset's
+/// edge window).
+#[test]
+fn the_openvdb_asset_reproduces_the_field_it_was_made_from() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let asset =
+        cloudscape::scene::parse::load_scene_file(&root.join("assets/vdb/cumulus.toml")).unwrap();
+    let placed = cloudscape::render::load_grid(&asset.clouds).unwrap();
+    let file = cloudscape::volume::vdb::read_vdb(std::path::Path::new(&asset.clouds.grid)).unwrap();
+    // The field, as `make_cumulus.py`'s header exports it.
+    let source = scene(&[
+        "clouds.extent=3000",
+        "clouds.noise_scale=4000",
+        "clouds.coverage=0.6",
+        "clouds.seed=3",
+    ]);
+    let medium = cloudscape::export::scene_medium(&source).unwrap();
+    let field = cloudscape::export::sample_grid(&medium, 128);
+    // Z-up: the file's (x, y, z) sizes are the scene's (x, z, y).
+    let [fx, fy, fz] = file.res;
+    assert_eq!(placed.res, [fx, fz, fy]);
+    let cell = placed.cell();
+    assert!(
+        (cell - field.cell()).abs().max_element() < 1e-3,
+        "{cell} vs {}",
+        field.cell()
+    );
+    assert!((placed.bounds.min.y - 1500.0).abs() < 1e-3);
+    assert!((placed.bounds.min.x + placed.bounds.max.x).abs() < 1e-3);
+    assert!((placed.bounds.min.z + placed.bounds.max.z).abs() < 1e-3);
+    let density_scale = asset.clouds.grid_density_scale as f32;
+    let (mut worst, mut compared) = (0.0f32, 0);
+    for c in 0..placed.res[2] {
+        for b in 0..placed.res[1] {
+            for a in 0..placed.res[0] {
+                // Scene cell (a, b, c) is file voxel (i, j, k), which the script wrote from the
+                // field's cell (i, k, 127 − j).
+                let (i, j, k) = (
+                    file.min[0] as usize + a,
+                    file.min[1] as usize + (fy - 1 - c),
+                    file.min[2] as usize + b,
+                );
+                let x = (i as f32 + 0.5) / 128.0 * 2.0 - 1.0;
+                let z = ((127 - j) as f32 + 0.5) / 128.0 * 2.0 - 1.0;
+                let window = ((0.95 - (x * x + z * z).sqrt()) / 0.35)
+                    .clamp(0.0, 1.0)
+                    .powi(2);
+                let want = field.at(i, k, 127 - j) / 0.02 * window * density_scale;
+                if want > 0.05 * density_scale {
+                    let got = placed.at(a, b, c);
+                    worst = worst.max((got - want).abs() / want);
+                    compared += 1;
+                }
+            }
+        }
+    }
+    assert!(compared > 10_000, "{compared}");
+    // 16-bit floats: a relative precision of 2⁻¹¹.
+    assert!(worst < 1e-3, "worst relative difference {worst}");
+    let frame = RenderManager::new().render(&asset);
+    assert!(frame.stats.view_rays > 0);
+}

@@ -431,6 +431,50 @@ fn fuzzed_heightmaps_are_refused_cleanly() {
         .unwrap();
 }
 
+/// OpenVDB files written by OpenVDB (Blosc, zlib, 16-bit floats) with random bytes changed, cut
+/// or inserted: read or refused with one line naming the file; never a panic, never a value
+/// outside [0, ∞), never a grid past the size limit.
+#[test]
+fn fuzzed_openvdb_files_are_refused_cleanly() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/vdb");
+    let sources: Vec<Vec<u8>> = ["puff_blosc.vdb", "puff_zip.vdb", "puff_half.vdb"]
+        .iter()
+        .map(|f| std::fs::read(data.join(f)).unwrap())
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("fuzzed.vdb");
+    let mut runner = TestRunner::new(Config {
+        cases: fuzz_cases(2000) / 4,
+        failure_persistence: None,
+        ..Config::default()
+    });
+    let edits = proptest::collection::vec((any::<usize>(), any::<u8>(), 0..3u8), 1..6);
+    runner
+        .run(&(0..sources.len(), edits), |(which, edits)| {
+            // Cuts keep the magic number, so the tree reader is what is tested.
+            let bytes = mutated(&sources[which], &edits, 8);
+            std::fs::write(&path, &bytes).unwrap();
+            check_vdb(&path);
+            Ok(())
+        })
+        .unwrap();
+}
+
+/// A `.vdb` file reads to a bounded, finite, non-negative grid or a one-line error.
+fn check_vdb(path: &std::path::Path) {
+    match cloudscape::volume::vdb::read_vdb(path) {
+        Ok(g) => {
+            assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0));
+            assert_eq!(g.values.len(), g.res.iter().product::<usize>());
+            assert!(g.values.len() as u64 <= cloudscape::volume::vol_file::MAX_VALUES);
+        }
+        Err(e) => {
+            assert!(!e.message().contains('\n'), "{e}");
+            assert!(e.message().starts_with(path.to_str().unwrap()), "{e}");
+        }
+    }
+}
+
 /// The corpus: inputs that found bugs or probe edge cases, replayed every run.
 #[test]
 fn fuzz_corpus_replays_cleanly() {
@@ -444,6 +488,8 @@ fn fuzz_corpus_replays_cleanly() {
                 Ok(m) => assert!(m.samples.iter().all(|v| v.is_finite())),
                 Err(e) => assert!(!e.to_string().contains('\n'), "{name}: {e}"),
             }
+        } else if path.extension().is_some_and(|e| e == "vdb") {
+            check_vdb(&path);
         } else if path.extension().is_some_and(|e| e == "vol") {
             match read_vol(&path) {
                 Ok(g) => assert!(g.values.iter().all(|v| v.is_finite() && *v >= 0.0)),

@@ -282,33 +282,47 @@ impl ViewerApp {
                 }
                 Err(e) => self.status = Some((e.to_string(), true)),
             },
-            "vol" => {
+            "vol" | "vdb" => self.open_grid(path, out),
+            "tif" | "tiff" => self.open_heightmap(path, out),
+            _ => {
+                self.status = Some((
+                    format!(
+                        "{}: not a file the viewer opens (.toml, scene .png, .vol, .vdb, .tif)",
+                        path.display()
+                    ),
+                    true,
+                ));
+            }
+        }
+    }
+
+    /// A density grid (`.vol` or `.vdb`) as the cloud layer, checked first so a bad file
+    /// changes nothing.
+    pub fn open_grid(&mut self, path: &Path, out: &mut Vec<Command>) {
+        let is_vdb = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("vdb"));
+        let read = if is_vdb {
+            cloudscape::volume::vdb::read_vdb(path).map(|g| {
+                format!(
+                    "grid `{}`, {} × {} × {} cells",
+                    g.name, g.res[0], g.res[1], g.res[2]
+                )
+            })
+        } else {
+            cloudscape::volume::vol_file::read_vol(path)
+                .map(|g| format!("{} × {} × {} cells", g.res[0], g.res[1], g.res[2]))
+        };
+        match read {
+            Ok(what) => {
                 out.push(Command::Override(format!(
                     "clouds.grid={}",
                     toml::Value::String(path.display().to_string())
                 )));
                 out.push(Command::Override("clouds.shape=grid".into()));
-                self.status = Some((format!("clouds from {}", path.display()), false));
+                self.status = Some((format!("clouds from {} ({what})", path.display()), false));
             }
-            "tif" | "tiff" => self.open_heightmap(path, out),
-            "vdb" => {
-                self.status = Some((
-                    format!(
-                        "{}: OpenVDB grids are not read yet; convert to .vol (Mitsuba's grid)",
-                        path.display()
-                    ),
-                    true,
-                ));
-            }
-            _ => {
-                self.status = Some((
-                    format!(
-                        "{}: not a file the viewer opens (.toml, scene .png, .vol, .tif)",
-                        path.display()
-                    ),
-                    true,
-                ));
-            }
+            Err(e) => self.status = Some((e.to_string(), true)),
         }
     }
 

@@ -13,7 +13,7 @@ pub enum Purpose {
     SaveScene,
     SavePng,
     SaveExr,
-    /// A σt grid (`.vol`) for `clouds.shape = "grid"`.
+    /// A density grid (`.vol` or `.vdb`) for `clouds.shape = "grid"`.
     OpenGrid,
     OpenHeightmap,
 }
@@ -25,7 +25,7 @@ impl Purpose {
             Purpose::SaveScene => "Save scene as",
             Purpose::SavePng => "Save screenshot (PNG)",
             Purpose::SaveExr => "Save screenshot (EXR, linear radiance)",
-            Purpose::OpenGrid => "Open density grid (.vol)",
+            Purpose::OpenGrid => "Open density grid (.vol, .vdb)",
             Purpose::OpenHeightmap => "Open heightmap (16-bit PNG or GeoTIFF)",
         }
     }
@@ -44,6 +44,7 @@ impl Purpose {
         name.extension().is_some_and(|x| {
             x.eq_ignore_ascii_case(self.extension())
                 || (self == Purpose::OpenScene && x.eq_ignore_ascii_case("png"))
+                || (self == Purpose::OpenGrid && x.eq_ignore_ascii_case("vdb"))
                 || (self == Purpose::OpenHeightmap
                     && (x.eq_ignore_ascii_case("tif") || x.eq_ignore_ascii_case("tiff")))
         })

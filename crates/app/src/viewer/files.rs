@@ -70,8 +70,8 @@ impl ViewerApp {
                         == (current.render.width, current.render.height) =>
             {
                 let (w, h, rad) = (f.stats.width, f.stats.height, f.radiance.clone());
-                let scene = f.scene.clone();
-                self.write_image(&path, w, h, &rad, &scene);
+                let (scene, layers) = (f.scene.clone(), f.layers.clone());
+                self.write_image(&path, w, h, &rad, layers.as_ref(), &scene);
             }
             _ => {
                 self.status = Some((
@@ -90,6 +90,7 @@ impl ViewerApp {
             frame.stats.width,
             frame.stats.height,
             &frame.radiance,
+            frame.layers.as_ref(),
             &frame.scene,
         );
     }
@@ -100,14 +101,23 @@ impl ViewerApp {
         w: u32,
         h: u32,
         radiance: &[glam::Vec3],
+        layers: Option<&cloudscape::render::FrameLayers>,
         scene: &cloudscape::Scene,
     ) {
         let exposure = scene.render.exposure as f32;
-        self.status = Some(
-            match save_image(path, w, h, radiance, exposure, Some(scene)) {
-                Ok(()) => (format!("saved {}", path.display()), false),
-                Err(e) => (format!("{e:#}"), true),
-            },
-        );
+        let is_exr = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        let saved = match layers {
+            // An EXR gets the layers and the camera, as `cloudscape render -o x.exr` writes it.
+            Some(layers) if is_exr => {
+                cloudscape::output::save_exr_layers(path, w, h, radiance, layers, scene)
+            }
+            _ => save_image(path, w, h, radiance, exposure, Some(scene)),
+        };
+        self.status = Some(match saved {
+            Ok(()) => (format!("saved {}", path.display()), false),
+            Err(e) => (format!("{e:#}"), true),
+        });
     }
 }

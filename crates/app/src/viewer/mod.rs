@@ -430,7 +430,7 @@ impl ViewerApp {
                             self.scene_path.as_deref(),
                         ));
                     }
-                    if ui.button("Open density grid (.vol)…").clicked() {
+                    if ui.button("Open density grid (.vol, .vdb)…").clicked() {
                         self.dialog = Some(FileDialog::new(Purpose::OpenGrid, None));
                     }
                     if ui.button("Open heightmap (PNG, GeoTIFF)…").clicked() {

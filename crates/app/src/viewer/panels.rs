@@ -215,6 +215,9 @@ impl CloudPanel {
     pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
         checkbox(ui, scene, "clouds.enabled", "Clouds", out);
         choice(ui, scene, "clouds.shape", "Shape", out);
+        if scene.clouds.shape == cloudscape::scene::CloudShape::Grid {
+            grid_controls(ui, scene, out);
+        }
         float_slider(ui, scene, "clouds.altitude", "Altitude", 0.0..=8000.0, out);
         float_slider(
             ui,
@@ -265,6 +268,40 @@ impl CloudPanel {
         checkbox(ui, scene, "clouds.multiscatter", "Multiple scattering", out);
         checkbox(ui, scene, "clouds.powder", "Powder (dark edges)", out);
         seed_field(ui, scene, "clouds.seed", out);
+    }
+}
+
+/// The grid file of `shape = grid` and how it is scaled; a `.vdb` also gets its size and up
+/// axis.
+fn grid_controls(ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
+    let grid = &scene.clouds.grid;
+    let name = std::path::Path::new(grid).file_name().map_or_else(
+        || "none (File → Open density grid)".into(),
+        |n| n.to_string_lossy(),
+    );
+    ui.label(format!("Grid: {name}"))
+        .on_hover_text(grid.as_str());
+    log_slider(
+        ui,
+        scene,
+        "clouds.grid_density_scale",
+        "Grid σt scale",
+        0.001..=100.0,
+        out,
+    );
+    if std::path::Path::new(grid)
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("vdb"))
+    {
+        log_slider(
+            ui,
+            scene,
+            "clouds.grid_scale_m",
+            "Grid metres per unit",
+            0.01..=10000.0,
+            out,
+        );
+        choice(ui, scene, "clouds.grid_up", "Grid up axis", out);
     }
 }
 

@@ -244,6 +244,36 @@ fn screenshots_save_the_full_quality_frame_as_png_and_exr() {
         );
         assert!(stats.width > 10 && stats.height > 10);
     }
+    // The EXR has the layers `cloudscape render -o x.exr` writes, and its composite is the
+    // clouds over the attenuated terrain.
+    let exr = exr::prelude::read_all_flat_layers_from_file(dir.path().join("shot.exr")).unwrap();
+    let channel = |name: &str| -> Vec<f32> {
+        exr.layer_data[0]
+            .channel_data
+            .list
+            .iter()
+            .find(|c| c.name.to_string() == name)
+            .unwrap_or_else(|| panic!("no channel {name}"))
+            .sample_data
+            .values_as_f32()
+            .collect()
+    };
+    let (r, cr, ct, tr, z) = (
+        channel("R"),
+        channel("clouds.R"),
+        channel("clouds.T"),
+        channel("terrain.R"),
+        channel("depth.Z"),
+    );
+    let terrain_px: Vec<usize> = (0..r.len()).filter(|&k| z[k].is_finite()).collect();
+    assert!(!terrain_px.is_empty());
+    for &k in &terrain_px {
+        let composite = cr[k] + ct[k] * tr[k];
+        assert!(
+            (r[k] - composite).abs() <= 1e-5 + 1e-4 * r[k].abs(),
+            "pixel {k}"
+        );
+    }
     // The PNG carries the scene of the picture: it opens as that scene (camera included),
     // and Save would not write TOML over the picture.
     let png = dir.path().join("shot.png");
@@ -368,6 +398,46 @@ fn opening_a_density_grid_renders_it() {
             .is_some_and(|s| s.clouds.shape == cloudscape::scene::CloudShape::Grid)
     });
     assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
+}
+
+/// An OpenVDB file opens the same way; the Clouds panel then offers its size and up axis, and a
+/// level set (not a density) changes nothing and says why.
+#[test]
+fn opening_an_openvdb_grid_renders_it_and_refuses_a_level_set() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../engine/tests/data/vdb");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("puff.vdb");
+    std::fs::copy(data.join("puff_blosc.vdb"), &path).unwrap();
+    let bad = dir.path().join("surface.vdb");
+    std::fs::copy(data.join("level_set.vdb"), &bad).unwrap();
+    let mut h = harness(small_scene(&["clouds.grid_scale_m=40"]));
+    h.step();
+    let mut cmds = Vec::new();
+    h.state_mut().open_path(&bad, &mut cmds);
+    assert!(cmds.is_empty());
+    let status = h.state().status.clone().unwrap();
+    assert!(status.1 && status.0.contains("level set"), "{status:?}");
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenGrid, Some(&path)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    h.step();
+    let s = h.state().scene();
+    assert_eq!(s.clouds.shape, cloudscape::scene::CloudShape::Grid);
+    assert_eq!(s.clouds.grid, path.display().to_string());
+    step_until(&mut h, "a frame of the grid", |a| {
+        a.shown_scene()
+            .is_some_and(|s| s.clouds.shape == cloudscape::scene::CloudShape::Grid)
+    });
+    assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
+    assert!(
+        h.query_all_by_label("Grid metres per unit")
+            .next()
+            .is_some()
+    );
+    assert!(h.query_all_by_label("Grid up axis").next().is_some());
 }
 
 /// Progressive refinement: with the camera still, the full frame (adaptive sampling,

@@ -20,7 +20,7 @@ pub const STALE_AFTER: Duration = Duration::from_millis(500);
 pub const PATH_BATCH: Duration = Duration::from_millis(250);
 
 use cloudscape::output::tonemap_bytes;
-use cloudscape::render::FrameProgress;
+use cloudscape::render::{FrameLayers, FrameProgress};
 use cloudscape::{FrameStats, Quality, RenderManager, Scene};
 use glam::Vec3;
 
@@ -41,6 +41,9 @@ pub struct RenderedFrame {
     pub image: egui::ColorImage,
     /// Linear radiance (for EXR screenshots).
     pub radiance: Vec<Vec3>,
+    /// The layers of a full-quality frame (clouds, their transmittance, terrain, depth) for EXR
+    /// screenshots; `None` for previews and path-traced frames.
+    pub layers: Option<FrameLayers>,
     pub stats: FrameStats,
 }
 
@@ -236,13 +239,16 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
             )?;
             let exposure = req.scene.render.exposure as f32;
             let rgb = tonemap_bytes(&frame.radiance, exposure);
-            Some((frame, rgb))
+            let layers = (req.quality == Quality::Full)
+                .then(|| renderer.frame_layers(&req.scene))
+                .flatten();
+            Some((frame, rgb, layers))
         };
         let done = match &pool {
             Some(p) => p.install(work),
             None => work(),
         };
-        let Some((frame, rgb)) = done else {
+        let Some((frame, rgb, layers)) = done else {
             shared.cancelled.fetch_add(1, Ordering::Relaxed);
             if let Ok(mut m) = shared.mailbox.lock() {
                 m.busy = false;
@@ -257,6 +263,7 @@ fn worker_loop(shared: &Shared, tx: &Sender<RenderedFrame>) {
             scene: req.scene,
             image,
             radiance: frame.radiance,
+            layers,
             stats: frame.stats,
         };
         if let Ok(mut m) = shared.mailbox.lock() {

@@ -10,6 +10,7 @@ use crate::scene::{CloudShape, Clouds, Scene, SkyModel, Terrain};
 use crate::sky::{AtmosphereTables, Sky};
 use crate::terrain::{HeightmapError, Mesh, load_heightmap};
 use crate::volume::density::CloudTextures;
+use crate::volume::vdb::{self, Placement};
 use crate::volume::vol_file::{VolError, VolGrid, load_cached};
 
 /// Whether previews draw the terrain on every second vertex.
@@ -78,12 +79,28 @@ pub enum GridError {
     Unreadable(VolError),
 }
 
-/// The `.vol` grid of `clouds.grid`, or an error naming the key.
+/// The grid of `clouds.grid` (`.vol`, or `.vdb` placed by the `clouds.grid_*` keys), or an
+/// error naming the key.
 pub fn load_grid(c: &Clouds) -> Result<Arc<VolGrid>, GridError> {
     if c.grid.is_empty() {
         return Err(GridError::NoFile);
     }
-    load_cached(std::path::Path::new(&c.grid)).map_err(GridError::Unreadable)
+    let path = std::path::Path::new(&c.grid);
+    let is_vdb = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("vdb"));
+    if is_vdb {
+        let placement = Placement {
+            metres_per_unit: c.grid_scale_m,
+            up: c.grid_up,
+            bottom_m: c.altitude,
+            sigma_t_per_density: c.grid_density_scale,
+        };
+        vdb::load_cached(path, &placement)
+    } else {
+        load_cached(path, c.grid_density_scale)
+    }
+    .map_err(GridError::Unreadable)
 }
 
 /// The setup caches a frame reads.

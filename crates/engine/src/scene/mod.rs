@@ -18,6 +18,7 @@ pub mod parse;
 
 use glam::{DVec3, Vec3};
 
+pub use crate::volume::vdb::GridUp;
 pub use params::{ParamSpec, ParamValue, params};
 pub use parse::{SceneError, parse_scene, scene_to_toml};
 
@@ -108,7 +109,7 @@ pub enum CloudShape {
     Worley,
     /// The whole box is a homogeneous medium of extinction `clouds.density`.
     Uniform,
-    /// A static σt grid read from the `.vol` file `clouds.grid` (its own bbox).
+    /// A static σt grid read from the `.vol` or `.vdb` file `clouds.grid`.
     Grid,
 }
 
@@ -276,8 +277,14 @@ pub struct Clouds {
     pub noise_scale: f64,
     /// How strongly the detail noise erodes the base shape's edges (0–1).
     pub detail: f64,
-    /// The `.vol` file of `shape = grid` ("" = none).
+    /// The `.vol` or `.vdb` file of `shape = grid` ("" = none).
     pub grid: String,
+    /// `clouds.grid_scale_m`: metres per unit of a `.vdb` file's world space.
+    pub grid_scale_m: f64,
+    /// `clouds.grid_up`: the up axis of a `.vdb` file.
+    pub grid_up: GridUp,
+    /// `clouds.grid_density_scale`: σt (1/m) per unit of the grid file's values.
+    pub grid_density_scale: f64,
 }
 
 impl Clouds {
@@ -404,6 +411,9 @@ impl Default for Scene {
                 noise_scale: 10000.0,
                 detail: 0.45,
                 grid: String::new(),
+                grid_scale_m: 1.0,
+                grid_up: GridUp::Y,
+                grid_density_scale: 1.0,
             },
             terrain: Terrain {
                 enabled: true,

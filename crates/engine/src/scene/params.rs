@@ -4,7 +4,7 @@
 
 use std::sync::LazyLock;
 
-use super::{CloudShape, Integrator, Scene, SkyModel};
+use super::{CloudShape, GridUp, Integrator, Scene, SkyModel};
 
 /// A typed value of one scene key.
 #[derive(Clone, Debug, PartialEq)]
@@ -648,7 +648,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "clouds.shape",
             clouds.shape,
             CloudShape,
-            "`worley`: procedural clouds; `uniform`: the whole box has extinction `clouds.density` (coverage ignored); `grid`: the static σt grid of `clouds.grid` (density, coverage, wind and the box keys do not apply)."
+            "`worley`: procedural clouds; `uniform`: the whole box has extinction `clouds.density` (coverage ignored); `grid`: the static grid of `clouds.grid` (coverage, wind and the box keys do not apply, except that `clouds.altitude` seats a `.vdb` grid)."
         ),
         float!(
             "clouds.altitude",
@@ -754,9 +754,11 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
         ),
         ParamSpec {
             key: "clouds.grid",
-            kind: Kind::Path { exts: &["vol"] },
+            kind: Kind::Path {
+                exts: &["vol", "vdb"],
+            },
             unit: "",
-            doc: "σt grid (1/m) for `shape = \"grid\"`, in Mitsuba's `.vol` format (e.g. from `cloudscape export-volume`); relative paths are relative to the scene file.",
+            doc: "Density grid for `shape = \"grid\"`: Mitsuba's `.vol` (σt in 1/m over its own box, e.g. from `cloudscape export-volume`) or OpenVDB's `.vdb` (the float grid named `density`, else the first float grid; its bottom at `clouds.altitude`, centred over the origin); relative paths are relative to the scene file.",
             get: |s| ParamValue::Text(s.clouds.grid.clone()),
             set: |s, v| {
                 if let ParamValue::Text(t) = v {
@@ -764,6 +766,26 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
                 }
             },
         },
+        float!(
+            "clouds.grid_scale_m",
+            clouds.grid_scale_m,
+            Range::left_open(0.0, 1.0e6),
+            "m",
+            "Metres per unit of a `.vdb` file's world space (its voxel size × this is the cell size)."
+        ),
+        choice!(
+            "clouds.grid_up",
+            clouds.grid_up,
+            GridUp,
+            "The axis of a `.vdb` file that points up: `y` (Houdini, EmberGen) or `z` (Blender)."
+        ),
+        float!(
+            "clouds.grid_density_scale",
+            clouds.grid_density_scale,
+            Range::closed(0.0, 1.0e6),
+            "1/m",
+            "σt per unit of the grid file's values: a `.vdb` density of 1, or a `.vol` value of 1 (1/m), becomes this extinction."
+        ),
         boolean!("terrain.enabled", terrain.enabled, "Draw the terrain."),
         int!(
             "terrain.seed",

@@ -20,5 +20,7 @@ pub mod phase;
 pub mod sun;
 /// Delta tracking and ratio tracking against the majorant grid (the path tracer).
 pub mod tracking;
+/// OpenVDB `.vdb` density grids, read.
+pub mod vdb;
 /// Mitsuba's `.vol` density grids, read and written.
 pub mod vol_file;

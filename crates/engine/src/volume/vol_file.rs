@@ -15,12 +15,17 @@ use glam::Vec3;
 
 use crate::math::Aabb;
 
-/// Why a `.vol` file was refused: the message names the file and what is wrong with it.
+/// Why a grid file (`.vol` or `.vdb`) was refused: the message names the file and what is wrong with it.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]
 pub struct VolError(String);
 
 impl VolError {
+    /// An error with this message.
+    pub(crate) fn new(message: String) -> Self {
+        VolError(message)
+    }
+
     /// The message.
     pub fn message(&self) -> &str {
         &self.0
@@ -193,8 +198,9 @@ fn parse_header(bytes: &[u8], file_len: u64, origin: &str) -> Result<Header, Vol
             res_raw[0], res_raw[1], res_raw[2]
         )));
     }
-    let count: u64 = res_raw.iter().map(|&r| r as u64).product();
-    if count > MAX_VALUES {
+    // In u128: three i32 sides overflow u64.
+    let count: u128 = res_raw.iter().map(|&r| r as u128).product();
+    if count > u128::from(MAX_VALUES) {
         return Err(VolError(format!(
             "{origin}: grid resolution {} × {} × {} has {count} values, more than the limit of {MAX_VALUES} (512³)",
             res_raw[0], res_raw[1], res_raw[2]
@@ -213,7 +219,7 @@ fn parse_header(bytes: &[u8], file_len: u64, origin: &str) -> Result<Header, Vol
             "{origin}: bounding box {lo} – {hi} must be finite with min < max in every axis"
         )));
     }
-    let expected = HEADER_BYTES + 4 * count;
+    let expected = HEADER_BYTES + 4 * count as u64;
     if file_len != expected {
         return Err(VolError(format!(
             "{origin}: the header promises {} × {} × {} float32 values ({expected} bytes in all) but the file has {file_len} bytes{}",
@@ -275,15 +281,34 @@ pub fn write_vol(path: &Path, grid: &VolGrid) -> Result<(), crate::output::FileE
     })
 }
 
-static CACHE: crate::file_cache::FileCache<VolGrid> = crate::file_cache::FileCache::new();
+/// The cache key: the bits of the σt scale.
+static CACHE: crate::file_cache::FileCache<VolGrid, u64> = crate::file_cache::FileCache::new();
 
-/// Reads a grid through a one-entry cache keyed by path, modification time and size, so the
-/// scene check and the renderer read a file once.
-pub fn load_cached(path: &Path) -> Result<Arc<VolGrid>, VolError> {
-    CACHE.get_or_read(
+/// Reads a grid through a one-entry cache keyed by path, modification time, size and the scale
+/// `sigma_t_per_value` its values are multiplied by (`clouds.grid_density_scale`), so the scene
+/// check and the renderer read a file once.
+pub fn load_cached(path: &Path, sigma_t_per_value: f64) -> Result<Arc<VolGrid>, VolError> {
+    CACHE.get_or_read_keyed(
         path,
+        sigma_t_per_value.to_bits(),
         |e| VolError(format!("{}: cannot read: {e}", path.display())),
-        read_vol,
+        |p| {
+            let mut grid = read_vol(p)?;
+            if sigma_t_per_value != 1.0 {
+                let s = sigma_t_per_value as f32;
+                for v in &mut grid.values {
+                    *v *= s;
+                }
+                let max = grid.max();
+                if max > MAX_SIGMA_T {
+                    return Err(VolError(format!(
+                        "{}: σt reaches {max} 1/m with clouds.grid_density_scale = {sigma_t_per_value}; the limit is {MAX_SIGMA_T} 1/m",
+                        p.display()
+                    )));
+                }
+            }
+            Ok(grid)
+        },
     )
 }
 
@@ -387,6 +412,14 @@ mod tests {
         let ok = dir.path().join("grid.vol");
         write_vol(&ok, &grid()).unwrap();
         assert_eq!(read_vol(&ok).unwrap(), grid());
-        assert_eq!(*load_cached(&ok).unwrap(), grid());
+        assert_eq!(*load_cached(&ok, 1.0).unwrap(), grid());
+        let doubled = load_cached(&ok, 2.0).unwrap();
+        assert_eq!(doubled.values[5], 2.0 * grid().values[5]);
+        assert!(
+            load_cached(&ok, 10.0)
+                .unwrap_err()
+                .message()
+                .contains("clouds.grid_density_scale")
+        );
     }
 }
