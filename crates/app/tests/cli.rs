@@ -1564,3 +1564,44 @@ fn a_closed_stdout_ends_the_output_quietly() {
         assert!(stderr(&out).is_empty(), "{args:?}: {}", stderr(&out));
     }
 }
+
+/// OpenVDB files from the command line: the shipped asset renders; a level set, a cut file and a
+/// density scale past the σt limit exit 2 with one line naming the key and the file.
+#[test]
+fn openvdb_grids_render_or_are_refused_in_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("x.png");
+    let o = out.to_str().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let asset = root.join("assets/vdb/cumulus.toml");
+    let r = cloudscape(&[&["render", asset.to_str().unwrap(), "-o", o][..], &SMALL].concat());
+    assert!(r.status.success(), "{}", stderr(&r));
+    let data = root.join("crates/engine/tests/data/vdb");
+    let cut = dir.path().join("cut.vdb");
+    let whole = std::fs::read(data.join("puff_zip.vdb")).unwrap();
+    std::fs::write(&cut, &whole[..whole.len() / 3]).unwrap();
+    let grid = |p: &std::path::Path| format!("clouds.grid={}", toml_string(p.to_str().unwrap()));
+    let level_set = grid(&data.join("level_set.vdb"));
+    let cut_grid = grid(&cut);
+    let puff = grid(&data.join("puff_zip.vdb"));
+    for (sets, needles) in [
+        (
+            vec![level_set.as_str()],
+            vec!["clouds.grid", "level_set.vdb", "level set"],
+        ),
+        (
+            vec![cut_grid.as_str()],
+            vec!["clouds.grid", "cut.vdb", "truncated"],
+        ),
+        (
+            vec![puff.as_str(), "clouds.grid_density_scale=50"],
+            vec!["clouds.grid", "puff_zip.vdb", "clouds.grid_density_scale"],
+        ),
+    ] {
+        let mut args = vec!["render", "-o", o, "--set", "clouds.shape=grid"];
+        for s in &sets {
+            args.extend(["--set", s]);
+        }
+        assert_refused(&args, &needles);
+    }
+}

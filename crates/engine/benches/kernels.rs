@@ -137,6 +137,9 @@ fn kernels(c: &mut Criterion) {
     slow.bench_function("sun_depth_grid build_preview (sun-aligned, half)", |b| {
         b.iter(|| SunDepthGrid::build_preview(&fx.medium, fx.to_sun).samples);
     });
+    slow.bench_function("cloud noise textures bake (per seed, cold setup)", |b| {
+        b.iter(|| cloudscape::volume::density::CloudTextures::bake(black_box(1)));
+    });
     slow.finish();
 
     c.bench_function("sky atmosphere tables (per haze)", |b| {

@@ -179,24 +179,69 @@ fn feature_point(cx: u32, cy: u32, cz: u32, salt: u32) -> Vec3 {
 
 /// `1 − F1` of periodic Worley noise with `cells` cells per period at `p` (in periods).
 pub fn worley(p: Vec3, cells: u32, salt: u32) -> f32 {
-    let q = p * cells as f32;
-    let base = q.floor();
-    let local = q - base;
-    let c = cells as i64;
-    let mut best = f32::MAX;
-    for dz in -1i64..=1 {
-        for dy in -1i64..=1 {
-            for dx in -1i64..=1 {
-                let cx = (base.x as i64 + dx).rem_euclid(c) as u32;
-                let cy = (base.y as i64 + dy).rem_euclid(c) as u32;
-                let cz = (base.z as i64 + dz).rem_euclid(c) as u32;
-                let fp =
-                    Vec3::new(dx as f32, dy as f32, dz as f32) + feature_point(cx, cy, cz, salt);
-                best = best.min((fp - local).length_squared());
+    FeaturePoints::new(cells, salt).worley(p)
+}
+
+/// The feature points of every cell of one periodic Worley octave, computed once: the bake
+/// evaluates 27 neighbours per texel, and a table lookup is much cheaper than the hash chain.
+struct FeaturePoints {
+    cells: u32,
+    /// `feature_point(cx, cy, cz)` at `(cz · cells + cy) · cells + cx`.
+    points: Vec<Vec3>,
+}
+
+impl FeaturePoints {
+    fn new(cells: u32, salt: u32) -> Self {
+        let c = cells as usize;
+        let mut points = Vec::with_capacity(c * c * c);
+        for cz in 0..cells {
+            for cy in 0..cells {
+                for cx in 0..cells {
+                    points.push(feature_point(cx, cy, cz, salt));
+                }
             }
         }
+        FeaturePoints { cells, points }
     }
-    1.0 - best.sqrt().min(1.0)
+
+    /// `1 − F1` at `p` (in periods).
+    #[inline]
+    fn worley(&self, p: Vec3) -> f32 {
+        let q = p * self.cells as f32;
+        let base = q.floor();
+        let local = q - base;
+        let c = i64::from(self.cells);
+        // The wrapped cell indices of the three neighbours along an axis, with one integer
+        // division at most (none inside the period, where the bake samples): a division per
+        // neighbour cost more than all the distances.
+        let around = |b: f32| {
+            let b = b as i64;
+            let b = if (0..c).contains(&b) {
+                b
+            } else {
+                b.rem_euclid(c)
+            } as usize;
+            let last = self.cells as usize - 1;
+            [
+                if b == 0 { last } else { b - 1 },
+                b,
+                if b == last { 0 } else { b + 1 },
+            ]
+        };
+        let (xs, ys, zs) = (around(base.x), around(base.y), around(base.z));
+        let n = self.cells as usize;
+        let mut best = f32::MAX;
+        for (dz, cz) in (-1i8..=1).zip(zs) {
+            for (dy, cy) in (-1i8..=1).zip(ys) {
+                let row = &self.points[(cz * n + cy) * n..][..n];
+                for (dx, cx) in (-1i8..=1).zip(xs) {
+                    let fp = Vec3::new(f32::from(dx), f32::from(dy), f32::from(dz)) + row[cx];
+                    best = best.min((fp - local).length_squared());
+                }
+            }
+        }
+        1.0 - best.sqrt().min(1.0)
+    }
 }
 
 /// Bakes a periodic `n³` texture of Worley fBm. Deterministic for a seed, on any thread count.
@@ -207,6 +252,14 @@ pub fn bake_worley_fbm(n: usize, octaves: &[WorleyOctave], seed: u32) -> Texture
         .map(|o| o.weight)
         .sum::<f32>()
         .max(f32::MIN_POSITIVE);
+    let tables: Vec<(f32, FeaturePoints)> = octaves
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            let salt = hash_u32(seed ^ hash_u32(k as u32 + 0x1234_5678));
+            (o.weight, FeaturePoints::new(o.cells, salt))
+        })
+        .collect();
     let mut data = vec![0.0f32; n * n * n];
     data.par_chunks_mut(n * n)
         .enumerate()
@@ -215,9 +268,8 @@ pub fn bake_worley_fbm(n: usize, octaves: &[WorleyOctave], seed: u32) -> Texture
                 for x in 0..n {
                     let p = (Vec3::new(x as f32, y as f32, z as f32) + 0.5) / n as f32;
                     let mut v = 0.0;
-                    for (k, o) in octaves.iter().enumerate() {
-                        let salt = hash_u32(seed ^ hash_u32(k as u32 + 0x1234_5678));
-                        v += o.weight * worley(p, o.cells, salt);
+                    for (weight, table) in &tables {
+                        v += weight * table.worley(p);
                     }
                     slab[y * n + x] = v / total;
                 }
@@ -340,6 +392,31 @@ mod tests {
         let expect = 0.5 * (t.texel(3, 4, 5) + t.texel(4, 4, 5));
         assert!((mid - expect).abs() < 1e-5);
         assert!(t.data.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+
+    /// The table of feature points gives exactly the noise of hashing each cell.
+    #[test]
+    fn feature_point_table_matches_the_hash() {
+        let (cells, salt) = (4u32, 77u32);
+        let table = FeaturePoints::new(cells, salt);
+        for k in 0..500 {
+            let t = k as f32 * 0.618_034;
+            let p = Vec3::new(t.fract(), (t * 1.7).fract(), (t * 2.3).fract()) * 2.0 - 0.5;
+            let q = p * cells as f32;
+            let (base, local) = (q.floor(), q - q.floor());
+            let mut best = f32::MAX;
+            for dz in -1i64..=1 {
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let w = |b: f32, d: i64| (b as i64 + d).rem_euclid(cells as i64) as u32;
+                        let fp = Vec3::new(dx as f32, dy as f32, dz as f32)
+                            + feature_point(w(base.x, dx), w(base.y, dy), w(base.z, dz), salt);
+                        best = best.min((fp - local).length_squared());
+                    }
+                }
+            }
+            assert_eq!(table.worley(p), 1.0 - best.sqrt().min(1.0));
+        }
     }
 
     #[test]

@@ -179,8 +179,10 @@ impl RenderManager {
             return Ok(m.clone());
         }
         self.heightmap_id = map_id;
+        let started = std::time::Instant::now();
         let m = Arc::new(Mesh::terrain(t, map.as_deref()));
         self.preview_mesh = m.coarsened(t.resolution as usize).map(Arc::new);
+        log::debug!("terrain mesh built in {:.1} ms", ms_since(started));
         self.mesh = Some((key, m.clone()));
         stats.caches.push((Cache::TerrainMesh, CacheEvent::Rebuilt));
         Ok(m)
@@ -193,7 +195,9 @@ impl RenderManager {
             stats.caches.push((Cache::NoiseTextures, CacheEvent::Hit));
             return t.clone();
         }
+        let started = std::time::Instant::now();
         let t = Arc::new(CloudTextures::bake(seed));
+        log::debug!("noise textures baked in {:.1} ms", ms_since(started));
         self.textures = Some(t.clone());
         stats
             .caches
@@ -210,7 +214,9 @@ impl RenderManager {
                 .push((Cache::AtmosphereTables, CacheEvent::Hit));
             return t.clone();
         }
+        let started = std::time::Instant::now();
         let t = Arc::new(AtmosphereTables::new(haze));
+        log::debug!("atmosphere tables built in {:.1} ms", ms_since(started));
         self.atmosphere = Some((haze.to_bits(), t.clone()));
         stats
             .caches
@@ -229,14 +235,20 @@ impl RenderManager {
             stats.caches.push((Cache::Sky, CacheEvent::Hit));
             return s.clone();
         }
+        let started = std::time::Instant::now();
         let s = Arc::new(if scene.sky.model == SkyModel::Black {
             Sky::new(&scene.sun, scene.sky.model, scene.sky.haze)
         } else {
             let tables = self.atmosphere_tables(scene.sky.haze, stats);
             Sky::with_tables(&scene.sun, scene.sky.model, &tables)
         });
+        log::debug!("sky built in {:.1} ms (tables included)", ms_since(started));
         self.sky = Some((key, s.clone()));
         stats.caches.push((Cache::Sky, CacheEvent::Rebuilt));
         s
     }
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }

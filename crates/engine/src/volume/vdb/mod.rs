@@ -272,7 +272,10 @@ impl<'a> Cursor<'a> {
                 self.pos = p;
                 Ok(())
             }
-            _ => Err(format!("{what} offset {pos} is outside the file")),
+            _ => Err(format!(
+                "{what} offset {pos} lies outside the file's {} bytes (truncated?)",
+                self.bytes.len()
+            )),
         }
     }
 }
