@@ -5,7 +5,7 @@ use std::ops::RangeInclusive;
 
 use cloudscape::Command;
 use cloudscape::scene::params::{self, ParamValue};
-use cloudscape::scene::{Integrator, Scene, SkyModel};
+use cloudscape::scene::{CloudShape, Integrator, Scene, SkyModel};
 use egui::{Slider, Ui};
 
 use super::ViewSettings;
@@ -215,59 +215,68 @@ impl CloudPanel {
     pub fn ui(&mut self, ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
         checkbox(ui, scene, "clouds.enabled", "Clouds", out);
         choice(ui, scene, "clouds.shape", "Shape", out);
-        if scene.clouds.shape == cloudscape::scene::CloudShape::Grid {
+        let shape = scene.clouds.shape;
+        if shape == CloudShape::Grid {
+            // A grid is its own box and density; only a `.vdb` is seated on the altitude.
             grid_controls(ui, scene, out);
+        } else {
+            float_slider(ui, scene, "clouds.altitude", "Altitude", 0.0..=8000.0, out);
+            float_slider(
+                ui,
+                scene,
+                "clouds.thickness",
+                "Thickness",
+                50.0..=5000.0,
+                out,
+            );
+            float_slider(
+                ui,
+                scene,
+                "clouds.extent",
+                "Extent (width)",
+                1000.0..=50000.0,
+                out,
+            );
+            log_slider(ui, scene, "clouds.density", "Density σt", 0.0001..=1.0, out);
         }
-        float_slider(ui, scene, "clouds.altitude", "Altitude", 0.0..=8000.0, out);
-        float_slider(
-            ui,
-            scene,
-            "clouds.thickness",
-            "Thickness",
-            50.0..=5000.0,
-            out,
-        );
-        float_slider(
-            ui,
-            scene,
-            "clouds.extent",
-            "Extent (width)",
-            1000.0..=50000.0,
-            out,
-        );
-        float_slider(ui, scene, "clouds.coverage", "Coverage", 0.0..=1.0, out);
-        log_slider(ui, scene, "clouds.density", "Density σt", 0.0001..=1.0, out);
-        float_slider(
-            ui,
-            scene,
-            "clouds.wind_speed",
-            "Wind speed",
-            0.0..=200.0,
-            out,
-        );
-        float_slider(
-            ui,
-            scene,
-            "clouds.wind_dir_deg",
-            "Wind direction",
-            0.0..=360.0,
-            out,
-        );
+        if shape == CloudShape::Worley {
+            float_slider(ui, scene, "clouds.coverage", "Coverage", 0.0..=1.0, out);
+            float_slider(
+                ui,
+                scene,
+                "clouds.wind_speed",
+                "Wind speed",
+                0.0..=200.0,
+                out,
+            );
+            float_slider(
+                ui,
+                scene,
+                "clouds.wind_dir_deg",
+                "Wind direction",
+                0.0..=360.0,
+                out,
+            );
+        }
         float_slider(ui, scene, "clouds.phase_g", "Phase g", -0.95..=0.95, out);
         float_slider(ui, scene, "clouds.albedo", "Albedo", 0.0..=1.0, out);
         float_slider(ui, scene, "clouds.ambient", "Ambient", 0.0..=4.0, out);
-        float_slider(ui, scene, "clouds.detail", "Edge detail", 0.0..=1.0, out);
-        float_slider(
-            ui,
-            scene,
-            "clouds.noise_scale",
-            "Noise scale",
-            1000.0..=40000.0,
-            out,
-        );
+        if shape == CloudShape::Worley {
+            float_slider(ui, scene, "clouds.detail", "Edge detail", 0.0..=1.0, out);
+            float_slider(
+                ui,
+                scene,
+                "clouds.noise_scale",
+                "Noise scale",
+                1000.0..=40000.0,
+                out,
+            );
+        }
         checkbox(ui, scene, "clouds.multiscatter", "Multiple scattering", out);
         checkbox(ui, scene, "clouds.powder", "Powder (dark edges)", out);
-        seed_field(ui, scene, "clouds.seed", out);
+        if shape == CloudShape::Worley {
+            seed_field(ui, scene, "clouds.seed", out);
+        }
     }
 }
 
@@ -286,7 +295,7 @@ fn grid_controls(ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
         scene,
         "clouds.grid_density_scale",
         "Grid σt scale",
-        0.001..=100.0,
+        0.001..=10.0,
         out,
     );
     if std::path::Path::new(grid)
@@ -302,6 +311,14 @@ fn grid_controls(ui: &mut Ui, scene: &Scene, out: &mut Vec<Command>) {
             out,
         );
         choice(ui, scene, "clouds.grid_up", "Grid up axis", out);
+        float_slider(
+            ui,
+            scene,
+            "clouds.altitude",
+            "Grid bottom",
+            0.0..=8000.0,
+            out,
+        );
     }
 }
 

@@ -438,6 +438,10 @@ fn opening_an_openvdb_grid_renders_it_and_refuses_a_level_set() {
             .is_some()
     );
     assert!(h.query_all_by_label("Grid up axis").next().is_some());
+    assert!(h.query_all_by_label("Grid bottom").next().is_some());
+    // The procedural cloud's controls do not apply to a grid and are not shown.
+    assert!(h.query_all_by_label("Coverage").next().is_none());
+    assert!(h.query_all_by_label("Noise scale").next().is_none());
 }
 
 /// Progressive refinement: with the camera still, the full frame (adaptive sampling,
