@@ -20,6 +20,7 @@ fn main() -> ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn"))
         .format_timestamp_millis()
         .init();
+    cloudscape::volume::texture_cache::set_cache_dir(cache_dir());
     match cli::run() {
         Ok(code) => code,
         Err(e) => {
@@ -27,5 +28,20 @@ fn main() -> ExitCode {
             eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
             ExitCode::from(2)
         }
+    }
+}
+
+/// Where baked noise textures are kept between runs: `CLOUDSCAPE_CACHE_DIR` (empty: nowhere),
+/// else `$XDG_CACHE_HOME/cloudscape`, else `~/.cache/cloudscape`.
+fn cache_dir() -> Option<std::path::PathBuf> {
+    use std::path::PathBuf;
+    match std::env::var_os("CLOUDSCAPE_CACHE_DIR") {
+        Some(d) if d.is_empty() => None,
+        Some(d) => Some(PathBuf::from(d)),
+        None => std::env::var_os("XDG_CACHE_HOME")
+            .filter(|d| !d.is_empty())
+            .map(PathBuf::from)
+            .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+            .map(|d| d.join("cloudscape")),
     }
 }

@@ -1605,3 +1605,54 @@ fn openvdb_grids_render_or_are_refused_in_one_line() {
         assert_refused(&args, &needles);
     }
 }
+
+/// The noise textures a render bakes are cached on disk: the second process reads them (the
+/// same picture), a corrupt cache file is baked again and rewritten, and an empty
+/// `CLOUDSCAPE_CACHE_DIR` caches nothing.
+#[test]
+fn baked_noise_is_cached_on_disk_and_never_trusted_blindly() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    let render = |out: &str, cache_dir: &std::path::Path| {
+        let o = Command::new(env!("CARGO_BIN_EXE_cloudscape"))
+            .args([&["render", "-o", out][..], &SMALL].concat())
+            .env("RAYON_NUM_THREADS", "2")
+            .env("CLOUDSCAPE_CACHE_DIR", cache_dir)
+            .env("RUST_LOG", "cloudscape=debug")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o)
+    };
+    let png = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let first = render(&png("a.png"), &cache);
+    assert!(!first.contains("read from"), "{first}");
+    let files: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
+    assert_eq!(files.len(), 1);
+    let file = files[0].as_ref().unwrap().path();
+    let second = render(&png("b.png"), &cache);
+    assert!(second.contains("noise textures read from"), "{second}");
+    let pixels = |p: &str| image::open(p).unwrap().to_rgb8().into_raw();
+    assert!(pixels(&png("a.png")) == pixels(&png("b.png")));
+    // Flip a byte: the file is refused, baked again and rewritten whole.
+    let mut bytes = std::fs::read(&file).unwrap();
+    bytes[5000] ^= 0x40;
+    std::fs::write(&file, &bytes).unwrap();
+    let third = render(&png("c.png"), &cache);
+    assert!(third.contains("checksum mismatch"), "{third}");
+    assert!(pixels(&png("a.png")) == pixels(&png("c.png")));
+    assert!(render(&png("d.png"), &cache).contains("read from"));
+    // Empty: no cache at all; unset: `$XDG_CACHE_HOME/cloudscape`.
+    let xdg = dir.path().join("xdg");
+    for (value, cached) in [(Some(""), false), (None, true)] {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_cloudscape"));
+        c.args([&["render", "-o", &png("e.png")][..], &SMALL].concat())
+            .env("XDG_CACHE_HOME", &xdg);
+        match value {
+            Some(v) => c.env("CLOUDSCAPE_CACHE_DIR", v),
+            None => c.env_remove("CLOUDSCAPE_CACHE_DIR"),
+        };
+        assert!(c.output().unwrap().status.success());
+        assert_eq!(xdg.join("cloudscape").exists(), cached, "{value:?}");
+    }
+}

@@ -244,38 +244,68 @@ impl FeaturePoints {
     }
 }
 
+/// The octaves of one fBm bake, each with its weight and table of feature points.
+struct FbmTables {
+    octaves: Vec<(f32, FeaturePoints)>,
+    total: f32,
+}
+
+impl FbmTables {
+    fn new(octaves: &[WorleyOctave], seed: u32) -> Self {
+        let total: f32 = octaves
+            .iter()
+            .map(|o| o.weight)
+            .sum::<f32>()
+            .max(f32::MIN_POSITIVE);
+        let octaves = octaves
+            .iter()
+            .enumerate()
+            .map(|(k, o)| {
+                let salt = hash_u32(seed ^ hash_u32(k as u32 + 0x1234_5678));
+                (o.weight, FeaturePoints::new(o.cells, salt))
+            })
+            .collect();
+        FbmTables { octaves, total }
+    }
+
+    /// The texel `(x, y, z)` of an `n³` bake.
+    #[inline]
+    fn texel(&self, n: usize, x: usize, y: usize, z: usize) -> f32 {
+        let p = (Vec3::new(x as f32, y as f32, z as f32) + 0.5) / n as f32;
+        let mut v = 0.0;
+        for (weight, table) in &self.octaves {
+            v += weight * table.worley(p);
+        }
+        v / self.total
+    }
+}
+
 /// Bakes a periodic `n³` texture of Worley fBm. Deterministic for a seed, on any thread count.
 pub fn bake_worley_fbm(n: usize, octaves: &[WorleyOctave], seed: u32) -> Texture3 {
     assert!(n.is_power_of_two(), "texture side must be a power of two");
-    let total: f32 = octaves
-        .iter()
-        .map(|o| o.weight)
-        .sum::<f32>()
-        .max(f32::MIN_POSITIVE);
-    let tables: Vec<(f32, FeaturePoints)> = octaves
-        .iter()
-        .enumerate()
-        .map(|(k, o)| {
-            let salt = hash_u32(seed ^ hash_u32(k as u32 + 0x1234_5678));
-            (o.weight, FeaturePoints::new(o.cells, salt))
-        })
-        .collect();
+    let tables = FbmTables::new(octaves, seed);
     let mut data = vec![0.0f32; n * n * n];
     data.par_chunks_mut(n * n)
         .enumerate()
         .for_each(|(z, slab)| {
             for y in 0..n {
                 for x in 0..n {
-                    let p = (Vec3::new(x as f32, y as f32, z as f32) + 0.5) / n as f32;
-                    let mut v = 0.0;
-                    for (weight, table) in &tables {
-                        v += weight * table.worley(p);
-                    }
-                    slab[y * n + x] = v / total;
+                    slab[y * n + x] = tables.texel(n, x, y, z);
                 }
             }
         });
     Texture3 { n, data }
+}
+
+/// One texel of [`bake_worley_fbm`]`(n, octaves, seed)`, bit-identical to the baked one: what
+/// a texture read from a cache is checked against.
+pub fn worley_fbm_texel(
+    n: usize,
+    octaves: &[WorleyOctave],
+    seed: u32,
+    [x, y, z]: [usize; 3],
+) -> f32 {
+    FbmTables::new(octaves, seed).texel(n, x, y, z)
 }
 
 #[cfg(test)]
@@ -416,6 +446,24 @@ mod tests {
                 }
             }
             assert_eq!(table.worley(p), 1.0 - best.sqrt().min(1.0));
+        }
+    }
+
+    #[test]
+    fn a_single_texel_is_the_baked_one() {
+        let o = [
+            WorleyOctave {
+                cells: 2,
+                weight: 0.7,
+            },
+            WorleyOctave {
+                cells: 4,
+                weight: 0.3,
+            },
+        ];
+        let t = bake_worley_fbm(16, &o, 9);
+        for p in [[0, 0, 0], [15, 3, 7], [8, 15, 1]] {
+            assert_eq!(worley_fbm_texel(16, &o, 9, p), t.texel(p[0], p[1], p[2]));
         }
     }
 

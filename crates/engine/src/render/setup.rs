@@ -196,8 +196,8 @@ impl RenderManager {
             return t.clone();
         }
         let started = std::time::Instant::now();
-        let t = Arc::new(CloudTextures::bake(seed));
-        log::debug!("noise textures baked in {:.1} ms", ms_since(started));
+        let t = Arc::new(crate::volume::texture_cache::load_or_bake(seed));
+        log::debug!("noise textures ready in {:.1} ms", ms_since(started));
         self.textures = Some(t.clone());
         stats
             .caches

@@ -50,25 +50,44 @@ pub struct CloudTextures {
     pub base_cell_max: Texture3,
 }
 
+/// Bumped whenever the baked textures change (octaves, sizes, hashing), so textures cached on
+/// disk by another version are baked again rather than read.
+pub const BAKE_VERSION: u32 = 1;
+
+/// The octaves of both textures.
+const OCTAVES: [WorleyOctave; 3] = [
+    WorleyOctave {
+        cells: 4,
+        weight: 0.625,
+    },
+    WorleyOctave {
+        cells: 8,
+        weight: 0.25,
+    },
+    WorleyOctave {
+        cells: 16,
+        weight: 0.125,
+    },
+];
+
+/// The detail texture's seed for a cloud seed.
+fn detail_seed(seed: u32) -> u32 {
+    seed.wrapping_add(0x9e37_79b9)
+}
+
 impl CloudTextures {
+    /// Sides of the base and detail textures (texels).
+    pub const SIZES: [usize; 2] = [BASE_SIZE, DETAIL_SIZE];
+
     /// Bakes both textures for `seed` (once per seed; the render manager caches them).
     pub fn bake(seed: u32) -> CloudTextures {
-        let oct = [
-            WorleyOctave {
-                cells: 4,
-                weight: 0.625,
-            },
-            WorleyOctave {
-                cells: 8,
-                weight: 0.25,
-            },
-            WorleyOctave {
-                cells: 16,
-                weight: 0.125,
-            },
-        ];
-        let base = bake_worley_fbm(BASE_SIZE, &oct, seed);
-        let detail = bake_worley_fbm(DETAIL_SIZE, &oct, seed.wrapping_add(0x9e37_79b9));
+        let base = bake_worley_fbm(BASE_SIZE, &OCTAVES, seed);
+        let detail = bake_worley_fbm(DETAIL_SIZE, &OCTAVES, detail_seed(seed));
+        Self::from_textures(seed, base, detail)
+    }
+
+    /// The textures of `seed` from their texels (read from a cache), with the cell maxima.
+    pub fn from_textures(seed: u32, base: Texture3, detail: Texture3) -> CloudTextures {
         let base_cell_max = base.cell_max();
         CloudTextures {
             seed,
@@ -76,6 +95,20 @@ impl CloudTextures {
             detail,
             base_cell_max,
         }
+    }
+
+    /// Whether `base` and `detail` hold what [`Self::bake`] gives for `seed` at a spread of
+    /// probe texels (each recomputed exactly): a cached copy from other code is caught.
+    pub fn probes_match(seed: u32, base: &Texture3, detail: &Texture3) -> bool {
+        let probe = |t: &Texture3, n: usize, seed: u32| {
+            (0..8usize).all(|k| {
+                let p = [(k * 37 + 5) % n, (k * 71 + 11) % n, (k * 113 + 3) % n];
+                t.n == n
+                    && t.texel(p[0], p[1], p[2])
+                        == crate::noise3d::worley_fbm_texel(n, &OCTAVES, seed, p)
+            })
+        };
+        probe(base, BASE_SIZE, seed) && probe(detail, DETAIL_SIZE, detail_seed(seed))
     }
 }
 

@@ -18,6 +18,8 @@ pub mod march;
 pub mod phase;
 /// Sunlight through the clouds: light marches, 16-bit depth codes, the sun-depth grid.
 pub mod sun;
+/// The baked noise textures cached on disk.
+pub mod texture_cache;
 /// Delta tracking and ratio tracking against the majorant grid (the path tracer).
 pub mod tracking;
 /// OpenVDB `.vdb` density grids, read.

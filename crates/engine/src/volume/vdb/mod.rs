@@ -6,10 +6,11 @@
 //! 2⁴ children per axis, leaves of 8³ voxels) whose topology is stored first and whose leaf
 //! values follow, compressed with zlib or Blosc and with inactive values left out. We read the
 //! grid named `density` (or the first float grid), resample its active voxel bounding box into
-//! a dense [`VolGrid`], and place it in the scene. Everything read from the file is checked
-//! before it is used: sizes against the bytes present, so a corrupt or hostile file is a
-//! one-line error, and the dense grid is bounded by [`vol_file::MAX_VALUES`] (larger grids are
-//! box-filtered down by a whole factor).
+//! a dense [`VolGrid`](crate::volume::vol_file::VolGrid), and place it in the scene. Everything
+//! read from the file is checked before it is used: sizes against the bytes present, so a
+//! corrupt or hostile file is a one-line error, and the dense grid is bounded by
+//! [`MAX_VALUES`](crate::volume::vol_file::MAX_VALUES) (larger grids are box-filtered down by a
+//! whole factor).
 
 pub mod blosc;
 
