@@ -312,6 +312,17 @@ pub fn worley_fbm_texel(
 mod tests {
     use super::*;
 
+    const TWO_OCTAVES: [WorleyOctave; 2] = [
+        WorleyOctave {
+            cells: 2,
+            weight: 0.7,
+        },
+        WorleyOctave {
+            cells: 4,
+            weight: 0.3,
+        },
+    ];
+
     #[test]
     fn worley_is_periodic() {
         for i in 0..50 {
@@ -371,20 +382,7 @@ mod tests {
 
     #[test]
     fn texture_wraps_seamlessly() {
-        let t = bake_worley_fbm(
-            16,
-            &[
-                WorleyOctave {
-                    cells: 2,
-                    weight: 0.7,
-                },
-                WorleyOctave {
-                    cells: 4,
-                    weight: 0.3,
-                },
-            ],
-            3,
-        );
+        let t = bake_worley_fbm(16, &TWO_OCTAVES, 3);
         // Across the seam the texture is as continuous as inside it: compare the jump between
         // the last and first texel with the largest jump between neighbours inside.
         let n = t.n;
@@ -451,19 +449,12 @@ mod tests {
 
     #[test]
     fn a_single_texel_is_the_baked_one() {
-        let o = [
-            WorleyOctave {
-                cells: 2,
-                weight: 0.7,
-            },
-            WorleyOctave {
-                cells: 4,
-                weight: 0.3,
-            },
-        ];
-        let t = bake_worley_fbm(16, &o, 9);
+        let t = bake_worley_fbm(16, &TWO_OCTAVES, 9);
         for p in [[0, 0, 0], [15, 3, 7], [8, 15, 1]] {
-            assert_eq!(worley_fbm_texel(16, &o, 9, p), t.texel(p[0], p[1], p[2]));
+            assert_eq!(
+                worley_fbm_texel(16, &TWO_OCTAVES, 9, p),
+                t.texel(p[0], p[1], p[2])
+            );
         }
     }
 

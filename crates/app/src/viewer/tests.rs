@@ -366,6 +366,26 @@ fn window_resized_to_zero_and_back_keeps_working() {
     });
 }
 
+/// Opens `path` through File > Open density grid and waits for a frame of it: the grid becomes
+/// the cloud layer (`clouds.shape = "grid"`) and is marched.
+fn open_grid_and_render(h: &mut Harness<'static, ViewerApp>, path: &std::path::Path) {
+    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenGrid, Some(path)));
+    for _ in 0..10 {
+        h.step();
+    }
+    h.get_by_role_and_label(Role::Button, "Open").click();
+    h.step();
+    h.step();
+    let s = h.state().scene();
+    assert_eq!(s.clouds.shape, cloudscape::scene::CloudShape::Grid);
+    assert_eq!(s.clouds.grid, path.display().to_string());
+    step_until(h, "a frame of the grid", |a| {
+        a.shown_scene()
+            .is_some_and(|s| s.clouds.shape == cloudscape::scene::CloudShape::Grid)
+    });
+    assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
+}
+
 /// File > Open density grid: the chosen `.vol` becomes the cloud layer (`clouds.shape =
 /// "grid"`), and a frame of it is rendered.
 #[test]
@@ -383,21 +403,7 @@ fn opening_a_density_grid_renders_it() {
     cloudscape::volume::vol_file::write_vol(&path, &grid).unwrap();
     let mut h = harness(small_scene(&[]));
     h.step();
-    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenGrid, Some(&path)));
-    for _ in 0..10 {
-        h.step();
-    }
-    h.get_by_role_and_label(Role::Button, "Open").click();
-    h.step();
-    h.step();
-    let s = h.state().scene();
-    assert_eq!(s.clouds.shape, cloudscape::scene::CloudShape::Grid);
-    assert_eq!(s.clouds.grid, path.display().to_string());
-    step_until(&mut h, "a frame of the grid", |a| {
-        a.shown_scene()
-            .is_some_and(|s| s.clouds.shape == cloudscape::scene::CloudShape::Grid)
-    });
-    assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
+    open_grid_and_render(&mut h, &path);
 }
 
 /// An OpenVDB file opens the same way; the Clouds panel then offers its size and up axis, and a
@@ -417,21 +423,7 @@ fn opening_an_openvdb_grid_renders_it_and_refuses_a_level_set() {
     assert!(cmds.is_empty());
     let status = h.state().status.clone().unwrap();
     assert!(status.1 && status.0.contains("level set"), "{status:?}");
-    h.state_mut().dialog = Some(FileDialog::new(Purpose::OpenGrid, Some(&path)));
-    for _ in 0..10 {
-        h.step();
-    }
-    h.get_by_role_and_label(Role::Button, "Open").click();
-    h.step();
-    h.step();
-    let s = h.state().scene();
-    assert_eq!(s.clouds.shape, cloudscape::scene::CloudShape::Grid);
-    assert_eq!(s.clouds.grid, path.display().to_string());
-    step_until(&mut h, "a frame of the grid", |a| {
-        a.shown_scene()
-            .is_some_and(|s| s.clouds.shape == cloudscape::scene::CloudShape::Grid)
-    });
-    assert!(h.state().latest_stats().is_some_and(|st| st.view_rays > 0));
+    open_grid_and_render(&mut h, &path);
     assert!(
         h.query_all_by_label("Grid metres per unit")
             .next()

@@ -508,7 +508,7 @@ fn read_grid(c: &mut Cursor, name: &str, tree: TreeType) -> Result<IndexGrid, St
     if !background.is_finite() {
         return Err(format!("background value {background} is not finite"));
     }
-    let mut s = Stream {
+    let s = Stream {
         compression,
         tree,
         background,
@@ -530,7 +530,7 @@ fn read_grid(c: &mut Cursor, name: &str, tree: TreeType) -> Result<IndexGrid, St
     }
     for _ in 0..root_children {
         let origin = c.coord("a root child")?;
-        read_topology(c, &mut s, 0, origin, &mut tiles, &mut leaves)?;
+        read_topology(c, &s, 0, origin, &mut tiles, &mut leaves)?;
     }
     tiles.retain(|t| t.active || t.value != s.background);
     let box_ = active_box(
@@ -548,7 +548,7 @@ fn read_grid(c: &mut Cursor, name: &str, tree: TreeType) -> Result<IndexGrid, St
     let mut values = vec![0.0f32; leaf_values];
     for leaf in &leaves {
         let mask = Mask::read(c, leaf_values)?;
-        read_values(c, &mut s, &mut values, &mask)?;
+        read_values(c, &s, &mut values, &mask)?;
         for (i, &v) in values.iter().enumerate() {
             let o = node_offset(i, leaf_log2);
             dense.paint_voxel(
@@ -567,7 +567,7 @@ fn read_grid(c: &mut Cursor, name: &str, tree: TreeType) -> Result<IndexGrid, St
 /// Reads the topology of an internal node of `level` at `origin`.
 fn read_topology(
     c: &mut Cursor,
-    s: &mut Stream,
+    s: &Stream,
     level: usize,
     origin: [i64; 3],
     tiles: &mut Vec<Tile>,
@@ -612,12 +612,7 @@ fn read_topology(
 
 /// Reads a node's values (`dest.len()` of them), restoring the inactive ones that mask
 /// compression left out.
-fn read_values(
-    c: &mut Cursor,
-    s: &mut Stream,
-    dest: &mut [f32],
-    active: &Mask,
-) -> Result<(), String> {
+fn read_values(c: &mut Cursor, s: &Stream, dest: &mut [f32], active: &Mask) -> Result<(), String> {
     // How the inactive values were stored (OpenVDB's per-node metadata byte).
     let kind = c.u8("a node's value encoding")?;
     if kind > 6 {
