@@ -249,7 +249,7 @@ def main():
             "fast_seconds": ours["fast"][1],
             "mirrored_check": flipped,
         }
-        # Multiple scattering: Mitsuba's full volpath against our octave approximation.
+        # Multiple scattering: Mitsuba's full volpath against our scattered-light grid.
         ms_over = [o for o in PHYSICAL if not o.startswith("clouds.multiscatter")]
         ms_grid = ms_over + overrides + ["clouds.multiscatter=true", "clouds.shape=grid",
                                          f'clouds.grid="{os.path.abspath(vol)}"']

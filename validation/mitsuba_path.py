@@ -80,11 +80,11 @@ Each scene's clouds are exported as a σt grid with their camera and light; clou
 integrator and Mitsuba 3's `volpath` at `max_depth = -1` render that grid in the physical mode
 (black sky, no terrain, a directional sun), each twice with independent seeds. Mitsuba integrates
 each pixel's footprint with a box filter; we average {ss} × {ss} of our pixel centres per pixel,
-at {spp} spp each. The default integrator (`fast` with `clouds.multiscatter`'s octave
-approximation) renders the same grid for comparison. Errors are the relative RMSE over cloud pixels (where Mitsuba shows cloud);
+at {spp} spp each. The default integrator (`fast` with `clouds.multiscatter`'s scattered-light
+grid) renders the same grid for comparison. Errors are the relative RMSE over cloud pixels (where Mitsuba shows cloud);
 "noise removed" subtracts both renderers' per-pixel variance, estimated from their two renders.
 
-| scene | cloud pixels | Mitsuba noise | `path` noise | `path` vs Mitsuba (raw) | noise removed | mean ratio | default (`fast`, octaves) vs Mitsuba | its mean ratio | `path` s | `fast` s | Mitsuba s |
+| scene | cloud pixels | Mitsuba noise | `path` noise | `path` vs Mitsuba (raw) | noise removed | mean ratio | default (`fast`) vs Mitsuba | its mean ratio | `path` s | `fast` s | Mitsuba s |
 |---|---|---|---|---|---|---|---|---|---|---|---|
 """
 
@@ -129,7 +129,7 @@ def main():
                 + sets(grid + [f"render.sample_seed={seed}"]))
             ours.append(box_down(load_exr(mi, exr), args.ss))
         ours_s = (time.time() - t) / 2
-        # The default integrator (`fast`, clouds.multiscatter's octave approximation) on the
+        # The default integrator (`fast`, clouds.multiscatter's scattered-light grid) on the
         # same grid: deterministic, so its noise is zero.
         exr = os.path.join(d, "fast.exr")
         t = time.time()

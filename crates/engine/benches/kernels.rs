@@ -102,6 +102,7 @@ fn kernels(c: &mut Criterion) {
             integrator,
             medium: &fx.medium,
             sun_grid: (integrator == Integrator::Fast).then_some(&grid),
+            scattered: None,
             to_sun: fx.to_sun,
             sun_irradiance: Vec3::splat(6.0),
             albedo: 0.98,

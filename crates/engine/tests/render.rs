@@ -151,7 +151,7 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             .iter()
             .all(|(_, v)| *v == CacheEvent::Rebuilt)
     );
-    assert_eq!(first.stats.caches.len(), 10, "{:?}", first.stats.caches);
+    assert_eq!(first.stats.caches.len(), 11, "{:?}", first.stats.caches);
     // A camera move re-renders (the terrain raster, the sky background and the cloud layer are
     // the frame itself) but rebuilds no other cache and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
@@ -172,8 +172,9 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
         RenderManager::new().render(&moved).radiance,
         second.radiance
     );
-    // A terrain colour or cloud albedo change reuses the light data; only the shading reruns
-    // (and the sky background: this camera is not the last frame's).
+    // A terrain colour or cloud albedo change reuses the light data but the scattered light
+    // (traced with the albedo); only the shading reruns (and the sky background: this camera
+    // is not the last frame's).
     let recolour = [
         "camera.yaw_deg=80",
         "terrain.color=[0.5,0.2,0.1]",
@@ -182,6 +183,7 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
     assert_eq!(
         rebuilt(&r.render(&scene(&recolour))),
         [
+            "scattered_light",
             "terrain_shading",
             "terrain_raster",
             "sky_pass",
@@ -197,6 +199,7 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
         [
             "cloud_medium",
             "sun_depth_grid",
+            "scattered_light",
             "terrain_shading",
             "cloud_layer"
         ]
@@ -373,7 +376,7 @@ fn off_screen_passes_are_skipped() {
 /// frame of the default scene, each change rebuilds exactly these caches.
 #[test]
 fn each_parameter_change_rebuilds_only_what_depends_on_it() {
-    let table: [(&str, &[&str]); 16] = [
+    let table: [(&str, &[&str]); 17] = [
         (
             "camera.yaw_deg=75",
             &["terrain_raster", "sky_pass", "cloud_layer"],
@@ -393,13 +396,18 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "cloud_layer",
             ],
         ),
-        ("clouds.albedo=0.8", &["cloud_layer"]),
-        ("clouds.phase_g=0.2", &["cloud_layer"]),
+        ("clouds.albedo=0.8", &["scattered_light", "cloud_layer"]),
+        ("clouds.phase_g=0.2", &["scattered_light", "cloud_layer"]),
+        (
+            "clouds.multiscatter_photons=5000",
+            &["scattered_light", "cloud_layer"],
+        ),
         (
             "render.time=5",
             &[
                 "cloud_medium",
                 "sun_depth_grid",
+                "scattered_light",
                 "terrain_shading",
                 "cloud_layer",
             ],
@@ -409,6 +417,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             &[
                 "cloud_medium",
                 "sun_depth_grid",
+                "scattered_light",
                 "terrain_shading",
                 "cloud_layer",
             ],
@@ -419,6 +428,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "noise_textures",
                 "cloud_medium",
                 "sun_depth_grid",
+                "scattered_light",
                 "terrain_shading",
                 "cloud_layer",
             ],
@@ -428,6 +438,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             &[
                 "sky",
                 "sun_depth_grid",
+                "scattered_light",
                 "terrain_shading",
                 "sky_pass",
                 "cloud_layer",
@@ -474,8 +485,11 @@ fn grid_of_a_uniform_box_renders_like_the_uniform_box() {
         } else {
             (24, 18)
         };
+        // Single scattering: the photons of the scattered light start over the occupied cells,
+        // which the two media lay out differently, so their noise would differ.
         let uniform = scene(&[
             "clouds.shape=uniform",
+            "clouds.multiscatter=false",
             "clouds.density=0.002",
             &format!("render.integrator={integrator}"),
             &format!("render.width={w}"),
@@ -535,8 +549,10 @@ fn previews_reproject_three_pixels_in_four_and_follow_camera_and_wind() {
 
     let reprojected = compare(&f1.radiance, &g1.radiance, 1.0).rel_rmse;
     let stale = compare(&f0.radiance, &g1.radiance, 1.0).rel_rmse;
+    // 4.0 %: the reprojection, and the preview's scattered light shifted by the wind where the
+    // fresh render traces its own (its photons follow the clouds, except at the box's walls).
     assert!(
-        reprojected < 0.04,
+        reprojected < 0.05,
         "reprojected vs fresh: {reprojected} (stale: {stale})"
     );
     assert!(
@@ -656,9 +672,9 @@ fn adaptive_sampling_interpolates_where_neighbours_agree() {
             f.stats.view_rays,
             e * 100.0
         );
-        // 2.08 % at 0.4 (whose finest level interpolates at 0.8: `FINEST_LEVEL_TOLERANCE`;
-        // 1.73 % when every level took 0.4), 1.26 % at the default 0.15.
-        assert!(e < 0.025, "tolerance {tolerance}: {e}");
+        // 2.52 % at 0.4 (whose finest level interpolates at 0.8: `FINEST_LEVEL_TOLERANCE`),
+        // 1.38 % at the default 0.15.
+        assert!(e < 0.03, "tolerance {tolerance}: {e}");
         if last.1 > 0 {
             assert!(f.stats.view_rays > last.1, "tolerance {tolerance}");
             assert!(

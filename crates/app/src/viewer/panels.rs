@@ -83,6 +83,18 @@ fn int_slider(
     range: RangeInclusive<u64>,
     out: &mut Vec<Command>,
 ) {
+    int_slider_scaled(ui, scene, (key, label), range, false, out);
+}
+
+/// [`int_slider`] on a logarithmic scale when `log`.
+fn int_slider_scaled(
+    ui: &mut Ui,
+    scene: &Scene,
+    (key, label): (&str, &str),
+    range: RangeInclusive<u64>,
+    log: bool,
+    out: &mut Vec<Command>,
+) {
     let Some(spec) = params::find(key) else {
         return;
     };
@@ -93,6 +105,7 @@ fn int_slider(
         .add(
             Slider::new(&mut v, range)
                 .text(label)
+                .logarithmic(log)
                 .suffix(unit_suffix(spec)),
         )
         .on_hover_text(tooltip(spec));
@@ -273,6 +286,16 @@ impl CloudPanel {
             );
         }
         checkbox(ui, scene, "clouds.multiscatter", "Multiple scattering", out);
+        if scene.clouds.multiscatter {
+            int_slider_scaled(
+                ui,
+                scene,
+                ("clouds.multiscatter_photons", "Photons"),
+                10_000..=4_000_000,
+                true,
+                out,
+            );
+        }
         checkbox(ui, scene, "clouds.powder", "Powder (dark edges)", out);
         if shape == CloudShape::Worley {
             seed_field(ui, scene, "clouds.seed", out);

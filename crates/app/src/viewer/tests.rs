@@ -436,6 +436,18 @@ fn opening_an_openvdb_grid_renders_it_and_refuses_a_level_set() {
     assert!(h.query_all_by_label("Noise scale").next().is_none());
 }
 
+/// The photon count of multiple scattering is offered while multiple scattering is on, and
+/// not when it is off.
+#[test]
+fn the_photon_count_is_offered_with_multiple_scattering() {
+    let mut h = harness(small_scene(&[]));
+    h.step();
+    assert!(h.query_all_by_label("Photons").next().is_some());
+    let mut h = harness(small_scene(&["clouds.multiscatter=false"]));
+    h.step();
+    assert!(h.query_all_by_label("Photons").next().is_none());
+}
+
 /// Progressive refinement: with the camera still, the full frame (adaptive sampling,
 /// interpolated pixels) is followed by the same frame with every cloud pixel marched, and then
 /// nothing more is rendered.

@@ -30,6 +30,8 @@ pub enum Cache {
     CloudMedium,
     /// Optical depth toward the sun on the sun-aligned grid (`fast`).
     SunDepthGrid,
+    /// The light scattered at least once, traced from the sun (`clouds.multiscatter`).
+    ScatteredLight,
     /// Gouraud colours of the terrain's vertices, cloud shadows included.
     TerrainShading,
     /// The terrain's visibility buffer (triangle, weights, depth per pixel).
@@ -58,6 +60,8 @@ pub enum CacheEvent {
 pub enum Pass {
     /// The sun-depth grid build (part of the light pass).
     SunDepthGrid,
+    /// The photons of the scattered-light grid (part of the light pass).
+    ScatteredLight,
     /// Terrain shading, raster and resolve.
     Terrain,
     /// The background where no terrain was drawn.
@@ -160,6 +164,7 @@ impl Cache {
             Cache::Sky => "sky",
             Cache::CloudMedium => "cloud_medium",
             Cache::SunDepthGrid => "sun_depth_grid",
+            Cache::ScatteredLight => "scattered_light",
             Cache::TerrainShading => "terrain_shading",
             Cache::TerrainRaster => "terrain_raster",
             Cache::SkyPass => "sky_pass",
@@ -184,6 +189,7 @@ impl Pass {
     pub fn as_str(self) -> &'static str {
         match self {
             Pass::SunDepthGrid => "sun_depth_grid",
+            Pass::ScatteredLight => "scattered_light",
             Pass::Terrain => "terrain",
             Pass::Sky => "sky",
             Pass::Clouds => "clouds",
@@ -228,6 +234,7 @@ impl MediumKey {
         clouds.phase_g = 0.0;
         clouds.ambient = 0.0;
         clouds.multiscatter = false;
+        clouds.multiscatter_photons = 0;
         clouds.powder = false;
         let static_grid = clouds.shape == CloudShape::Grid;
         if static_grid {
@@ -267,6 +274,19 @@ pub(super) struct SunGridKey {
     pub(super) quality: Quality,
     /// Columns per box width of the full-quality grid (from `render.light_steps`).
     pub(super) columns: usize,
+}
+
+/// What the scattered-light grid depends on: the medium, the sun's direction, the clouds'
+/// albedo and g, the photon count and the quality (its cells).
+#[derive(Clone, PartialEq)]
+pub(super) struct ScatteredKey {
+    pub(super) medium: MediumKey,
+    pub(super) to_sun: [u32; 3],
+    pub(super) albedo_g: [u64; 2],
+    pub(super) photons: u32,
+    /// Whether skylight is traced too (the clouds get sky light).
+    pub(super) sky: bool,
+    pub(super) quality: Quality,
 }
 
 /// What the terrain's vertex colours depend on (not the camera): the terrain, the sky, the

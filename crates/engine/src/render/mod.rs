@@ -41,13 +41,15 @@ use crate::scene::{Scene, Terrain};
 use crate::sky::{AtmosphereTables, Sky};
 use crate::terrain::Mesh;
 use crate::volume::density::{CloudMedium, CloudTextures};
+use crate::volume::scattered::ScatteredLight;
 use crate::volume::sun::SunDepthGrid;
 pub use budget::{
     MEMORY_LIMIT_BYTES, SceneCheckError, check_memory, check_scene, memory_estimate_bytes,
 };
 pub use cache::{Cache, CacheEvent, NoClouds, Pass, Skip};
 use cache::{
-    CloudLayerKey, MediumKey, ShadingKey, SkyKey, SkyPass, SunGridKey, Visibility, VisibilityKey,
+    CloudLayerKey, MediumKey, ScatteredKey, ShadingKey, SkyKey, SkyPass, SunGridKey, Visibility,
+    VisibilityKey,
 };
 use clouds::layer::CloudLayer;
 use clouds::temporal::CloudHistory;
@@ -118,6 +120,8 @@ pub struct FrameStats {
     pub density_samples: u64,
     /// Density samples of the light marches and the sun-depth grid.
     pub light_samples: u64,
+    /// Photons traced for the scattered-light grid (`clouds.multiscatter`; 0 when reused).
+    pub multiscatter_photons: u64,
     /// Terrain triangles drawn.
     pub triangles_drawn: u64,
     /// Worker threads.
@@ -181,6 +185,7 @@ pub struct RenderManager {
     sky: Option<(SkyKey, Arc<Sky>)>,
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
+    scattered: Option<(ScatteredKey, Arc<ScatteredLight>)>,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
     /// The last preview's cloud layer, for temporal reuse.
@@ -271,6 +276,7 @@ impl RenderManager {
     pub fn forget_frame_data(&mut self) {
         self.medium = None;
         self.sun_grid = None;
+        self.scattered = None;
         self.shading = None;
         self.cloud_layer = None;
         self.history = None;

@@ -269,6 +269,8 @@ pub struct Clouds {
     pub ambient: f64,
     /// `clouds.multiscatter` (its range and meaning: the key table, `cloudscape keys`).
     pub multiscatter: bool,
+    /// `clouds.multiscatter_photons`: photons traced from the sun for the scattered light.
+    pub multiscatter_photons: u32,
     /// `clouds.powder` (its range and meaning: the key table, `cloudscape keys`).
     pub powder: bool,
     /// `clouds.seed` (its range and meaning: the key table, `cloudscape keys`).
@@ -286,6 +288,10 @@ pub struct Clouds {
     /// `clouds.grid_density_scale`: σt (1/m) per unit of the grid file's values.
     pub grid_density_scale: f64,
 }
+
+/// `clouds.multiscatter_photons` by default: the default scene's clouds within about 15 % of the
+/// path tracer over cloud pixels (docs/validation-multiple-scattering.md).
+pub const DEFAULT_MULTISCATTER_PHOTONS: u32 = 200_000;
 
 impl Clouds {
     /// World-space bounds of the cloud layer box.
@@ -406,6 +412,7 @@ impl Default for Scene {
                 wind_dir_deg: 60.0,
                 ambient: 1.0,
                 multiscatter: true,
+                multiscatter_photons: DEFAULT_MULTISCATTER_PHOTONS,
                 powder: false,
                 seed: 1,
                 noise_scale: 10000.0,

@@ -723,7 +723,15 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
         boolean!(
             "clouds.multiscatter",
             clouds.multiscatter,
-            "Multiple-scattering approximation (art term)."
+            "Multiple scattering: light scattered more than once, traced from the sun by photons onto a grid (every order; `path` is its reference, `fast`, `reference` and `seed` use it). Off: single scattering only."
+        ),
+        int!(
+            "clouds.multiscatter_photons",
+            clouds.multiscatter_photons,
+            u32,
+            Range::closed(1000.0, 100_000_000.0),
+            "",
+            "Photons traced for `clouds.multiscatter` when the sun or the clouds change (a camera move reuses them): more is less noise (the error falls about as 1/√photons) for proportionally more time; previews trace an eighth on a grid twice as coarse."
         ),
         boolean!(
             "clouds.powder",

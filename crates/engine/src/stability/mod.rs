@@ -156,6 +156,7 @@ fn uniform_ray(integrator: Integrator, sigma: f32, l: f32, h: f32, steps: u32) -
         integrator,
         medium: &medium,
         sun_grid: Some(&grid),
+        scattered: None,
         to_sun: Vec3::Y,
         sun_irradiance: Vec3::splat(e),
         albedo,

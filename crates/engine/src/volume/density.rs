@@ -227,6 +227,20 @@ impl CloudMedium {
         self
     }
 
+    /// How far the wind has carried procedural clouds, in metres modulo the base texture's
+    /// period (`None` for a uniform box or a grid, which never move): a function of the
+    /// medium's state alone, so two moments with the same clouds give the same value.
+    pub fn wind_phase_m(&self) -> Option<Vec3> {
+        match &self.field {
+            Field::Worley {
+                inv_base_period,
+                base_offset,
+                ..
+            } => Some((Vec3::ONE - *base_offset).fract() / *inv_base_period),
+            _ => None,
+        }
+    }
+
     /// The majorant grid of this medium.
     pub fn majorants(&self) -> &MajorantGrid {
         &self.majorant

@@ -3,10 +3,12 @@
 //!
 //! Every integrator evaluates the same source term per unit extinction at a point `p`,
 //!
-//! `J(p) = albedo · E_sun · Σ_i a^i · p_HG(c^i g, cos θ) · exp(−b^i τ_sun(p))  +  ambient term`
+//! `J(p) = albedo · E_sun · [p_HG(g, cos θ) · exp(−τ_sun(p))  +  L_ms(p, −ωv)]  +  ambient term`
 //!
-//! (`i = 0` only without `clouds.multiscatter`; the sum is Wrenninge's octave approximation of
-//! multiple scattering with a = b = c = ½), and differs only in how the ray is integrated:
+//! — single scattering, and with `clouds.multiscatter` every higher order: `L_ms` is the light
+//! that has already scattered once or more, scattered toward the eye, read from the grid the
+//! photons of [`crate::volume::scattered`] traced from the sun (per unit irradiance). The integrators
+//! differ only in how the ray is integrated:
 //!
 //! - `seed` (the original design): N equal steps, Riemann sum in the design's order
 //!   `L += J·σt·Δ·T; T *= exp(−σt·Δ)`, the light march of M equal steps at every sample with
@@ -24,6 +26,7 @@ use glam::{Vec3, Vec3A};
 use super::density::CloudMedium;
 use super::majorant::{CellCrossing, MajorantGrid};
 use super::phase::henyey_greenstein;
+use super::scattered::ScatteredLight;
 use super::sun::{FineMarch, OpticalDepth, SunDepthGrid, march_equal_steps, march_fine};
 use crate::math::{Ray, smoothstep};
 use crate::scene::Integrator;
@@ -55,14 +58,14 @@ pub const FAST_MIN_TRANSMITTANCE: f32 = 1e-4;
 pub const REFERENCE_MIN_TRANSMITTANCE: f32 = 1e-6;
 /// Safety bound on the iterations of one adaptive march (never reached in valid scenes).
 const MAX_ITERATIONS: u32 = 4_000_000;
-/// Octaves of the multiple-scattering approximation.
-const MULTISCATTER_OCTAVES: usize = 4;
-
-// The source's exp chain below assumes four octaves.
-const _: () = assert!(MULTISCATTER_OCTAVES == 4);
-
-/// Per-ray phase factors of the source (see [`MarchContext::phase_terms`]).
-struct PhaseTerms([f32; MULTISCATTER_OCTAVES]);
+/// What the source needs of a ray's direction, computed once per ray (see
+/// [`MarchContext::phase_terms`]).
+struct PhaseTerms {
+    /// The single-scattering phase value `p_HG(g, cos θ)`.
+    sun: f32,
+    /// The direction the light scattered toward the eye leaves in, `−ωv`.
+    toward_eye: Vec3,
+}
 
 /// Everything a view-ray march needs, for one frame.
 pub struct MarchContext<'a> {
@@ -72,6 +75,8 @@ pub struct MarchContext<'a> {
     pub medium: &'a CloudMedium,
     /// τ_sun grid (`fast` only).
     pub sun_grid: Option<&'a SunDepthGrid>,
+    /// Light scattered at least once (`clouds.multiscatter`): every order ≥ 2.
+    pub scattered: Option<&'a ScatteredLight>,
     /// Unit vector toward the sun.
     pub to_sun: Vec3,
     /// Sunlight reaching the clouds; zero when the sun is below the horizon.
@@ -82,7 +87,8 @@ pub struct MarchContext<'a> {
     pub g: f32,
     /// Ambient radiance (sky mean × clouds.ambient); zero turns the term off.
     pub ambient: Vec3,
-    /// The multiple-scattering approximation (art term).
+    /// Whether the light scattered more than once is added (`clouds.multiscatter`, from
+    /// `scattered`).
     pub multiscatter: bool,
     /// The powder term (art term).
     pub powder: bool,
@@ -192,41 +198,35 @@ impl MarchContext<'_> {
         }
     }
 
-    /// The phase factors of the source along one ray, `a^i · p_HG(c^i g, cos θ)` for each
-    /// octave (one without `clouds.multiscatter`): the scattering angle is the same at every
+    /// The phase terms of the source along one ray: the scattering angle is the same at every
     /// sample of a ray, so they are evaluated once per ray, not per sample.
     #[inline]
-    fn phase_terms(&self, cos_theta: f32) -> PhaseTerms {
-        let mut f = [0.0f32; MULTISCATTER_OCTAVES];
-        f[0] = henyey_greenstein(self.g, cos_theta);
-        if self.multiscatter {
-            let (mut a, mut c) = (0.5f32, 0.5f32);
-            for fi in f.iter_mut().skip(1) {
-                *fi = a * henyey_greenstein(self.g * c, cos_theta);
-                a *= 0.5;
-                c *= 0.5;
-            }
+    fn phase_terms(&self, ray_dir: Vec3) -> PhaseTerms {
+        PhaseTerms {
+            sun: henyey_greenstein(self.g, ray_dir.dot(self.to_sun)),
+            toward_eye: -ray_dir,
         }
-        PhaseTerms(f)
+    }
+
+    /// The scattered-light grid, when `clouds.multiscatter` adds it.
+    #[inline]
+    fn scattered_light(&self) -> Option<&ScatteredLight> {
+        self.scattered.filter(|_| self.multiscatter)
     }
 
     /// Source per unit extinction J(p) (see the module doc), given σt(p) > 0.
     #[inline]
     fn source(&self, p: Vec3, sigma_t: f32, phase: &PhaseTerms, samples: &mut u32) -> Vec3 {
         let mut j = Vec3::ZERO;
+        let scattered = self.scattered_light();
+        let earlier = scattered.map(|l| l.in_scattered(p, self.g, phase.toward_eye));
         if self.sun_on() {
             let OpticalDepth { tau, samples: n } = self.sun_tau(p);
             *samples += n;
-            let f = &phase.0;
-            let s = if self.multiscatter {
-                // exp(−τ/2^i) for i = 3, 2, 1, 0 from one exponential (b = ½ per octave).
-                let e3 = (-tau * 0.125).exp();
-                let e2 = e3 * e3;
-                let e1 = e2 * e2;
-                f[0] * (e1 * e1) + f[1] * e1 + f[2] * e2 + f[3] * e3
-            } else {
-                f[0] * (-tau).exp()
-            };
+            let mut s = phase.sun * (-tau).exp();
+            if let Some(e) = earlier {
+                s += e.sun;
+            }
             let s = if self.powder {
                 s * (1.0 - (-2.0 * sigma_t * 60.0).exp() * 0.8)
             } else {
@@ -235,12 +235,19 @@ impl MarchContext<'_> {
             j += self.sun_irradiance * s;
         }
         if self.ambient.max_element() > 0.0 {
-            // Isotropic sky light, brighter toward the layer top (a crude occlusion term).
-            let h =
-                ((p.y - self.medium.bounds.min.y) / self.medium.bounds.size().y).clamp(0.0, 1.0);
-            j += self.ambient
-                * (0.25 + 0.75 * smoothstep(0.0, 1.0, h))
-                * (1.0 / (4.0 * std::f32::consts::PI));
+            match (scattered, earlier) {
+                // Skylight traced through the clouds, every order.
+                (Some(l), Some(e)) if l.has_sky() => j += self.ambient * e.sky,
+                _ => {
+                    // Isotropic sky light, brighter toward the layer top (a crude occlusion
+                    // term).
+                    let h = ((p.y - self.medium.bounds.min.y) / self.medium.bounds.size().y)
+                        .clamp(0.0, 1.0);
+                    j += self.ambient
+                        * (0.25 + 0.75 * smoothstep(0.0, 1.0, h))
+                        * (1.0 / (4.0 * std::f32::consts::PI));
+                }
+            }
         }
         j * self.albedo
     }
@@ -279,7 +286,7 @@ impl MarchContext<'_> {
     fn march_seed(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
         let n = self.view_steps.max(1);
         let dt = (t1 - t0) / n as f32;
-        let phase = self.phase_terms(ray.dir.dot(self.to_sun));
+        let phase = self.phase_terms(ray.dir);
         let mut out = RayResult {
             transmittance: 1.0,
             ..Default::default()
@@ -310,7 +317,7 @@ impl MarchContext<'_> {
             self.view_steps.max(1)
         };
         let dt = (t1 - t0) / n as f32;
-        let phase = self.phase_terms(ray.dir.dot(self.to_sun));
+        let phase = self.phase_terms(ray.dir);
         let grid = self.medium.majorants();
         let mut out = RayResult {
             transmittance: 1.0,
@@ -390,7 +397,7 @@ impl MarchContext<'_> {
     }
 
     fn march_reference(&self, ray: &Ray, t0: f32, t1: f32) -> RayResult {
-        let phase = self.phase_terms(ray.dir.dot(self.to_sun));
+        let phase = self.phase_terms(ray.dir);
         let grid = self.medium.majorants();
         let mut out = RayResult {
             transmittance: 1.0,
@@ -497,6 +504,7 @@ mod tests {
             integrator,
             medium: &medium,
             sun_grid: Some(&grid),
+            scattered: None,
             to_sun: Vec3::Y,
             sun_irradiance: Vec3::splat(2.0),
             albedo: 0.9,

@@ -16,6 +16,8 @@ pub mod majorant;
 pub mod march;
 /// The Henyey–Greenstein phase function.
 pub mod phase;
+/// Light scattered at least once, traced from the sun onto a grid: every order ≥ 2.
+pub mod scattered;
 /// Sunlight through the clouds: light marches, 16-bit depth codes, the sun-depth grid.
 pub mod sun;
 /// The baked noise textures cached on disk.

@@ -29,13 +29,29 @@ pub enum FreeFlight {
     Escaped,
 }
 
-/// The tracking state along one ray: the ray and the part of it still to walk inside the
-/// medium.
+/// The tracking state along one ray: the ray, the part of it still to walk inside the
+/// medium, and where it is in the majorant grid — a 3D DDA (Amanatides & Woo 1987): the next
+/// face crossed on each axis is one addition away, so crossing a cell costs a comparison, not
+/// a point location.
 struct Walk<'a> {
     medium: &'a CloudMedium,
+    majorants: &'a [f32],
     ray: Ray,
     t: f32,
     t_end: f32,
+    /// The current cell.
+    cell: [i32; 3],
+    /// `±1` per axis, the direction the walk moves in (0 along an axis it never crosses).
+    step: [i32; 3],
+    /// The ray parameter of the next face crossed on each axis.
+    t_next: [f32; 3],
+    /// The ray parameter between two faces of one axis.
+    t_delta: [f32; 3],
+    dims: [i32; 3],
+    /// The cell's index in `majorants`.
+    index: usize,
+    /// Index strides of a step along each axis.
+    strides: [isize; 3],
 }
 
 impl Walk<'_> {
@@ -44,12 +60,78 @@ impl Walk<'_> {
     fn new<'a>(medium: &'a CloudMedium, ray: &Ray, t0: f32, t1: f32) -> Option<Walk<'a>> {
         let (a, b) = medium.bounds.intersect(ray, t1)?;
         let (t, t_end) = (a.max(t0), b.min(t1));
-        (t_end > t).then_some(Walk {
+        if t_end <= t {
+            return None;
+        }
+        let grid = medium.majorants();
+        let dims = grid.dims.map(|n| n as i32);
+        // Locate the cell at the middle of the first sliver of the walk, so a start on a face
+        // lands in the cell the ray moves into.
+        let t_probe = t + 1e-4 * grid.cell.min_element().min(t_end - t);
+        let q = (ray.at(t_probe) - grid.origin) * grid.inv_cell;
+        let mut cell = [0i32; 3];
+        let mut step = [0i32; 3];
+        let mut t_next = [f32::INFINITY; 3];
+        let mut t_delta = [f32::INFINITY; 3];
+        for axis in 0..3 {
+            cell[axis] = (q[axis].floor() as i32).clamp(0, dims[axis] - 1);
+            let d = ray.dir[axis];
+            let lo = grid.origin[axis] + grid.cell[axis] * cell[axis] as f32;
+            if d > 0.0 {
+                step[axis] = 1;
+                t_delta[axis] = grid.cell[axis] / d;
+                t_next[axis] = (lo + grid.cell[axis] - ray.origin[axis]) / d;
+            } else if d < 0.0 {
+                step[axis] = -1;
+                t_delta[axis] = -grid.cell[axis] / d;
+                t_next[axis] = (lo - ray.origin[axis]) / d;
+            }
+        }
+        let strides = [1, dims[0] as isize, dims[0] as isize * dims[1] as isize];
+        let index = ((cell[2] * dims[1] + cell[1]) * dims[0] + cell[0]) as usize;
+        Some(Walk {
             medium,
+            majorants: grid.values(),
             ray: *ray,
             t,
             t_end,
+            cell,
+            step,
+            t_next,
+            t_delta,
+            dims,
+            index,
+            strides,
         })
+    }
+
+    /// The axis whose face the ray crosses next.
+    #[inline]
+    fn next_axis(&self) -> usize {
+        let t = &self.t_next;
+        if t[0] <= t[1] && t[0] <= t[2] {
+            0
+        } else if t[1] <= t[2] {
+            1
+        } else {
+            2
+        }
+    }
+
+    /// Moves into the next cell across `axis`, at the ray parameter `exit`; ends the walk when
+    /// that leaves the grid.
+    #[inline]
+    fn cross(&mut self, axis: usize, exit: f32) {
+        self.t = exit;
+        self.cell[axis] += self.step[axis];
+        if self.cell[axis] < 0 || self.cell[axis] >= self.dims[axis] {
+            self.t = self.t_end;
+            return;
+        }
+        self.index = self
+            .index
+            .wrapping_add_signed(self.strides[axis] * self.step[axis] as isize);
+        self.t_next[axis] += self.t_delta[axis];
     }
 
     /// The next tentative collision: `Some((t, σt/σ_maj))`, or `None` once the walk left the
@@ -60,25 +142,25 @@ impl Walk<'_> {
         rng: &mut SampleStream,
         evaluations: &mut u64,
     ) -> Option<(f32, f32)> {
-        let grid = self.medium.majorants();
         while self.t < self.t_end {
-            let cell = grid.cell_at(&self.ray, self.t);
-            let exit = cell.t_exit.min(self.t_end);
-            if cell.sigma_maj <= 0.0 {
-                self.t = exit;
+            let axis = self.next_axis();
+            let exit = self.t_next[axis].min(self.t_end);
+            let sigma_maj = self.majorants[self.index];
+            if sigma_maj <= 0.0 {
+                self.cross(axis, exit);
                 continue;
             }
             // −ln(1 − u) with u ∈ [0, 1): finite, and zero only for u = 0.
-            let step = -(1.0 - rng.uniform()).ln() / cell.sigma_maj;
+            let step = -(1.0 - rng.uniform()).ln() / sigma_maj;
             if self.t + step >= exit {
                 // Memoryless: the flight restarts at the cell's face with the next majorant.
-                self.t = exit;
+                self.cross(axis, exit);
                 continue;
             }
             self.t += step;
             *evaluations += 1;
             let sigma_t = self.medium.sigma_t(self.ray.at(self.t));
-            return Some((self.t, (sigma_t / cell.sigma_maj).clamp(0.0, 1.0)));
+            return Some((self.t, (sigma_t / sigma_maj).clamp(0.0, 1.0)));
         }
         None
     }
@@ -95,10 +177,27 @@ pub fn sample_free_flight(
     rng: &mut SampleStream,
     evaluations: &mut u64,
 ) -> FreeFlight {
+    sample_free_flight_visiting(medium, ray, t0, t1, rng, evaluations, |_, _| {})
+}
+
+/// [`sample_free_flight`], calling `visit(t, σt/σ_maj)` at every tentative collision it draws
+/// (the real one included). Tentative collisions are a Poisson process of rate σ_maj, so
+/// `Σ visit's second argument` over a segment is an unbiased estimate of its optical depth
+/// `∫σt` — the collision estimators of the scattered-light grid add it up.
+pub fn sample_free_flight_visiting(
+    medium: &CloudMedium,
+    ray: &Ray,
+    t0: f32,
+    t1: f32,
+    rng: &mut SampleStream,
+    evaluations: &mut u64,
+    mut visit: impl FnMut(f32, f32),
+) -> FreeFlight {
     let Some(mut walk) = Walk::new(medium, ray, t0, t1) else {
         return FreeFlight::Escaped;
     };
     while let Some((t, real)) = walk.next_tentative(rng, evaluations) {
+        visit(t, real);
         if rng.uniform() < real {
             return FreeFlight::Collision(t);
         }

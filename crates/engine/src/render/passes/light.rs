@@ -6,15 +6,21 @@ use std::sync::Arc;
 
 use glam::Vec3;
 
-use super::super::cache::{Cache, CacheEvent, MediumKey, Skip, SunGridKey};
+use super::super::cache::{Cache, CacheEvent, MediumKey, ScatteredKey, Skip, SunGridKey};
 use super::super::setup::{CloudSource, CloudsToDraw, Setup};
 use super::super::{FrameStats, Pass, Quality, RenderManager};
 use crate::scene::{Integrator, Scene};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::march::{FAST_MAX_VIEW_STEP_M, MarchContext};
+use crate::volume::scattered::{ScatteredLight, ScatteredLightResolution};
 use crate::volume::sun::SunDepthGrid;
 use crate::volume::vol_file::VolGrid;
+
+/// The scattered-light grid's cells at full quality (m; previews: twice as coarse). Finer
+/// cells resolve the light's fall-off at cloud edges better but need more photons per cell:
+/// 300 m cells left a low sun's clouds 25 % from `path` for any photon count, 150 m cells 15 %.
+pub const SCATTERED_CELL_M: Vec3 = Vec3::new(150.0, 75.0, 150.0);
 
 /// Step cap of the preview.
 pub const PREVIEW_MAX_VIEW_STEPS: u32 = 32;
@@ -28,6 +34,7 @@ pub const PREVIEW_MAX_DRIFT_CELLS: f32 = 1.0;
 pub(in crate::render) struct Light {
     pub medium: Option<Arc<CloudMedium>>,
     pub sun_grid: Option<Arc<SunDepthGrid>>,
+    pub scattered: Option<Arc<ScatteredLight>>,
     pub sun_on: bool,
 }
 
@@ -44,6 +51,7 @@ impl Light {
             integrator: scene.render.integrator,
             medium: m,
             sun_grid: self.sun_grid.as_deref(),
+            scattered: self.scattered.as_deref(),
             to_sun: sky.light_dir,
             sun_irradiance: if self.sun_on {
                 sky.sun_irradiance
@@ -108,9 +116,31 @@ impl RenderManager {
             }
             _ => None,
         };
+        // Traced while sunlight or skylight reaches the clouds: the sky's part stays on as the
+        // sun sets, so the clouds' ambient light does not jump at the horizon.
+        let ambient = sky.ambient_radiance * scene.clouds.ambient as f32;
+        let scattered = match &medium {
+            Some(m)
+                if (sun_on || ambient.max_element() > 0.0)
+                    && scene.clouds.multiscatter
+                    && scene.render.integrator != Integrator::Path =>
+            {
+                Some(self.scattered_light(
+                    scene,
+                    m,
+                    sun_grid.as_deref(),
+                    if sun_on { sky.light_dir } else { -Vec3::Y },
+                    ambient,
+                    quality,
+                    stats,
+                ))
+            }
+            _ => None,
+        };
         Light {
             medium,
             sun_grid,
+            scattered,
             sun_on,
         }
     }
@@ -139,6 +169,100 @@ impl RenderManager {
         self.medium = Some((key, m.clone()));
         stats.caches.push((Cache::CloudMedium, CacheEvent::Rebuilt));
         m
+    }
+
+    /// The light scattered at least once (rebuilt when the medium, the sun, the albedo, g or
+    /// the photon count change; a camera move reuses it, a full-quality grid serves previews,
+    /// and a preview of clouds that only drifted shifts the last grid with the wind).
+    #[allow(clippy::too_many_arguments)]
+    fn scattered_light(
+        &mut self,
+        scene: &Scene,
+        medium: &CloudMedium,
+        sun: Option<&SunDepthGrid>,
+        to_sun: Vec3,
+        ambient: Vec3,
+        quality: Quality,
+        stats: &mut FrameStats,
+    ) -> Arc<ScatteredLight> {
+        let photons = scene.clouds.multiscatter_photons;
+        // Skylight is traced when the clouds get sky light at all, with half as many photons.
+        let sky = ambient.max_element() > 0.0;
+        let sky_photons = |n: u32| if sky { n / 2 } else { 0 };
+        let resolution = match quality {
+            Quality::Full => ScatteredLightResolution::for_box(
+                medium.bounds.size(),
+                SCATTERED_CELL_M,
+                4,
+                photons,
+                sky_photons(photons),
+            ),
+            Quality::Preview => ScatteredLightResolution::for_box(
+                medium.bounds.size(),
+                SCATTERED_CELL_M * 2.0,
+                2,
+                (photons / 8).max(1),
+                sky_photons((photons / 8).max(1)),
+            ),
+        };
+        let key = ScatteredKey {
+            medium: MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty),
+            to_sun: to_sun.to_array().map(f32::to_bits),
+            albedo_g: [
+                scene.clouds.albedo.to_bits(),
+                scene.clouds.phase_g.to_bits(),
+            ],
+            photons,
+            sky,
+            quality,
+        };
+        if let Some((k, l)) = &self.scattered
+            && k.medium == key.medium
+            && k.to_sun == key.to_sun
+            && k.albedo_g == key.albedo_g
+            && k.photons == key.photons
+            && k.sky == key.sky
+            && (k.quality == quality || k.quality == Quality::Full)
+        {
+            stats.caches.push((Cache::ScatteredLight, CacheEvent::Hit));
+            return l.clone();
+        }
+        if quality == Quality::Preview
+            && let Some((k, l)) = &self.scattered
+            && k.to_sun == key.to_sun
+            && k.albedo_g == key.albedo_g
+            && k.photons == key.photons
+            && k.sky == key.sky
+            && let Some(drift) = k.medium.drift_to(&key.medium)
+        {
+            let cell = l.cell_size();
+            if drift.x.abs() <= PREVIEW_MAX_DRIFT_CELLS * cell.x
+                && drift.z.abs() <= PREVIEW_MAX_DRIFT_CELLS * cell.z
+            {
+                stats
+                    .caches
+                    .push((Cache::ScatteredLight, CacheEvent::Drifted));
+                return Arc::new(l.drifted(drift));
+            }
+        }
+        let l = Arc::new(ScatteredLight::trace(
+            medium,
+            to_sun,
+            scene.clouds.albedo as f32,
+            scene.clouds.phase_g as f32,
+            sun,
+            // Where the wind has carried the clouds: the photons start, and deposit, at the same
+            // places relative to them at any moment.
+            medium.wind_phase_m(),
+            resolution,
+        ));
+        stats.multiscatter_photons += l.photons;
+        stats.passes_run.push(Pass::ScatteredLight);
+        stats
+            .caches
+            .push((Cache::ScatteredLight, CacheEvent::Rebuilt));
+        self.scattered = Some((key, l.clone()));
+        l
     }
 
     /// The τ_sun grid (rebuilt when the medium, the sun or the quality change; a camera move
