@@ -289,6 +289,17 @@ pub(super) struct ScatteredKey {
     pub(super) quality: Quality,
 }
 
+impl ScatteredKey {
+    /// Whether `other` asks for the same light through a medium (sun, optics, photons, sky),
+    /// whatever the medium and quality.
+    pub(super) fn same_light(&self, other: &ScatteredKey) -> bool {
+        self.to_sun == other.to_sun
+            && self.albedo_g == other.albedo_g
+            && self.photons == other.photons
+            && self.sky == other.sky
+    }
+}
+
 /// What the terrain's vertex colours depend on (not the camera): the terrain, the sky, the
 /// clouds' shadow (the medium and how the integrator computes sun transmittance).
 #[derive(Clone)]

@@ -218,10 +218,7 @@ impl RenderManager {
         };
         if let Some((k, l)) = &self.scattered
             && k.medium == key.medium
-            && k.to_sun == key.to_sun
-            && k.albedo_g == key.albedo_g
-            && k.photons == key.photons
-            && k.sky == key.sky
+            && k.same_light(&key)
             && (k.quality == quality || k.quality == Quality::Full)
         {
             stats.caches.push((Cache::ScatteredLight, CacheEvent::Hit));
@@ -229,10 +226,7 @@ impl RenderManager {
         }
         if quality == Quality::Preview
             && let Some((k, l)) = &self.scattered
-            && k.to_sun == key.to_sun
-            && k.albedo_g == key.albedo_g
-            && k.photons == key.photons
-            && k.sky == key.sky
+            && k.same_light(&key)
             && let Some(drift) = k.medium.drift_to(&key.medium)
         {
             let cell = l.cell_size();
