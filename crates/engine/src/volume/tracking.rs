@@ -52,18 +52,23 @@ struct Walk<'a> {
     index: usize,
     /// Index strides of a step along each axis.
     strides: [isize; 3],
+    /// The optical depth (in majorant units) still to cover before the next tentative
+    /// collision; ≤ 0 when the next one is still to be drawn.
+    tau_left: f32,
 }
 
 impl Walk<'_> {
     /// The segment `[t0, t1]` of `ray` clipped to the medium's box, or `None` when the ray
     /// misses the box there.
     fn new<'a>(medium: &'a CloudMedium, ray: &Ray, t0: f32, t1: f32) -> Option<Walk<'a>> {
+        // Outside the occupied cells σt is zero: the walk starts and ends at their bounds.
+        let grid = medium.majorants();
         let (a, b) = medium.bounds.intersect(ray, t1)?;
-        let (t, t_end) = (a.max(t0), b.min(t1));
+        let (c, d) = grid.occupied_bounds()?.intersect(ray, t1)?;
+        let (t, t_end) = (a.max(c).max(t0), b.min(d).min(t1));
         if t_end <= t {
             return None;
         }
-        let grid = medium.majorants();
         let dims = grid.dims.map(|n| n as i32);
         // Locate the cell at the middle of the first sliver of the walk, so a start on a face
         // lands in the cell the ray moves into.
@@ -102,6 +107,7 @@ impl Walk<'_> {
             dims,
             index,
             strides,
+            tau_left: 0.0,
         })
     }
 
@@ -150,14 +156,20 @@ impl Walk<'_> {
                 self.cross(axis, exit);
                 continue;
             }
-            // −ln(1 − u) with u ∈ [0, 1): finite, and zero only for u = 0.
-            let step = -(1.0 - rng.uniform()).ln() / sigma_maj;
-            if self.t + step >= exit {
-                // Memoryless: the flight restarts at the cell's face with the next majorant.
+            // The distance to the next tentative collision is exponential in the majorant's
+            // optical depth: one draw −ln(1 − u), u ∈ [0, 1) (finite, zero only for u = 0),
+            // spent cell by cell across the faces it reaches.
+            if self.tau_left <= 0.0 {
+                self.tau_left = -(1.0 - rng.uniform()).ln();
+            }
+            let tau_cell = (exit - self.t) * sigma_maj;
+            if self.tau_left >= tau_cell {
+                self.tau_left -= tau_cell;
                 self.cross(axis, exit);
                 continue;
             }
-            self.t += step;
+            self.t += self.tau_left / sigma_maj;
+            self.tau_left = 0.0;
             *evaluations += 1;
             let sigma_t = self.medium.sigma_t(self.ray.at(self.t));
             return Some((self.t, (sigma_t / sigma_maj).clamp(0.0, 1.0)));
