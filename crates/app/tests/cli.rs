@@ -373,10 +373,17 @@ fn bench_writes_the_contract_keys() {
         "frame_cloud_error_mean",
         "frame_cloud_error_max",
         "animation_frame_ms_median",
+        "aa_error",
+        "aa_cost",
     ] {
         let x = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x >= 0.0, "{key} = {}", v[key]);
     }
+    // Anti-aliasing brings the frame closer to the box-filtered one.
+    let aa = &v["antialias"];
+    assert!(aa["aa_error"].as_f64() < aa["no_aa_error"].as_f64(), "{aa}");
+    assert!(aa["edge_pixels"].as_u64().is_some_and(|n| n > 0), "{aa}");
+    assert!(stdout.contains("## Anti-aliasing"), "{stdout}");
     // The design's method is less accurate than the default at these settings.
     assert!(v["seed_error"].as_f64() > v["default_error"].as_f64());
     // The frame's error dilutes the clouds' error with sky and terrain pixels.
@@ -1510,6 +1517,11 @@ fn exr_renders_carry_layers_and_the_camera() {
         if z[k].is_finite() {
             terrain_px += 1;
             assert!(z[k] > 0.0);
+            // Anti-aliased edge pixels are the mean of their sub-samples' composites; the
+            // layers hold the pixel centre's parts.
+            if on_terrain_edge(&z, 64, 48, k) {
+                continue;
+            }
             let composite = cr[k] + ct[k] * tr[k];
             assert!(
                 (r[k] - composite).abs() <= 1e-5 + 1e-4 * r[k].abs(),
@@ -1655,4 +1667,23 @@ fn baked_noise_is_cached_on_disk_and_never_trusted_blindly() {
         assert!(c.output().unwrap().status.success());
         assert_eq!(xdg.join("cloudscape").exists(), cached, "{value:?}");
     }
+}
+
+/// Whether pixel `k` of a `w × h` depth layer is drawn from sub-samples by
+/// `render.antialias`: its 3 × 3 neighbourhood mixes terrain and sky, or depths more than
+/// `EDGE_DEPTH_RATIO` apart.
+fn on_terrain_edge(z: &[f32], w: usize, h: usize, k: usize) -> bool {
+    let (i, j) = (k % w, k / w);
+    let (mut near, mut far) = (f32::INFINITY, 0.0f32);
+    for q in j.saturating_sub(1)..(j + 2).min(h) {
+        for p in i.saturating_sub(1)..(i + 2).min(w) {
+            let d = z[q * w + p];
+            if !d.is_finite() {
+                return true;
+            }
+            near = near.min(d);
+            far = far.max(d);
+        }
+    }
+    far > near * cloudscape::raster::EDGE_DEPTH_RATIO
 }

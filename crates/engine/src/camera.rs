@@ -100,8 +100,9 @@ impl View {
         self.depth_dir_at(i as f32 + 0.5, j as f32 + 0.5)
     }
 
+    /// [`View::depth_dir`] through a continuous image position (pixels, row 0 on top).
     #[inline]
-    fn depth_dir_at(&self, px: f32, py: f32) -> Vec3A {
+    pub fn depth_dir_at(&self, px: f32, py: f32) -> Vec3A {
         let sx = px * self.pixel_scale.x + self.pixel_origin.x;
         let sy = py * self.pixel_scale.y + self.pixel_origin.y;
         // In SIMD lanes: this runs once per pixel of every frame.

@@ -151,14 +151,14 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             .iter()
             .all(|(_, v)| *v == CacheEvent::Rebuilt)
     );
-    assert_eq!(first.stats.caches.len(), 11, "{:?}", first.stats.caches);
+    assert_eq!(first.stats.caches.len(), 12, "{:?}", first.stats.caches);
     // A camera move re-renders (the terrain raster, the sky background and the cloud layer are
     // the frame itself) but rebuilds no other cache and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
     let second = r.render(&moved);
     assert_eq!(
         rebuilt(&second),
-        ["terrain_raster", "sky_pass", "cloud_layer"],
+        ["terrain_raster", "sky_pass", "cloud_layer", "edge_clouds"],
         "{:?}",
         second.stats.caches
     );
@@ -187,7 +187,8 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             "terrain_shading",
             "terrain_raster",
             "sky_pass",
-            "cloud_layer"
+            "cloud_layer",
+            "edge_clouds"
         ]
     );
     // Advancing the time rebuilds the medium, the light and the shading, not the mesh,
@@ -201,7 +202,8 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             "sun_depth_grid",
             "scattered_light",
             "terrain_shading",
-            "cloud_layer"
+            "cloud_layer",
+            "edge_clouds"
         ]
     );
     // The reused terrain raster and sky background are exact too.
@@ -379,11 +381,11 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
     let table: [(&str, &[&str]); 17] = [
         (
             "camera.yaw_deg=75",
-            &["terrain_raster", "sky_pass", "cloud_layer"],
+            &["terrain_raster", "sky_pass", "cloud_layer", "edge_clouds"],
         ),
         (
             "render.width=80",
-            &["terrain_raster", "sky_pass", "cloud_layer"],
+            &["terrain_raster", "sky_pass", "cloud_layer", "edge_clouds"],
         ),
         ("render.exposure=2", &[]),
         ("terrain.color=[0.3,0.3,0.3]", &["terrain_shading"]),
@@ -394,13 +396,20 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "terrain_shading",
                 "terrain_raster",
                 "cloud_layer",
+                "edge_clouds",
             ],
         ),
-        ("clouds.albedo=0.8", &["scattered_light", "cloud_layer"]),
-        ("clouds.phase_g=0.2", &["scattered_light", "cloud_layer"]),
+        (
+            "clouds.albedo=0.8",
+            &["scattered_light", "cloud_layer", "edge_clouds"],
+        ),
+        (
+            "clouds.phase_g=0.2",
+            &["scattered_light", "cloud_layer", "edge_clouds"],
+        ),
         (
             "clouds.multiscatter_photons=5000",
-            &["scattered_light", "cloud_layer"],
+            &["scattered_light", "cloud_layer", "edge_clouds"],
         ),
         (
             "render.time=5",
@@ -410,6 +419,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "scattered_light",
                 "terrain_shading",
                 "cloud_layer",
+                "edge_clouds",
             ],
         ),
         (
@@ -420,6 +430,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "scattered_light",
                 "terrain_shading",
                 "cloud_layer",
+                "edge_clouds",
             ],
         ),
         (
@@ -431,6 +442,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "scattered_light",
                 "terrain_shading",
                 "cloud_layer",
+                "edge_clouds",
             ],
         ),
         (
@@ -442,11 +454,18 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "terrain_shading",
                 "sky_pass",
                 "cloud_layer",
+                "edge_clouds",
             ],
         ),
         (
             "sun.intensity=3",
-            &["sky", "terrain_shading", "sky_pass", "cloud_layer"],
+            &[
+                "sky",
+                "terrain_shading",
+                "sky_pass",
+                "cloud_layer",
+                "edge_clouds",
+            ],
         ),
         (
             "sky.haze=2",
@@ -456,13 +475,22 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "terrain_shading",
                 "sky_pass",
                 "cloud_layer",
+                "edge_clouds",
             ],
         ),
-        ("render.view_steps=24", &["cloud_layer"]),
-        ("render.adaptive_tolerance=0.05", &["cloud_layer"]),
+        ("render.view_steps=24", &["cloud_layer", "edge_clouds"]),
+        (
+            "render.adaptive_tolerance=0.05",
+            &["cloud_layer", "edge_clouds"],
+        ),
         (
             "render.light_steps=12",
-            &["sun_depth_grid", "terrain_shading", "cloud_layer"],
+            &[
+                "sun_depth_grid",
+                "terrain_shading",
+                "cloud_layer",
+                "edge_clouds",
+            ],
         ),
     ];
     for (change, expected) in table {
@@ -876,4 +904,66 @@ fn the_openvdb_asset_reproduces_the_field_it_was_made_from() {
     assert!(worst < 1e-3, "worst relative difference {worst}");
     let frame = RenderManager::new().render(&asset);
     assert!(frame.stats.view_rays > 0);
+}
+
+/// `sqrt(Σ|x − r|² / Σ|r|²)`, the frame metric of `compare`.
+fn rel_l2(x: &[glam::Vec3], r: &[glam::Vec3]) -> f64 {
+    let (mut d, mut n) = (0.0f64, 0.0f64);
+    for (a, b) in x.iter().zip(r) {
+        d += f64::from((*a - *b).length_squared());
+        n += f64::from(b.length_squared());
+    }
+    (d / n).sqrt()
+}
+
+/// `render.antialias`: at the terrain's silhouettes and occlusion edges and the sun's rim a
+/// frame is the 4 × 4 box filter of the pixel-centre frame at 4 × the width and height; with
+/// it off those edges alias. Terrain and sky only (the clouds' own detail is another matter),
+/// a low camera facing a sun 8° up, so both kinds of edge are in view.
+#[test]
+fn antialiased_edges_match_the_box_filtered_frame_at_four_times_the_size() {
+    let over = [
+        "clouds.enabled=false",
+        "camera.pitch_deg=4",
+        "camera.distance=7000",
+        "camera.yaw_deg=20",
+        "sun.zenith_deg=82",
+        "sun.azimuth_deg=200",
+    ];
+    let (w, h) = (160u32, 120u32);
+    let at = |aa: bool, scale: u32| {
+        let mut s = scene(&over);
+        s.render.width = w * scale;
+        s.render.height = h * scale;
+        s.render.antialias = aa;
+        RenderManager::new().render(&s)
+    };
+    let fine = at(false, 4);
+    let boxed: Vec<glam::Vec3> = (0..(w * h) as usize)
+        .map(|p| {
+            let (i, j) = (p % w as usize, p / w as usize);
+            let mut sum = glam::Vec3::ZERO;
+            for q in 0..16 {
+                let (x, y) = (4 * i + q % 4, 4 * j + q / 4);
+                sum += fine.radiance[y * 4 * w as usize + x];
+            }
+            sum / 16.0
+        })
+        .collect();
+    let on = at(true, 1);
+    let off = at(false, 1);
+    let (e_on, e_off) = (rel_l2(&on.radiance, &boxed), rel_l2(&off.radiance, &boxed));
+    eprintln!(
+        "antialias on {e_on:.5}, off {e_off:.5}, edge pixels {}",
+        on.stats.edge_pixels
+    );
+    assert!(on.stats.edge_pixels > 100, "{}", on.stats.edge_pixels);
+    assert!(
+        on.stats
+            .passes_run
+            .iter()
+            .any(|p| p.as_str() == "antialias")
+    );
+    assert_eq!(off.stats.edge_pixels, 0);
+    assert!(e_on < 1e-3 && e_on < 0.01 * e_off, "on {e_on}, off {e_off}");
 }

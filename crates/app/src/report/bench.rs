@@ -46,6 +46,28 @@ pub fn markdown(r: &BenchReport) -> String {
         1.0 / r.check_refinement.max(1e-3),
         100.0 * r.check_reference_error
     );
+    let a = &r.antialias;
+    let _ = writeln!(
+        s,
+        "## Anti-aliasing (`render.antialias`), {} × {}\n\nAgainst the same scene with `render.antialias = false` at 4 × the width and height, box-filtered 4 × 4 ({:.1} s):\n\n| frame | ms (min–max) | rel. RMSE | every pixel marched (`adaptive_tolerance = 0`) |\n|---|---|---|---|\n| anti-aliased ({} edge pixels, pass {:.1} ms) | {:.0} ({:.0}–{:.0}) | {:.2} % | {:.2} % |\n| pixel centres | {:.0} ({:.0}–{:.0}) | {:.2} % | {:.2} % |\n\naa_cost {:.2}× (medians, alternated); aa_error {:.2} %.\n",
+        r.width,
+        r.height,
+        a.reference_ms / 1e3,
+        a.edge_pixels,
+        a.antialias_pass_ms.median,
+        a.aa_ms.median,
+        a.aa_ms.min,
+        a.aa_ms.max,
+        100.0 * a.aa_error,
+        100.0 * a.aa_error_refined,
+        a.no_aa_ms.median,
+        a.no_aa_ms.min,
+        a.no_aa_ms.max,
+        100.0 * a.no_aa_error,
+        100.0 * a.no_aa_error_refined,
+        a.aa_cost,
+        100.0 * a.aa_error
+    );
     let i = &r.interactive;
     let _ = writeln!(
         s,

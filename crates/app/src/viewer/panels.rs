@@ -544,6 +544,7 @@ impl RenderPanel {
             "Temporal reuse while moving",
             out,
         );
+        checkbox(ui, scene, "render.antialias", "Anti-aliased edges", out);
         float_slider(
             ui,
             scene,

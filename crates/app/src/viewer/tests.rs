@@ -267,7 +267,26 @@ fn screenshots_save_the_full_quality_frame_as_png_and_exr() {
     );
     let terrain_px: Vec<usize> = (0..r.len()).filter(|&k| z[k].is_finite()).collect();
     assert!(!terrain_px.is_empty());
-    for &k in &terrain_px {
+    // Anti-aliased edge pixels are the mean of their sub-samples' composites; the layers hold
+    // the pixel centre's parts.
+    let size = exr.layer_data[0].size;
+    let (w, rows) = (size.width(), size.height());
+    let on_edge = |k: usize| {
+        let (i, j) = (k % w, k / w);
+        let (mut near, mut far) = (f32::INFINITY, 0.0f32);
+        for q in j.saturating_sub(1)..(j + 2).min(rows) {
+            for p in i.saturating_sub(1)..(i + 2).min(w) {
+                let d = z[q * w + p];
+                if !d.is_finite() {
+                    return true;
+                }
+                near = near.min(d);
+                far = far.max(d);
+            }
+        }
+        far > near * cloudscape::raster::EDGE_DEPTH_RATIO
+    };
+    for &k in terrain_px.iter().filter(|&&k| !on_edge(k)) {
         let composite = cr[k] + ct[k] * tr[k];
         assert!(
             (r[k] - composite).abs() <= 1e-5 + 1e-4 * r[k].abs(),

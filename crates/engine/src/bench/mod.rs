@@ -19,6 +19,8 @@
 
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use crate::command::{Command, Facade};
 use crate::output::{compare, compare_clouds, resample_bilinear, tonemap_bytes};
 use crate::render::{Cache, CacheEvent, PREVIEW_SCALE, preview_scene};
@@ -29,8 +31,8 @@ mod report;
 
 use report::percentile_sorted;
 pub use report::{
-    AnimationResult, BenchReport, InteractiveResult, OrbitPasses, ScalingRow, SkipRow, Stat,
-    StillResult,
+    AnimationResult, AntialiasResult, BenchReport, InteractiveResult, OrbitPasses, ScalingRow,
+    SkipRow, Stat, StillResult,
 };
 
 /// The design's method: `seed` at 240 view / 8 light steps.
@@ -476,6 +478,78 @@ fn skips(name: &str, scene: &Scene) -> SkipRow {
     }
 }
 
+/// `frame` (`w × h`) box-filtered `s × s` into a `w/s × h/s` frame.
+pub fn box_filter(frame: &[glam::Vec3], w: usize, h: usize, s: usize) -> Vec<glam::Vec3> {
+    let (w1, h1) = (w / s, h / s);
+    (0..w1 * h1)
+        .into_par_iter()
+        .map(|p| {
+            let (i, j) = (p % w1, p / w1);
+            let mut sum = glam::DVec3::ZERO;
+            for y in s * j..s * (j + 1) {
+                for x in s * i..s * (i + 1) {
+                    sum += frame[y * w + x].as_dvec3();
+                }
+            }
+            (sum / (s * s) as f64).as_vec3()
+        })
+        .collect()
+}
+
+/// The anti-aliasing section: still frames with and without `render.antialias`, alternated,
+/// and both against the box-filtered pixel-centre frame at 4 × the size.
+pub fn antialias(cfg: &BenchConfig, r: &mut RenderManager) -> AntialiasResult {
+    let scene = &cfg.scene;
+    let with = |aa: bool, tolerance: Option<f64>| {
+        let mut s = scene.clone();
+        s.render.antialias = aa;
+        if let Some(t) = tolerance {
+            s.render.adaptive_tolerance = t;
+        }
+        s
+    };
+    let (on, off) = (with(true, None), with(false, None));
+    let runs = still_runs_interleaved(r, &[&on, &off], &[1, 1], cfg.runs);
+    let t = Instant::now();
+    let reference = {
+        let g = crate::raster::SAMPLE_GRID;
+        let mut fine = off.clone();
+        fine.render.width *= g as u32;
+        fine.render.height *= g as u32;
+        let f = RenderManager::new().render(&fine);
+        box_filter(&f.radiance, f.width as usize, f.height as usize, g)
+    };
+    let reference_ms = ms_since(t);
+    let error =
+        |f: Option<&Frame>| f.map_or(0.0, |f| compare(&f.radiance, &reference, 1.0).rel_rmse);
+    let mut refined = |aa: bool| {
+        r.forget_frame_data();
+        let f = r.render(&with(aa, Some(0.0)));
+        compare(&f.radiance, &reference, 1.0).rel_rmse
+    };
+    let (aa_error_refined, no_aa_error_refined) = (refined(true), refined(false));
+    let ms = |k: usize| Stat::of(&runs[k].stats.iter().map(|s| s.total_ms).collect::<Vec<_>>());
+    let (aa_ms, no_aa_ms) = (ms(0), ms(1));
+    AntialiasResult {
+        aa_error: error(runs[0].last.as_ref()),
+        no_aa_error: error(runs[1].last.as_ref()),
+        aa_error_refined,
+        no_aa_error_refined,
+        aa_cost: aa_ms.median / no_aa_ms.median.max(1e-9),
+        aa_ms,
+        no_aa_ms,
+        antialias_pass_ms: Stat::of(
+            &runs[0]
+                .stats
+                .iter()
+                .map(|s| s.antialias_ms)
+                .collect::<Vec<_>>(),
+        ),
+        edge_pixels: runs[0].stats.last().map_or(0, |s| s.edge_pixels),
+        reference_ms,
+    }
+}
+
 /// Runs the bench; `progress` hears what is being measured.
 /// Frames of an animation (`render --frames`, 24 fps) rendered in order through one render
 /// manager, against the same frames each rendered alone by a fresh one (every cache built
@@ -549,6 +623,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         &reference.radiance,
         &clear,
     );
+    progress("anti-aliasing: still frames with and without, and the 4 × 4 box-filtered frame");
+    let antialias = antialias(cfg, &mut r);
     let (interactive, interactive_without_temporal_reuse) = interactive(cfg, &mut r, progress);
     let errors: Vec<f64> = interactive.checks.iter().map(|c| c.1).collect();
     let cloud_errors = &interactive.cloud_errors;
@@ -608,6 +684,9 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         animation,
         skips: skip_rows,
         default_render_peak_rss_mib,
+        aa_error: antialias.aa_error,
+        aa_cost: antialias.aa_cost,
+        antialias,
         bench_seconds: t_bench.elapsed().as_secs_f64(),
     }
 }

@@ -246,8 +246,43 @@ pub struct BenchReport {
     /// Peak resident memory after the still frames of the default integrator (alternated with
     /// `seed` 240/8, which needs less) (MiB; Linux).
     pub default_render_peak_rss_mib: Option<f64>,
+    /// `antialias.aa_error`: the still frame with `render.antialias` against the 4 × 4
+    /// box-filtered frame at 4 × the size without it.
+    pub aa_error: f64,
+    /// `antialias.aa_cost`: the anti-aliased still frame's median time over the plain one's.
+    pub aa_cost: f64,
+    /// The anti-aliasing section.
+    pub antialias: AntialiasResult,
     /// Time the bench took (s).
     pub bench_seconds: f64,
+}
+
+/// Anti-aliasing (`render.antialias`) against its reference: the same scene with
+/// `render.antialias = false` rendered at 4 × the width and height and box-filtered 4 × 4.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct AntialiasResult {
+    /// Rel. RMSE of the anti-aliased still frame against the reference.
+    pub aa_error: f64,
+    /// Rel. RMSE of the pixel-centre still frame (`render.antialias = false`) against it.
+    pub no_aa_error: f64,
+    /// The same two with every cloud pixel marched (`render.adaptive_tolerance = 0`, the
+    /// viewer's still frame).
+    pub aa_error_refined: f64,
+    /// See [`AntialiasResult::aa_error_refined`].
+    pub no_aa_error_refined: f64,
+    /// Still frames with and without anti-aliasing, alternated (ms).
+    pub aa_ms: Stat,
+    /// See [`AntialiasResult::aa_ms`].
+    pub no_aa_ms: Stat,
+    /// `aa_ms` over `no_aa_ms` (medians).
+    pub aa_cost: f64,
+    /// The anti-aliasing pass of the frames (ms; their sub-sample raster is in the terrain
+    /// pass).
+    pub antialias_pass_ms: Stat,
+    /// Pixels drawn from sub-samples.
+    pub edge_pixels: u64,
+    /// Time of the reference at 4 × the size (ms).
+    pub reference_ms: f64,
 }
 
 /// Linear-interpolated percentile `q` ∈ [0, 1] of sorted values.

@@ -21,6 +21,9 @@
 //! screen space; larger is nearer, 0 is empty. Ties keep the earlier triangle (deterministic).
 
 mod clip;
+mod edges;
+
+pub use edges::{EDGE_DEPTH_RATIO, EDGE_SAMPLES, EdgeSamples, SAMPLE_GRID, VisibilitySample};
 
 use clip::{CLIP_PLANES, ClipVertex, FRUSTUM, Polygon, clip_polygon, inside_clip_planes};
 use glam::Vec3;
@@ -51,9 +54,31 @@ struct ScreenTriangle {
     inv_w: [f32; 3],
     bary_over_w: [Vec3; 3],
     tri: u32,
-    /// Pixel rows covered (inclusive), already clamped to the image.
+    /// Pixel rows whose centre the bounding box covers (inclusive), clamped to the image;
+    /// `row_min > row_max` when it covers none.
     row_min: usize,
     row_max: usize,
+    /// Pixel rows with a sub-sample row of the edge pass in the bounding box (the same way);
+    /// empty unless the raster keeps sub-samples.
+    sample_row_min: usize,
+    sample_row_max: usize,
+}
+
+impl ScreenTriangle {
+    /// The rows of the bands it is binned into: both ranges.
+    fn bin_rows(&self) -> (usize, usize) {
+        match (
+            self.row_min <= self.row_max,
+            self.sample_row_min <= self.sample_row_max,
+        ) {
+            (true, true) => (
+                self.row_min.min(self.sample_row_min),
+                self.row_max.max(self.sample_row_max),
+            ),
+            (false, true) => (self.sample_row_min, self.sample_row_max),
+            _ => (self.row_min, self.row_max),
+        }
+    }
 }
 
 /// Marks a pixel of the visibility buffer where no triangle was drawn.
@@ -133,6 +158,7 @@ fn setup_triangle(
     tri: [ClipVertex; 3],
     projected: Option<[Projected; 3]>,
     tri_index: u32,
+    subsamples: bool,
     out: &mut Vec<ScreenTriangle>,
 ) {
     let (width, height) = (view.width as i64, view.height as i64);
@@ -142,7 +168,7 @@ fn setup_triangle(
         for (k, v) in p.iter_mut().enumerate() {
             v.bary_over_w = Vec3::AXES[k] * v.inv_w;
         }
-        emit_fan(&p, width, height, tri_index, out);
+        emit_fan(&p, width, height, tri_index, subsamples, out);
         return;
     }
     // No allocation per triangle: the polygon lives on the stack.
@@ -159,12 +185,20 @@ fn setup_triangle(
     for (dst, v) in s.iter_mut().zip(poly.as_slice()) {
         *dst = to_screen(view, v);
     }
-    emit_fan(&s[..poly.len], width, height, tri_index, out);
+    emit_fan(&s[..poly.len], width, height, tri_index, subsamples, out);
 }
 
 /// Splits a projected convex polygon into a fan of screen triangles, keeping those whose
-/// bounding box contains at least one pixel centre.
-fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<ScreenTriangle>) {
+/// bounding box contains at least one pixel centre (or, with `subsamples`, one sub-sample of
+/// the edge pass).
+fn emit_fan(
+    s: &[Projected],
+    width: i64,
+    height: i64,
+    tri: u32,
+    subsamples: bool,
+    out: &mut Vec<ScreenTriangle>,
+) {
     for k in 1..s.len() - 1 {
         let v = [s[0], s[k], s[k + 1]];
         let ys = per_vertex(|k| v[k].y);
@@ -176,17 +210,33 @@ fn emit_fan(s: &[Projected], width: i64, height: i64, tri: u32, out: &mut Vec<Sc
         let row_max = ((ymax - SUB / 2).div_euclid(SUB)).min(height - 1);
         let col_min = ((xmin - SUB / 2 + SUB - 1).div_euclid(SUB)).max(0);
         let col_max = ((xmax - SUB / 2).div_euclid(SUB)).min(width - 1);
-        if row_min > row_max || col_min > col_max {
+        let centres = row_min <= row_max && col_min <= col_max;
+        let (mut sample_row_min, mut sample_row_max) = (1, 0);
+        if subsamples {
+            let rows = edges::sample_pixel_range(ymin, ymax, height);
+            let cols = edges::sample_pixel_range(xmin, xmax, width);
+            if let (Some(r), Some(_)) = (rows, cols) {
+                (sample_row_min, sample_row_max) = r;
+            }
+        }
+        if !centres && sample_row_min > sample_row_max {
             continue;
         }
+        let (row_min, row_max) = if centres {
+            (row_min as usize, row_max as usize)
+        } else {
+            (1, 0)
+        };
         out.push(ScreenTriangle {
             x: xs,
             y: ys,
             inv_w: per_vertex(|k| v[k].inv_w),
             bary_over_w: per_vertex(|k| v[k].bary_over_w),
             tri,
-            row_min: row_min as usize,
-            row_max: row_max as usize,
+            row_min,
+            row_max,
+            sample_row_min,
+            sample_row_max,
         });
     }
 }
@@ -324,6 +374,29 @@ pub fn rasterize_visibility(
     indices: &[[u32; 3]],
     target: VisibilityTarget<'_>,
 ) -> RasterStats {
+    rasterize_visibility_inner(view, positions, indices, target, false).0
+}
+
+/// [`rasterize_visibility`], and then the 4 × 4 sub-samples of the pixels on the terrain's
+/// geometric edges (see [`EdgeSamples`]): the visibility a raster at 4 × the width and height
+/// would give there, from the same triangles.
+pub fn rasterize_visibility_antialiased(
+    view: &View,
+    positions: &[Vec3],
+    indices: &[[u32; 3]],
+    target: VisibilityTarget<'_>,
+) -> (RasterStats, EdgeSamples) {
+    let (stats, edges) = rasterize_visibility_inner(view, positions, indices, target, true);
+    (stats, edges.unwrap_or_default())
+}
+
+fn rasterize_visibility_inner(
+    view: &View,
+    positions: &[Vec3],
+    indices: &[[u32; 3]],
+    target: VisibilityTarget<'_>,
+    antialias: bool,
+) -> (RasterStats, Option<EdgeSamples>) {
     // Per vertex, once: clip coordinates, the frustum planes it is outside of (bit k: plane
     // k of `FRUSTUM`), and its projection when it is inside every clipping plane.
     let vertices: Vec<VertexSetup> = positions
@@ -373,14 +446,22 @@ pub fn rasterize_visibility(
                     clip: v[a].clip,
                     bary: Vec3::AXES[a],
                 });
-                setup_triangle(view, clip, pre, (c * SETUP_CHUNK + k) as u32, &mut out);
+                setup_triangle(
+                    view,
+                    clip,
+                    pre,
+                    (c * SETUP_CHUNK + k) as u32,
+                    antialias,
+                    &mut out,
+                );
             }
             let mut bins: Vec<Vec<u16>> = vec![Vec::new(); bands];
             for (k, t) in out.iter().enumerate() {
+                let (row_min, row_max) = t.bin_rows();
                 for bin in bins
                     .iter_mut()
-                    .take(t.row_max / BAND_ROWS + 1)
-                    .skip(t.row_min / BAND_ROWS)
+                    .take(row_max / BAND_ROWS + 1)
+                    .skip(row_min / BAND_ROWS)
                 {
                     bin.push(k as u16);
                 }
@@ -417,10 +498,21 @@ pub fn rasterize_visibility(
             written
         })
         .sum();
-    RasterStats {
+    let stats = RasterStats {
         triangles_drawn: chunks.iter().map(|c| c.0.len() as u64).sum(),
         fragments,
-    }
+    };
+    let edges = antialias.then(|| {
+        let mut edges = edges::find_edges(
+            target.width,
+            target.height,
+            target.triangle,
+            target.inv_depth,
+        );
+        edges::raster_samples(&chunks, target.width, BAND_ROWS, &mut edges);
+        edges
+    });
+    (stats, edges)
 }
 
 /// Gouraud colours from a visibility buffer: `Σ_k w_k · colour(vertex_k)` where a triangle was

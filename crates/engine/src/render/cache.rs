@@ -40,6 +40,8 @@ pub enum Cache {
     SkyPass,
     /// The clouds' radiance and transmittance per pixel.
     CloudLayer,
+    /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
+    EdgeClouds,
 }
 
 /// What a frame did with a cache.
@@ -68,6 +70,8 @@ pub enum Pass {
     Sky,
     /// The cloud layer's view rays.
     Clouds,
+    /// The terrain's edge pixels from their sub-samples (`render.antialias`).
+    Antialias,
     /// The `path` integrator's samples (the whole frame).
     PathTrace,
 }
@@ -169,6 +173,7 @@ impl Cache {
             Cache::TerrainRaster => "terrain_raster",
             Cache::SkyPass => "sky_pass",
             Cache::CloudLayer => "cloud_layer",
+            Cache::EdgeClouds => "edge_clouds",
         }
     }
 }
@@ -193,6 +198,7 @@ impl Pass {
             Pass::Terrain => "terrain",
             Pass::Sky => "sky",
             Pass::Clouds => "clouds",
+            Pass::Antialias => "antialias",
             Pass::PathTrace => "path_trace",
         }
     }
@@ -342,6 +348,8 @@ pub(super) struct VisibilityKey {
     pub(super) mesh: Terrain,
     /// Vertices of the mesh drawn (the preview's coarse mesh has fewer).
     pub(super) vertices: usize,
+    /// Whether the edge pixels were drawn at sub-samples too (`render.antialias`).
+    pub(super) antialias: bool,
 }
 
 /// The terrain's visibility buffer (see [`crate::raster`]).
@@ -349,6 +357,8 @@ pub(super) struct Visibility {
     pub(super) triangle: Vec<u32>,
     pub(super) weights: Vec<Vec3>,
     pub(super) inv_depth: Vec<f32>,
+    /// The edge pixels' sub-samples (empty without `render.antialias`).
+    pub(super) edges: crate::raster::EdgeSamples,
     pub(super) triangles_drawn: u64,
 }
 
@@ -360,6 +370,8 @@ pub(super) struct SkyPassKey {
     pub(super) sky: SkyKey,
     /// Previews interpolate the sky along rows; a full-quality frame never reuses theirs.
     pub(super) quality: Quality,
+    /// Anti-aliased frames average the sun disk over the pixels at its rim.
+    pub(super) antialias: bool,
 }
 
 /// The background radiance of the pixels a frame computed it for (`computed`); the other

@@ -80,7 +80,7 @@ impl RenderManager {
             // 1 / view depth of the terrain per pixel (0: none), which bounds the view rays.
             let no_terrain;
             let inv_depth: &[f32] = match &terrain {
-                Some(v) => &v.inv_depth,
+                Some((v, _)) => &v.inv_depth,
                 None => {
                     no_terrain = vec![0.0f32; n];
                     &no_terrain
@@ -103,11 +103,29 @@ impl RenderManager {
                 &mut stats,
             );
             stats.clouds_ms = ms_since(t);
+
+            // 6. Anti-aliasing: the terrain's edge pixels from their sub-samples.
+            if let (Some((vis, colors)), Some(mesh)) = (&terrain, &setup.mesh)
+                && !vis.edges.is_empty()
+            {
+                let t = Instant::now();
+                self.antialias_pass(
+                    &frame,
+                    ctx.as_ref(),
+                    &setup.sky,
+                    mesh,
+                    colors,
+                    &vis.edges,
+                    &mut color,
+                    &mut stats,
+                );
+                stats.antialias_ms = ms_since(t);
+            }
         }
         stats.total_ms = ms_since(t_frame);
         log::debug!(
             "frame {w}×{h} {:?}: {:.1} ms (setup {:.1}, light {:.1}, terrain {:.1}, sky {:.1}, \
-             clouds {:.1}); caches {:?}; skipped {}",
+             clouds {:.1}, antialias {:.1}); caches {:?}; skipped {}",
             quality,
             stats.total_ms,
             stats.setup_ms,
@@ -115,6 +133,7 @@ impl RenderManager {
             stats.terrain_ms,
             stats.sky_ms,
             stats.clouds_ms,
+            stats.antialias_ms,
             stats.caches,
             stats
                 .passes_skipped

@@ -7,7 +7,10 @@
 //!    and our rasterizer (depth + colour);
 //! 4. **sky**: background radiance where no terrain was drawn;
 //! 5. **clouds**: per pixel, the view ray through the cloud box bounded by the terrain depth,
-//!    composited as `L_clouds + T_view · background`.
+//!    composited as `L_clouds + T_view · background`;
+//! 6. **antialias** (full-quality frames, `render.antialias`): the pixels on the terrain's
+//!    silhouettes and occlusion edges, averaged over 4 × 4 sub-samples of terrain, sky and
+//!    clouds.
 //!
 //! The output is linear HDR radiance; every per-pixel value depends only on its pixel, so the
 //! image is identical on any thread count.
@@ -103,6 +106,9 @@ pub struct FrameStats {
     pub sky_ms: f64,
     /// The cloud pass (ms).
     pub clouds_ms: f64,
+    /// The anti-aliasing pass: the edge pixels' sub-samples shaded and averaged (ms; their
+    /// raster is part of the terrain pass).
+    pub antialias_ms: f64,
     /// Image width (px).
     pub width: u32,
     /// Image height (px).
@@ -124,6 +130,8 @@ pub struct FrameStats {
     pub multiscatter_photons: u64,
     /// Terrain triangles drawn.
     pub triangles_drawn: u64,
+    /// Pixels on the terrain's edges drawn from 4 × 4 sub-samples (`render.antialias`).
+    pub edge_pixels: u64,
     /// Worker threads.
     pub threads: u64,
     /// The passes that ran.
@@ -188,6 +196,8 @@ pub struct RenderManager {
     scattered: Option<(ScatteredKey, Arc<ScatteredLight>)>,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
+    /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
+    edge_clouds: Option<passes::antialias::EdgeClouds>,
     /// The last preview's cloud layer, for temporal reuse.
     history: Option<CloudHistory>,
     /// The last frame's sky background, for frames from the same camera.
@@ -279,6 +289,7 @@ impl RenderManager {
         self.scattered = None;
         self.shading = None;
         self.cloud_layer = None;
+        self.edge_clouds = None;
         self.history = None;
         self.path = None;
     }

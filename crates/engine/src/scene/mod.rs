@@ -190,6 +190,9 @@ pub struct RenderSettings {
     /// relative difference between marched neighbours across which a pixel is interpolated
     /// instead of marched; 0 marches every pixel.
     pub adaptive_tolerance: f64,
+    /// `render.antialias`: full-quality frames average 4 × 4 sub-samples at the terrain's
+    /// geometric edges (see [`crate::raster::EdgeSamples`]).
+    pub antialias: bool,
     /// `render.spp`: samples per pixel of the `path` integrator.
     pub spp: u32,
     /// `render.max_bounces`: the most scattering events of one `path` sample.
@@ -381,6 +384,7 @@ impl Default for Scene {
                 skip_empty: true,
                 temporal_reuse: true,
                 adaptive_tolerance: DEFAULT_ADAPTIVE_TOLERANCE,
+                antialias: true,
                 spp: DEFAULT_SPP,
                 max_bounces: DEFAULT_MAX_BOUNCES,
                 sample_seed: 0,

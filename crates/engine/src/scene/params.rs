@@ -549,6 +549,11 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "",
             "`fast`: march the clouds on a lattice of every 8th pixel of every 8th row (at 900 rows; every 4th at 450; every pixel below 224 rows), then fill in the rest level by level, interpolating a pixel from its neighbours where they agree within this relative tolerance (twice it at the finest level, whose pixels no later level reads) and its ray spans the same depth, and marching it where they do not; 0 marches every pixel. The viewer refines to 0 once the camera stops."
         ),
+        boolean!(
+            "render.antialias",
+            render.antialias,
+            "Full-quality frames (`fast`, `seed`, `reference`) draw the pixels on the terrain's silhouettes and occlusion edges at 4 × 4 sub-samples and average what each sees (terrain, sky, clouds): the 4 × 4 box-filtered picture there. false samples pixel centres only. Previews never do it."
+        ),
         int!(
             "render.spp",
             render.spp,

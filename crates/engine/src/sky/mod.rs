@@ -395,6 +395,14 @@ impl Sky {
         self.sky_radiance(dir) + self.sun_disk(dir)
     }
 
+    /// Whether `dir` is within `margin` (radians) of the sun disk's rim or inside it: where a
+    /// pixel may see part of the disk.
+    pub fn near_sun_disk(&self, dir: Vec3, margin: f32) -> bool {
+        let radius = self.cos_sun_radius.clamp(-1.0, 1.0).acos();
+        self.model != SkyModel::Black
+            && dir.dot(self.sun_dir) > (radius + margin).min(std::f32::consts::PI).cos()
+    }
+
     /// The sun disk's radiance along `dir` (zero off the disk).
     #[inline]
     pub fn sun_disk(&self, dir: Vec3) -> Vec3 {

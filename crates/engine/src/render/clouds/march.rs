@@ -38,7 +38,19 @@ impl PixelSegment {
         i: usize,
         j: usize,
     ) -> Option<PixelSegment> {
-        let depth_dir = view.depth_dir(i as u32, j as u32);
+        Self::at(view, ctx, inv_depth, i as f32 + 0.5, j as f32 + 0.5)
+    }
+
+    /// [`PixelSegment::of_pixel`] through the continuous image position `(x, y)` (pixels).
+    #[inline]
+    pub(in crate::render) fn at(
+        view: &View,
+        ctx: &MarchContext<'_>,
+        inv_depth: f32,
+        x: f32,
+        y: f32,
+    ) -> Option<PixelSegment> {
+        let depth_dir = view.depth_dir_at(x, y);
         let (depth0, mut depth1) =
             ctx.medium
                 .bounds

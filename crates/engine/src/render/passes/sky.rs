@@ -10,6 +10,8 @@ use rayon::prelude::*;
 use super::super::cache::{Cache, CacheEvent, SkyKey, SkyPass, SkyPassKey};
 use super::super::frame::FrameContext;
 use super::super::{FrameStats, Pass, Quality, RenderManager};
+use super::terrain::antialiased;
+use crate::raster::{EDGE_SAMPLES, EdgeSamples};
 use crate::sky::Sky;
 
 /// Columns between exact sky evaluations in a preview (linear in between): the orbit camera
@@ -45,8 +47,25 @@ impl RenderManager {
                 sky: scene.sky.clone(),
             },
             quality,
+            antialias: antialiased(scene, quality),
         };
         let cached = self.sky_pass.take().filter(|p| p.key == sky_key);
+        // Anti-aliased, the pixels that may see part of the sun disk average it over their
+        // 4 × 4 sub-samples (the sky itself is smooth at that scale): its rim is the sharpest
+        // edge of the picture, a hundred thousand times the sky's radiance.
+        let pixel_rad = 2.0 * view.tan_half_fov_y / h.max(1) as f32;
+        let sun_rim = |i: usize, j: usize, dir: Vec3| -> Option<Vec3> {
+            if !sky_key.antialias || !sky.near_sun_disk(dir, 2.0 * pixel_rad) {
+                return None;
+            }
+            let disk = (0..EDGE_SAMPLES)
+                .map(|k| {
+                    let (x, y) = EdgeSamples::sample_position(i as u32, j as u32, k);
+                    sky.sun_disk(view.ray_at(x, y).dir)
+                })
+                .sum::<Vec3>();
+            Some(sky.sky_radiance(dir) + disk / EDGE_SAMPLES as f32)
+        };
         let hit = cached.is_some();
         let mut computed = vec![false; n];
         color
@@ -82,7 +101,10 @@ impl RenderManager {
                     *c = match &cached {
                         Some(p) if p.computed[k] => p.background[k],
                         _ if quality == Quality::Preview => interpolated(i) + sky.sun_disk(dir(i)),
-                        _ => sky.background(dir(i)),
+                        _ => {
+                            let d = dir(i);
+                            sun_rim(i, j, d).unwrap_or_else(|| sky.background(d))
+                        }
                     };
                     done[i] = true;
                 }

@@ -14,16 +14,19 @@ use super::super::cache::{
 };
 use super::super::frame::FrameContext;
 use super::super::setup::Setup;
-use super::super::{FrameStats, Pass, RenderManager};
+use super::super::{FrameStats, Pass, Quality, RenderManager};
 use super::light::Light;
-use crate::raster::{NO_TRIANGLE, VisibilityTarget, rasterize_visibility, resolve};
+use crate::raster::{
+    EdgeSamples, NO_TRIANGLE, VisibilityTarget, rasterize_visibility,
+    rasterize_visibility_antialiased, resolve,
+};
 use crate::sky::Sky;
 use crate::terrain::Mesh;
 use crate::volume::march::{MarchContext, SunShadow};
 
 impl RenderManager {
     /// Draws the terrain into `color`; returns its visibility buffer (whose depths bound the
-    /// view rays), or `None` when no terrain was drawn.
+    /// view rays) and its vertex colours, or `None` when no terrain was drawn.
     pub(in crate::render) fn terrain(
         &mut self,
         frame: &FrameContext<'_>,
@@ -32,10 +35,11 @@ impl RenderManager {
         ctx: Option<&MarchContext<'_>>,
         color: &mut [Vec3],
         stats: &mut FrameStats,
-    ) -> Option<Arc<Visibility>> {
+    ) -> Option<(Arc<Visibility>, Arc<Vec<Vec3>>)> {
         let FrameContext {
             scene,
             view,
+            quality,
             cancel,
             ..
         } = *frame;
@@ -96,6 +100,7 @@ impl RenderManager {
                     size: (w, h),
                     mesh: mesh_key(&scene.terrain),
                     vertices: mesh.positions.len(),
+                    antialias: antialiased(scene, quality),
                 };
                 let vis = match self.visibility.take() {
                     Some((k, v)) if k == vis_key => {
@@ -116,21 +121,30 @@ impl RenderManager {
                                 triangle: vec![NO_TRIANGLE; n],
                                 weights: vec![Vec3::ZERO; n],
                                 inv_depth: vec![0.0; n],
+                                edges: EdgeSamples::default(),
                                 triangles_drawn: 0,
                             },
                         };
-                        let rs = rasterize_visibility(
-                            view,
-                            &mesh.positions,
-                            &mesh.indices,
-                            VisibilityTarget {
-                                width: w as usize,
-                                height: h as usize,
-                                triangle: &mut v.triangle,
-                                weights: &mut v.weights,
-                                inv_depth: &mut v.inv_depth,
-                            },
-                        );
+                        let target = VisibilityTarget {
+                            width: w as usize,
+                            height: h as usize,
+                            triangle: &mut v.triangle,
+                            weights: &mut v.weights,
+                            inv_depth: &mut v.inv_depth,
+                        };
+                        let rs = if vis_key.antialias {
+                            let (rs, edges) = rasterize_visibility_antialiased(
+                                view,
+                                &mesh.positions,
+                                &mesh.indices,
+                                target,
+                            );
+                            v.edges = edges;
+                            rs
+                        } else {
+                            v.edges = EdgeSamples::default();
+                            rasterize_visibility(view, &mesh.positions, &mesh.indices, target)
+                        };
                         v.triangles_drawn = rs.triangles_drawn;
                         let v = Arc::new(v);
                         self.visibility = Some((vis_key, v.clone()));
@@ -148,7 +162,7 @@ impl RenderManager {
                     color,
                 );
                 stats.triangles_drawn = vis.triangles_drawn;
-                terrain_vis = Some(vis);
+                terrain_vis = Some((vis, vertex_colors));
                 stats.passes_run.push(Pass::Terrain);
             }
             None => stats.passes_skipped.push(match &setup.terrain_error {
@@ -158,6 +172,14 @@ impl RenderManager {
         }
         terrain_vis
     }
+}
+
+/// Whether a frame draws the terrain's edge pixels at sub-samples: full-quality frames of
+/// the marching integrators with `render.antialias` (`path` draws every pixel itself).
+pub(in crate::render) fn antialiased(scene: &crate::scene::Scene, quality: Quality) -> bool {
+    scene.render.antialias
+        && quality == Quality::Full
+        && scene.render.integrator != crate::scene::Integrator::Path
 }
 
 /// Gouraud vertex colours: `albedo/π·(max(0, N·L)·E_sun·T_cloud + E_sky·(1 + N_y)/2)`, where
