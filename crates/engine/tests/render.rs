@@ -39,6 +39,7 @@ fn identical_pixels_on_one_and_two_threads() {
         let b = render_with_threads(&s, 2);
         assert_eq!(a.radiance, b.radiance, "{integrator}");
         assert_eq!(a.stats.density_samples, b.stats.density_samples);
+        assert_eq!(a.stats.error_estimate, b.stats.error_estimate);
     }
 }
 
@@ -966,4 +967,46 @@ fn antialiased_edges_match_the_box_filtered_frame_at_four_times_the_size() {
     );
     assert_eq!(off.stats.edge_pixels, 0);
     assert!(e_on < 1e-3 && e_on < 0.01 * e_off, "on {e_on}, off {e_off}");
+}
+
+/// `error_estimate` and `cloud_error_estimate` estimate the frame metric of `compare` against
+/// the `reference` frame (and over its cloud pixels). At 96 × 72 the probes cover most of
+/// the cloud pixels, so the estimate is nearly the measured error itself; a coarser frame's
+/// estimate grows with its error. `reference` and `path` frames carry none.
+#[test]
+fn frames_estimate_their_own_error() {
+    use cloudscape::output::{compare, compare_clouds};
+    let reference = RenderManager::new().render(&scene(&["render.integrator=reference"]));
+    let clear = RenderManager::new().render(&scene(&["clouds.enabled=false"]));
+    assert_eq!(reference.stats.error_estimate, None);
+    let mut measured = Vec::new();
+    for over in [
+        &["render.integrator=fast"][..],
+        &["render.light_steps=1"],
+        &["render.integrator=seed"],
+    ] {
+        let f = RenderManager::new().render(&scene(over));
+        let e = compare(&f.radiance, &reference.radiance, 1.0).rel_rmse;
+        let c =
+            compare_clouds(&f.radiance, &reference.radiance, Some(&clear.radiance)).cloud_rel_rmse;
+        let (est, cloud_est) = (
+            f.stats.error_estimate.expect("an estimate"),
+            f.stats.cloud_error_estimate.expect("cloud pixels"),
+        );
+        eprintln!("{over:?}: estimate {est:.5} measured {e:.5}; clouds {cloud_est:.5} {c:.5}");
+        assert!(f.stats.error_probes > 100, "{}", f.stats.error_probes);
+        assert!(
+            (est / e - 1.0).abs() < 0.2,
+            "{over:?}: estimate {est}, measured {e}"
+        );
+        assert!(
+            (cloud_est / c - 1.0).abs() < 0.3,
+            "{over:?}: clouds {cloud_est}, {c}"
+        );
+        measured.push((e, est));
+    }
+    // A coarse sun grid is worse than the default's, and the estimate says so.
+    assert!(measured[1].0 > 1.5 * measured[0].0 && measured[1].1 > 1.5 * measured[0].1);
+    let path = RenderManager::new().render(&scene(&["render.integrator=path", "render.spp=1"]));
+    assert_eq!(path.stats.error_estimate, None);
 }

@@ -68,6 +68,29 @@ pub fn markdown(r: &BenchReport) -> String {
         a.aa_cost,
         100.0 * a.aa_error
     );
+    let pct = |x: Option<f64>| x.map_or("—".to_string(), |x| format!("{:.2} %", 100.0 * x));
+    let ratio = |e: Option<f64>, m: f64| {
+        e.filter(|_| m > 0.0)
+            .map_or("—".to_string(), |e| format!("{:.2}", e / m))
+    };
+    let _ = writeln!(
+        s,
+        "## Error estimates (`error_estimate`, `cloud_error_estimate`)\n\nEach frame's own estimate from its probe pixels beside its error measured against the reference (previews: estimated at their own size, measured as shown).\n\n| frame | estimate | measured | ratio | over cloud pixels: estimate | measured | ratio |\n|---|---|---|---|---|---|---|"
+    );
+    for p in &r.error_estimates {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.2} % | {} | {} | {:.2} % | {} |",
+            p.frame,
+            pct(p.estimate),
+            100.0 * p.measured,
+            ratio(p.estimate, p.measured),
+            pct(p.cloud_estimate),
+            100.0 * p.cloud_measured,
+            ratio(p.cloud_estimate, p.cloud_measured)
+        );
+    }
+    let _ = writeln!(s);
     let i = &r.interactive;
     let _ = writeln!(
         s,

@@ -661,11 +661,23 @@ impl StatsPanel {
                     );
                     row("vertices/path", format!("{:.2}", s.mean_path_vertices));
                 }
+                if let Some(e) = s.error_estimate {
+                    let clouds = s
+                        .cloud_error_estimate
+                        .map_or(String::new(), |c| format!(", clouds {:.2} %", 100.0 * c));
+                    row("error (est.)", format!("{:.2} %{clouds}", 100.0 * e));
+                }
                 row("total", format!("{:.1} ms", s.total_ms));
                 row("  sun grid", format!("{:.1} ms", s.light_ms));
                 row("  terrain", format!("{:.1} ms", s.terrain_ms));
                 row("  sky", format!("{:.1} ms", s.sky_ms));
                 row("  clouds", format!("{:.1} ms", s.clouds_ms));
+                if s.edge_pixels > 0 {
+                    row("  antialias", format!("{:.1} ms", s.antialias_ms));
+                }
+                if s.error_probes > 0 {
+                    row("  error probes", format!("{:.1} ms", s.estimate_ms));
+                }
                 row("setup", format!("{:.1} ms", s.setup_ms));
                 row("view rays", format!("{}", s.view_rays));
                 if s.pixels_reprojected > 0 {

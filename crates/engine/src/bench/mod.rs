@@ -31,8 +31,8 @@ mod report;
 
 use report::percentile_sorted;
 pub use report::{
-    AnimationResult, AntialiasResult, BenchReport, InteractiveResult, OrbitPasses, ScalingRow,
-    SkipRow, Stat, StillResult,
+    AnimationResult, AntialiasResult, BenchReport, EstimatePair, InteractiveResult, OrbitPasses,
+    ScalingRow, SkipRow, Stat, StillResult,
 };
 
 /// The design's method: `seed` at 240 view / 8 light steps.
@@ -249,6 +249,8 @@ fn still_result(
             reference,
             Some(clear),
         ),
+        error_estimate: last_stats.error_estimate,
+        cloud_error_estimate: last_stats.cloud_error_estimate,
     }
 }
 
@@ -275,6 +277,7 @@ fn orbit(
     let mut passes: Vec<[f64; 5]> = Vec::new();
     let (mut pw, mut ph) = (0, 0);
     let (mut share_sum, mut drifted) = (0.0f64, 0u32);
+    let mut estimates = Vec::new();
     for k in 0..frames {
         // Commands cannot fail here (finite steps, clamped by the camera).
         let _ = facade.execute(Command::Orbit {
@@ -314,6 +317,7 @@ fn orbit(
                 s.render.height,
             );
             kept.push((k, s, shown));
+            estimates.push((f.stats.error_estimate, f.stats.cloud_error_estimate));
         }
     }
     let mut sorted = times.clone();
@@ -331,6 +335,7 @@ fn orbit(
             drifted_sun_grids: drifted,
             checks: Vec::new(),
             cloud_errors: Vec::new(),
+            estimates,
             pass_ms: {
                 let m =
                     |k: usize| Stat::of(&passes.iter().map(|p| p[k]).collect::<Vec<_>>()).median;
@@ -645,6 +650,30 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         progress(&format!("skips and caches: {name}"));
         skip_rows.push(skips(name, s));
     }
+    let mut error_estimates: Vec<EstimatePair> = [&seed, &default]
+        .iter()
+        .map(|x| EstimatePair {
+            frame: format!("still: {}", x.name),
+            estimate: x.error_estimate,
+            measured: x.error.rel_rmse,
+            cloud_estimate: x.cloud_error_estimate,
+            cloud_measured: x.cloud_error.cloud_rel_rmse,
+        })
+        .collect();
+    for (((k, e, _), c), (est, cloud_est)) in interactive
+        .checks
+        .iter()
+        .zip(&interactive.cloud_errors)
+        .zip(&interactive.estimates)
+    {
+        error_estimates.push(EstimatePair {
+            frame: format!("orbit frame {k} (preview, shown stretched)"),
+            estimate: *est,
+            measured: *e,
+            cloud_estimate: *cloud_est,
+            cloud_measured: *c,
+        });
+    }
     BenchReport {
         machine: machine_description(),
         threads: rayon::current_num_threads(),
@@ -687,6 +716,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         aa_error: antialias.aa_error,
         aa_cost: antialias.aa_cost,
         antialias,
+        error_estimates,
         bench_seconds: t_bench.elapsed().as_secs_f64(),
     }
 }

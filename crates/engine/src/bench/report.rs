@@ -69,6 +69,10 @@ pub struct StillResult {
     pub error: ImageError,
     /// The error over the reference's cloud pixels (where the clouds change the picture).
     pub cloud_error: CloudError,
+    /// The last frame's own estimate of `error.rel_rmse` (`error_estimate`).
+    pub error_estimate: Option<f64>,
+    /// The last frame's own estimate of `cloud_error.cloud_rel_rmse`.
+    pub cloud_error_estimate: Option<f64>,
 }
 
 /// The scripted orbit.
@@ -100,6 +104,24 @@ pub struct InteractiveResult {
     pub cloud_errors: Vec<f64>,
     /// Median time of each pass over the orbit's frames (ms).
     pub pass_ms: OrbitPasses,
+    /// Per checked frame (in the order of `checks`): the preview frame's own estimates of its
+    /// error and of its error over cloud pixels (at the preview's size).
+    pub estimates: Vec<(Option<f64>, Option<f64>)>,
+}
+
+/// A frame's own error estimate beside the error measured against the reference.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct EstimatePair {
+    /// Which frame.
+    pub frame: String,
+    /// `error_estimate`.
+    pub estimate: Option<f64>,
+    /// The measured rel. RMSE.
+    pub measured: f64,
+    /// `cloud_error_estimate`.
+    pub cloud_estimate: Option<f64>,
+    /// The measured rel. RMSE over the reference's cloud pixels.
+    pub cloud_measured: f64,
 }
 
 /// Median per-pass times of the orbit's frames (ms): where an interactive frame goes.
@@ -253,6 +275,9 @@ pub struct BenchReport {
     pub aa_cost: f64,
     /// The anti-aliasing section.
     pub antialias: AntialiasResult,
+    /// Each still frame's and each checked orbit frame's own error estimate beside its
+    /// measured error.
+    pub error_estimates: Vec<EstimatePair>,
     /// Time the bench took (s).
     pub bench_seconds: f64,
 }

@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use glam::Vec3;
 
+use super::passes::estimate::{Finished, estimate_error};
 use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
 use crate::scene::{Integrator, Scene};
@@ -94,7 +95,7 @@ impl RenderManager {
 
             // 5. Clouds, composited over terrain and sky.
             let t = Instant::now();
-            self.cloud_pass(
+            let layer = self.cloud_pass(
                 &frame,
                 ctx.as_ref(),
                 &setup.clouds,
@@ -120,6 +121,22 @@ impl RenderManager {
                     &mut stats,
                 );
                 stats.antialias_ms = ms_since(t);
+            }
+
+            // 7. The frame's own error, from probe pixels rendered with the reference.
+            if !cancel.load(Ordering::Relaxed) {
+                let t = Instant::now();
+                let done = Finished {
+                    color: &color,
+                    layer: layer.as_deref(),
+                    terrain: terrain
+                        .as_ref()
+                        .and_then(|(v, _)| Some((&**v, setup.mesh.as_deref()?))),
+                    sky: &setup.sky,
+                    light: &light,
+                };
+                estimate_error(&frame, &done, &mut stats);
+                stats.estimate_ms = ms_since(t);
             }
         }
         stats.total_ms = ms_since(t_frame);

@@ -128,6 +128,16 @@ pub struct FrameStats {
     pub light_samples: u64,
     /// Photons traced for the scattered-light grid (`clouds.multiscatter`; 0 when reused).
     pub multiscatter_photons: u64,
+    /// The frame's estimate of its own error: `compare`'s rel. RMSE against the `reference`
+    /// frame, from probe pixels rendered with the reference (`fast` and `seed`; `null`
+    /// otherwise).
+    pub error_estimate: Option<f64>,
+    /// The same over the cloud pixels (`null` without cloud pixels).
+    pub cloud_error_estimate: Option<f64>,
+    /// Probe pixels of the estimate.
+    pub error_probes: u64,
+    /// The estimate's time (ms).
+    pub estimate_ms: f64,
     /// Terrain triangles drawn.
     pub triangles_drawn: u64,
     /// Pixels on the terrain's edges drawn from 4 × 4 sub-samples (`render.antialias`).

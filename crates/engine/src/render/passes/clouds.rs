@@ -11,6 +11,7 @@ use glam::Vec3;
 
 use super::super::cache::{Cache, CacheEvent, CloudLayerKey, Skip};
 use super::super::clouds::adaptive::{adaptive_stride, march_adaptive};
+use super::super::clouds::layer::CloudLayer;
 use super::super::clouds::march::march_cloud_layer;
 use super::super::clouds::temporal::{CloudHistory, INTERLEAVE};
 use super::super::frame::FrameContext;
@@ -20,7 +21,8 @@ use crate::scene::Integrator;
 use crate::volume::march::MarchContext;
 
 impl RenderManager {
-    /// Composites the clouds of this frame over `color` (terrain and sky).
+    /// Composites the clouds of this frame over `color` (terrain and sky); returns the cloud
+    /// layer composited, if any.
     pub(in crate::render) fn cloud_pass(
         &mut self,
         frame: &FrameContext<'_>,
@@ -29,7 +31,7 @@ impl RenderManager {
         inv_depth: &[f32],
         color: &mut [Vec3],
         stats: &mut FrameStats,
-    ) {
+    ) -> Option<Arc<CloudLayer>> {
         let FrameContext {
             scene,
             view,
@@ -117,6 +119,7 @@ impl RenderManager {
                     }
                 };
                 layer.composite_over(color);
+                return Some(layer);
             }
             (None, CloudsToDraw::Nothing(why)) => stats.passes_skipped.push(Skip::NoClouds(*why)),
             (None, CloudsToDraw::Unreadable(why)) => {
@@ -127,5 +130,6 @@ impl RenderManager {
             // The light pass builds a medium for every source: nothing to skip or draw.
             (None, CloudsToDraw::Draw(_)) => {}
         }
+        None
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod antialias;
 pub mod clouds;
+pub mod estimate;
 pub mod light;
 pub mod sky;
 pub mod terrain;

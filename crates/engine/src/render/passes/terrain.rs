@@ -56,8 +56,7 @@ impl RenderManager {
         match &setup.mesh {
             Some(_) if terrain_culled => stats.passes_skipped.push(Skip::TerrainOutsideFrame),
             Some(mesh) => {
-                let albedo = Vec3::from_array(scene.terrain.color.map(|c| c as f32))
-                    * (scene.terrain.diffuse as f32 / std::f32::consts::PI);
+                let albedo = albedo_over_pi(scene);
                 let key = ShadingKey {
                     terrain: scene.terrain.clone(),
                     sky: SkyKey {
@@ -182,6 +181,42 @@ pub(in crate::render) fn antialiased(scene: &crate::scene::Scene, quality: Quali
         && scene.render.integrator != crate::scene::Integrator::Path
 }
 
+/// The terrain's `albedo / π` (colour times `terrain.diffuse`).
+pub(in crate::render) fn albedo_over_pi(scene: &crate::scene::Scene) -> Vec3 {
+    Vec3::from_array(scene.terrain.color.map(|c| c as f32))
+        * (scene.terrain.diffuse as f32 / std::f32::consts::PI)
+}
+
+/// One vertex's Gouraud colour (see [`shade_vertices`]) and the light samples it took; without
+/// a march context the clouds cast no shadow.
+pub(in crate::render) fn shade_vertex(
+    p: Vec3,
+    normal: Vec3,
+    albedo_over_pi: Vec3,
+    sky: &Sky,
+    sun_on: bool,
+    ctx: Option<&MarchContext<'_>>,
+) -> (Vec3, u32) {
+    let ambient = sky.ambient_irradiance * (0.5 * (1.0 + normal.y));
+    let cos = normal.dot(sky.light_dir).max(0.0);
+    let SunShadow {
+        transmittance: t_cloud,
+        samples,
+    } = match ctx {
+        Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(p),
+        _ => SunShadow {
+            transmittance: 1.0,
+            samples: 0,
+        },
+    };
+    let direct = if sun_on {
+        sky.sun_irradiance * (cos * t_cloud)
+    } else {
+        Vec3::ZERO
+    };
+    (albedo_over_pi * (direct + ambient), samples)
+}
+
 /// Gouraud vertex colours: `albedo/π·(max(0, N·L)·E_sun·T_cloud + E_sky·(1 + N_y)/2)`, where
 /// `albedo` already includes 1/π. Returns the colours and the light samples taken.
 fn shade_vertices(
@@ -197,28 +232,8 @@ fn shade_vertices(
         .par_iter()
         .zip(mesh.normals.par_iter())
         .map(|(p, nrm)| {
-            let ambient = sky.ambient_irradiance * (0.5 * (1.0 + nrm.y));
-            let cos = nrm.dot(sky.light_dir).max(0.0);
-            let SunShadow {
-                transmittance: t_cloud,
-                samples,
-            } = match ctx {
-                _ if cancel.load(Ordering::Relaxed) => SunShadow {
-                    transmittance: 0.0,
-                    samples: 0,
-                },
-                Some(ctx) if sun_on && cos > 0.0 => ctx.sun_transmittance_from(*p),
-                _ => SunShadow {
-                    transmittance: 1.0,
-                    samples: 0,
-                },
-            };
-            let direct = if sun_on {
-                sky.sun_irradiance * (cos * t_cloud)
-            } else {
-                Vec3::ZERO
-            };
-            (albedo_over_pi * (direct + ambient), samples)
+            let ctx = ctx.filter(|_| !cancel.load(Ordering::Relaxed));
+            shade_vertex(*p, *nrm, albedo_over_pi, sky, sun_on, ctx)
         })
         .collect();
     let samples = shaded.iter().map(|s| s.1 as u64).sum();
