@@ -75,7 +75,7 @@ pub fn markdown(r: &BenchReport) -> String {
     };
     let _ = writeln!(
         s,
-        "## Error estimates (`error_estimate`, `cloud_error_estimate`)\n\nEach frame's own estimate from its probe pixels beside its error measured against the reference (previews: estimated at their own size, measured as shown).\n\n| frame | estimate | measured | ratio | over cloud pixels: estimate | measured | ratio |\n|---|---|---|---|---|---|---|"
+        "## Error estimates (`error_estimate`, `cloud_error_estimate`)\n\nEach full-quality frame's own estimate from its probe pixels beside its error measured against the reference (previews carry none).\n\n| frame | estimate | measured | ratio | over cloud pixels: estimate | measured | ratio |\n|---|---|---|---|---|---|---|"
     );
     for p in &r.error_estimates {
         let _ = writeln!(

@@ -277,7 +277,6 @@ fn orbit(
     let mut passes: Vec<[f64; 5]> = Vec::new();
     let (mut pw, mut ph) = (0, 0);
     let (mut share_sum, mut drifted) = (0.0f64, 0u32);
-    let mut estimates = Vec::new();
     for k in 0..frames {
         // Commands cannot fail here (finite steps, clamped by the camera).
         let _ = facade.execute(Command::Orbit {
@@ -317,7 +316,6 @@ fn orbit(
                 s.render.height,
             );
             kept.push((k, s, shown));
-            estimates.push((f.stats.error_estimate, f.stats.cloud_error_estimate));
         }
     }
     let mut sorted = times.clone();
@@ -335,7 +333,6 @@ fn orbit(
             drifted_sun_grids: drifted,
             checks: Vec::new(),
             cloud_errors: Vec::new(),
-            estimates,
             pass_ms: {
                 let m =
                     |k: usize| Stat::of(&passes.iter().map(|p| p[k]).collect::<Vec<_>>()).median;
@@ -650,7 +647,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         progress(&format!("skips and caches: {name}"));
         skip_rows.push(skips(name, s));
     }
-    let mut error_estimates: Vec<EstimatePair> = [&seed, &default]
+    let error_estimates: Vec<EstimatePair> = [&seed, &default]
         .iter()
         .map(|x| EstimatePair {
             frame: format!("still: {}", x.name),
@@ -660,20 +657,6 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
             cloud_measured: x.cloud_error.cloud_rel_rmse,
         })
         .collect();
-    for (((k, e, _), c), (est, cloud_est)) in interactive
-        .checks
-        .iter()
-        .zip(&interactive.cloud_errors)
-        .zip(&interactive.estimates)
-    {
-        error_estimates.push(EstimatePair {
-            frame: format!("orbit frame {k} (preview, shown stretched)"),
-            estimate: *est,
-            measured: *e,
-            cloud_estimate: *cloud_est,
-            cloud_measured: *c,
-        });
-    }
     BenchReport {
         machine: machine_description(),
         threads: rayon::current_num_threads(),

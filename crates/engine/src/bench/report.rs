@@ -104,9 +104,6 @@ pub struct InteractiveResult {
     pub cloud_errors: Vec<f64>,
     /// Median time of each pass over the orbit's frames (ms).
     pub pass_ms: OrbitPasses,
-    /// Per checked frame (in the order of `checks`): the preview frame's own estimates of its
-    /// error and of its error over cloud pixels (at the preview's size).
-    pub estimates: Vec<(Option<f64>, Option<f64>)>,
 }
 
 /// A frame's own error estimate beside the error measured against the reference.
@@ -275,8 +272,7 @@ pub struct BenchReport {
     pub aa_cost: f64,
     /// The anti-aliasing section.
     pub antialias: AntialiasResult,
-    /// Each still frame's and each checked orbit frame's own error estimate beside its
-    /// measured error.
+    /// Each still frame's own error estimate beside its measured error.
     pub error_estimates: Vec<EstimatePair>,
     /// Time the bench took (s).
     pub bench_seconds: f64,

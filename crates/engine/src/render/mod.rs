@@ -129,8 +129,8 @@ pub struct FrameStats {
     /// Photons traced for the scattered-light grid (`clouds.multiscatter`; 0 when reused).
     pub multiscatter_photons: u64,
     /// The frame's estimate of its own error: `compare`'s rel. RMSE against the `reference`
-    /// frame, from probe pixels rendered with the reference (`fast` and `seed`; `null`
-    /// otherwise).
+    /// frame, from probe pixels rendered with the reference (full-quality `fast` and `seed`
+    /// frames; `null` otherwise).
     pub error_estimate: Option<f64>,
     /// The same over the cloud pixels (`null` without cloud pixels).
     pub cloud_error_estimate: Option<f64>,

@@ -1,6 +1,7 @@
 //! The frame's estimate of its own error (`error_estimate`, `cloud_error_estimate`): the
 //! frame metric of `compare`, `sqrt(Σ|x − r|² / Σ|r|²)` against the `reference` integrator's
-//! frame, estimated from a few probe pixels rendered with the reference.
+//! frame, estimated from a few probe pixels rendered with the reference, for full-quality
+//! `fast` and `seed` frames.
 //!
 //! The pixels are split in three strata: the cloud pixels (where the frame differs from the
 //! same view without clouds — the terrain without their shadows, the sky without them in
@@ -38,8 +39,6 @@ use crate::terrain::Mesh;
 /// pixels). The sky is the same function in every integrator's full-quality frame, so its
 /// few probes only guard that.
 pub const FULL_PROBES: [usize; STRATA] = [256, 192, 16];
-/// Probes of a preview (a few ms: the estimate is rougher; the sky there is interpolated).
-pub const PREVIEW_PROBES: [usize; STRATA] = [64, 48, 16];
 /// Strata of the probes: cloud pixels, terrain pixels, sky pixels.
 const STRATA: usize = 3;
 /// Within a stratum a pixel is probed with probability proportional to its radiance `|x|`
@@ -74,10 +73,15 @@ pub(in crate::render) fn estimate_error(
         quality,
         ..
     } = *frame;
-    if !matches!(
-        scene.render.integrator,
-        Integrator::Fast | Integrator::EqualSteps
-    ) {
+    // Previews carry none: what the viewer shows of one is the preview stretched to the
+    // canvas, and its error is mostly that stretch, which probes at the preview's own size do
+    // not see (and their reference marches would cost a third of a preview's time).
+    if quality == Quality::Preview
+        || !matches!(
+            scene.render.integrator,
+            Integrator::Fast | Integrator::EqualSteps
+        )
+    {
         return;
     }
     let color = done.color;
@@ -137,10 +141,7 @@ pub(in crate::render) fn estimate_error(
             .filter(|&k| stratum[k as usize] == s as u8)
             .collect()
     });
-    let counts = match quality {
-        Quality::Full => FULL_PROBES,
-        Quality::Preview => PREVIEW_PROBES,
-    };
+    let counts = FULL_PROBES;
     let mut reference = scene.clone();
     reference.render.integrator = Integrator::Reference;
     let ctx = done
@@ -205,14 +206,13 @@ pub(in crate::render) fn estimate_error(
                         });
                         a * wts.x + b * wts.y + c * wts.z
                     }
-                    // The sky is the same function in the reference's frame: a full-quality
-                    // frame's own background (its sun rim anti-aliased as the reference's
-                    // would be); a preview's sky is interpolated, so it is evaluated afresh.
+                    // The sky is the same function in the reference's frame: the frame's own
+                    // background (its sun rim anti-aliased as the reference's would be).
                     _ => match done.layer.map(|l| l.pixels[p]) {
-                        Some(px) if quality == Quality::Full && px.transmittance > 1e-3 => {
+                        Some(px) if px.transmittance > 1e-3 => {
                             (color[p] - px.radiance) / px.transmittance
                         }
-                        None if quality == Quality::Full => color[p],
+                        None => color[p],
                         _ => done.sky.background(ray.dir),
                     },
                 };
