@@ -607,6 +607,22 @@ impl RenderPanel {
     }
 }
 
+/// The Stats panel's line for a frame's error estimate: percent, or a plain number below
+/// 0.01 % (a frame with the sun disk in view has nearly all its energy there).
+pub fn estimate_text(frame: f64, clouds: Option<f64>) -> String {
+    let pct = |x: f64| {
+        if x >= 1e-4 {
+            format!("{:.2} %", 100.0 * x)
+        } else {
+            format!("{x:.1e}")
+        }
+    };
+    match clouds {
+        Some(c) => format!("{}, clouds {}", pct(frame), pct(c)),
+        None => pct(frame),
+    }
+}
+
 /// Stats of the newest frame.
 #[derive(Default)]
 pub struct StatsPanel;
@@ -662,10 +678,7 @@ impl StatsPanel {
                     row("vertices/path", format!("{:.2}", s.mean_path_vertices));
                 }
                 if let Some(e) = s.error_estimate {
-                    let clouds = s
-                        .cloud_error_estimate
-                        .map_or(String::new(), |c| format!(", clouds {:.2} %", 100.0 * c));
-                    row("error (est.)", format!("{:.2} %{clouds}", 100.0 * e));
+                    row("error (est.)", estimate_text(e, s.cloud_error_estimate));
                 }
                 row("total", format!("{:.1} ms", s.total_ms));
                 row("  sun grid", format!("{:.1} ms", s.light_ms));

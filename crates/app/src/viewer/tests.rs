@@ -896,3 +896,26 @@ fn title_dirty_marker_quit_question_drop_and_recent() {
     h.step();
     assert!(h.state().is_dirty());
 }
+
+/// A full-quality frame's own error estimate shows in Stats, in percent (or as a number below
+/// 0.01 %).
+#[test]
+fn stats_show_the_frames_error_estimate() {
+    let mut h = harness(small_scene(&[]));
+    step_until(&mut h, "a full-quality frame", |a| {
+        a.latest
+            .as_ref()
+            .is_some_and(|f| f.quality == cloudscape::Quality::Full)
+    });
+    h.step();
+    let s = h.state().latest_stats().unwrap().clone();
+    let e = s.error_estimate.expect("an estimate");
+    assert!(e > 0.0 && e < 0.2, "{e}");
+    let text = super::panels::estimate_text(e, s.cloud_error_estimate);
+    let _ = h.get_by_label("error (est.)");
+    let _ = h.get_by_label(&text);
+    assert_eq!(
+        super::panels::estimate_text(0.0123, Some(2e-5)),
+        "1.23 %, clouds 2.0e-5"
+    );
+}
