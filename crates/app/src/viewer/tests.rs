@@ -271,21 +271,7 @@ fn screenshots_save_the_full_quality_frame_as_png_and_exr() {
     // the pixel centre's parts.
     let size = exr.layer_data[0].size;
     let (w, rows) = (size.width(), size.height());
-    let on_edge = |k: usize| {
-        let (i, j) = (k % w, k / w);
-        let (mut near, mut far) = (f32::INFINITY, 0.0f32);
-        for q in j.saturating_sub(1)..(j + 2).min(rows) {
-            for p in i.saturating_sub(1)..(i + 2).min(w) {
-                let d = z[q * w + p];
-                if !d.is_finite() {
-                    return true;
-                }
-                near = near.min(d);
-                far = far.max(d);
-            }
-        }
-        far > near * cloudscape::raster::EDGE_DEPTH_RATIO
-    };
+    let on_edge = |k: usize| cloudscape::raster::is_edge_in_depth_layer(&z, w, rows, k);
     for &k in terrain_px.iter().filter(|&&k| !on_edge(k)) {
         let composite = cr[k] + ct[k] * tr[k];
         assert!(

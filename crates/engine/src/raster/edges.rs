@@ -132,16 +132,45 @@ fn is_edge(
     triangle: &[u32],
     inv_depth: &[f32],
 ) -> bool {
-    let drawn = triangle[j * width + i] != NO_TRIANGLE;
+    mixes_surfaces(i, j, width, height, |k| {
+        (triangle[k] != NO_TRIANGLE).then_some(inv_depth[k])
+    })
+}
+
+/// Whether pixel `k` of a `width × height` view-depth layer (the EXR `depth.Z`: metres, +∞
+/// where no terrain is drawn) is one the anti-aliasing pass draws from sub-samples — the same
+/// criterion as the raster's, so checks that recompose a frame from its layers can skip
+/// exactly those pixels.
+pub fn is_edge_in_depth_layer(depth: &[f32], width: usize, height: usize, k: usize) -> bool {
+    mixes_surfaces(k % width, k / width, width, height, |q| {
+        depth[q].is_finite().then(|| 1.0 / depth[q])
+    })
+}
+
+/// The edge criterion over pixel `(i, j)`'s 3 × 3 neighbourhood, given each pixel's inverse
+/// view depth (`None` where no terrain is drawn).
+fn mixes_surfaces(
+    i: usize,
+    j: usize,
+    width: usize,
+    height: usize,
+    inv_depth: impl Fn(usize) -> Option<f32>,
+) -> bool {
+    let drawn = inv_depth(j * width + i).is_some();
     let (mut near, mut far) = (0.0f32, f32::INFINITY);
     for q in j.saturating_sub(1)..(j + 2).min(height) {
         for p in i.saturating_sub(1)..(i + 2).min(width) {
-            let k = q * width + p;
-            if (triangle[k] != NO_TRIANGLE) != drawn {
+            let Some(d) = inv_depth(q * width + p) else {
+                if drawn {
+                    return true;
+                }
+                continue;
+            };
+            if !drawn {
                 return true;
             }
-            near = near.max(inv_depth[k]);
-            far = far.min(inv_depth[k]);
+            near = near.max(d);
+            far = far.min(d);
         }
     }
     drawn && near > far * EDGE_DEPTH_RATIO
@@ -403,6 +432,19 @@ mod tests {
                 }
             }
         }
+        // The depth-layer criterion (what checks of the EXR layers use) picks exactly the
+        // edge pixels.
+        let depth: Vec<f32> = (0..aa.triangle.len())
+            .map(|k| match aa.triangle[k] {
+                NO_TRIANGLE => f32::INFINITY,
+                _ => 1.0 / aa.inv_depth[k],
+            })
+            .collect();
+        let from_layer: Vec<u32> = (0..depth.len())
+            .filter(|&k| is_edge_in_depth_layer(&depth, w as usize, h as usize, k))
+            .map(|k| k as u32)
+            .collect();
+        assert_eq!(from_layer, edges.pixels);
         // The pixel-centre buffer is the one drawn without sub-samples.
         let plain = draw(w, h, &pos, &idx, false);
         assert_eq!(plain.triangle, aa.triangle);

@@ -23,7 +23,10 @@
 mod clip;
 mod edges;
 
-pub use edges::{EDGE_DEPTH_RATIO, EDGE_SAMPLES, EdgeSamples, SAMPLE_GRID, VisibilitySample};
+pub use edges::{
+    EDGE_DEPTH_RATIO, EDGE_SAMPLES, EdgeSamples, SAMPLE_GRID, VisibilitySample,
+    is_edge_in_depth_layer,
+};
 
 use clip::{CLIP_PLANES, ClipVertex, FRUSTUM, Polygon, clip_polygon, inside_clip_planes};
 use glam::Vec3;
