@@ -310,7 +310,7 @@ struct ExportTerrainArgs {
     #[arg(short = 'o', long, value_name = "FILE")]
     out: PathBuf,
     /// Vertex colours as rendered (Lambert sun with cloud shadows plus sky ambient, linear
-    /// radiance) instead of the albedo `terrain.diffuse × terrain.color`.
+    /// radiance) instead of the albedo (each vertex's material: `terrain.diffuse` × grass, rock, snow or water colour).
     #[arg(long)]
     shaded: bool,
 }
@@ -334,7 +334,7 @@ struct StudyArgs {
     #[arg(long, default_value_t = 1024, value_name = "N")]
     path_reference_spp: u32,
     /// Also measure the default integrator's single scattering against `reference` on these
-    /// scenes, at the study's size: preset names (default, overcast, sunset, towering), scene
+    /// scenes, at the study's size: preset names (default, overcast, sunset, towering, alpine), scene
     /// files, or directories of .toml files.
     #[arg(long, value_name = "DIR|FILE|PRESET,...", value_delimiter = ',')]
     scenes: Vec<String>,
@@ -349,7 +349,7 @@ struct StudyArgs {
 }
 
 /// The preset names `study --scenes` accepts, in the order of `cloudscape::scene::PRESETS`.
-const PRESET_NAMES: [&str; 4] = ["default", "overcast", "sunset", "towering"];
+const PRESET_NAMES: [&str; 5] = ["default", "overcast", "sunset", "towering", "alpine"];
 
 /// The scenes of `study --scenes`: presets by name, files, and every .toml file of a
 /// directory (sorted by name).
@@ -881,8 +881,8 @@ fn export_terrain(a: ExportTerrainArgs) -> anyhow::Result<ExitCode> {
             &scene.terrain,
             map.as_deref(),
         ));
-        let albedo = glam::DVec3::from_array(scene.terrain.color) * scene.terrain.diffuse;
-        let colors = vec![albedo.as_vec3(); mesh.positions.len()];
+        let colors = cloudscape::terrain::Materials::of(&scene.terrain)
+            .vertex_albedos(&mesh.positions, &mesh.normals);
         (mesh, colors)
     };
     cloudscape::output::write_atomic(&a.out, |w| {

@@ -576,7 +576,7 @@ fn study_writes_csv_markdown_plot_and_frames() {
     ]);
     assert!(!bad.status.success());
     assert!(
-        stderr(&bad).contains("overcast, sunset, towering"),
+        stderr(&bad).contains("overcast, sunset, towering, alpine"),
         "{}",
         stderr(&bad)
     );
@@ -1318,7 +1318,13 @@ fn export_terrain_writes_obj_and_glb_of_the_same_mesh() {
     let dir = tempfile::tempdir().unwrap();
     let obj = dir.path().join("t.obj");
     let glb = dir.path().join("t.glb");
-    let set = ["--set", "terrain.resolution=24"];
+    // No rock (slopes never reach 90°), so every vertex is grass.
+    let set = [
+        "--set",
+        "terrain.resolution=24",
+        "--set",
+        "terrain.rock_slope_deg=90",
+    ];
     for out in [&obj, &glb] {
         let o = cloudscape(&[&["export-terrain", "-o", out.to_str().unwrap()][..], &set].concat());
         assert!(o.status.success(), "{}", stderr(&o));
@@ -1344,6 +1350,42 @@ fn export_terrain_writes_obj_and_glb_of_the_same_mesh() {
         verts
             .iter()
             .all(|v| (0..3).all(|k| (v[3 + k] - want[k]).abs() < 1e-6))
+    );
+    // A sea level floods the valleys: the ground below it is flat water, the rest unchanged.
+    let sea = dir.path().join("sea.obj");
+    let o = cloudscape(
+        &[
+            &["export-terrain", "-o", sea.to_str().unwrap()][..],
+            &set,
+            &[
+                "--set",
+                "terrain.water=true",
+                "--set",
+                "terrain.sea_level_m=150",
+            ],
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let sea_text = std::fs::read_to_string(&sea).unwrap();
+    let water = [0.06 * 0.45, 0.13 * 0.45, 0.2 * 0.45];
+    let mut flooded = 0;
+    for (l, dry) in sea_text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .zip(&verts)
+    {
+        let v: Vec<f32> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+        assert_eq!(v[1], dry[1].max(150.0));
+        let is_water = (0..3).all(|k| (v[3 + k] - water[k]).abs() < 1e-6);
+        // Ground within the tolerance above the sea level counts as water too.
+        let wet = dry[1] <= 150.0 + cloudscape::terrain::material::WATER_TOLERANCE_M;
+        assert_eq!(is_water, wet, "{v:?}");
+        flooded += usize::from(is_water);
+    }
+    assert!(
+        flooded > 25 && flooded < 25 * 25 - 25,
+        "{flooded} vertices under water"
     );
 
     let (doc, buffers, _) = gltf::import(&glb).unwrap();
@@ -1519,7 +1561,7 @@ fn exr_renders_carry_layers_and_the_camera() {
             assert!(z[k] > 0.0);
             // Anti-aliased edge pixels are the mean of their sub-samples' composites; the
             // layers hold the pixel centre's parts.
-            if on_terrain_edge(&z, 64, 48, k) {
+            if cloudscape::raster::is_edge_in_depth_layer(&z, 64, 48, k) {
                 continue;
             }
             let composite = cr[k] + ct[k] * tr[k];
@@ -1667,23 +1709,4 @@ fn baked_noise_is_cached_on_disk_and_never_trusted_blindly() {
         assert!(c.output().unwrap().status.success());
         assert_eq!(xdg.join("cloudscape").exists(), cached, "{value:?}");
     }
-}
-
-/// Whether pixel `k` of a `w × h` depth layer is drawn from sub-samples by
-/// `render.antialias`: its 3 × 3 neighbourhood mixes terrain and sky, or depths more than
-/// `EDGE_DEPTH_RATIO` apart.
-fn on_terrain_edge(z: &[f32], w: usize, h: usize, k: usize) -> bool {
-    let (i, j) = (k % w, k / w);
-    let (mut near, mut far) = (f32::INFINITY, 0.0f32);
-    for q in j.saturating_sub(1)..(j + 2).min(h) {
-        for p in i.saturating_sub(1)..(i + 2).min(w) {
-            let d = z[q * w + p];
-            if !d.is_finite() {
-                return true;
-            }
-            near = near.min(d);
-            far = far.max(d);
-        }
-    }
-    far > near * cloudscape::raster::EDGE_DEPTH_RATIO
 }

@@ -152,14 +152,20 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
             .iter()
             .all(|(_, v)| *v == CacheEvent::Rebuilt)
     );
-    assert_eq!(first.stats.caches.len(), 12, "{:?}", first.stats.caches);
+    assert_eq!(first.stats.caches.len(), 13, "{:?}", first.stats.caches);
     // A camera move re-renders (the terrain raster, the sky background and the cloud layer are
     // the frame itself) but rebuilds no other cache and takes no light samples.
     let moved = scene(&["camera.yaw_deg=80", "camera.distance=9000"]);
     let second = r.render(&moved);
     assert_eq!(
         rebuilt(&second),
-        ["terrain_raster", "sky_pass", "cloud_layer", "edge_clouds"],
+        [
+            "aerial_perspective",
+            "terrain_raster",
+            "sky_pass",
+            "cloud_layer",
+            "edge_clouds"
+        ],
         "{:?}",
         second.stats.caches
     );
@@ -185,6 +191,7 @@ fn camera_move_rebuilds_no_cache_and_time_rebuilds_only_the_light() {
         rebuilt(&r.render(&scene(&recolour))),
         [
             "scattered_light",
+            "aerial_perspective",
             "terrain_shading",
             "terrain_raster",
             "sky_pass",
@@ -222,7 +229,12 @@ fn terrain_colour_change_reuses_the_cloud_layer() {
         let mut r = RenderManager::new();
         let first = r.render_with(&scene(&[]), quality);
         assert!(first.stats.view_rays > 0);
-        let recoloured = scene(&["terrain.color=[0.8,0.3,0.1]", "terrain.diffuse=0.9"]);
+        let recoloured = scene(&[
+            "terrain.color=[0.8,0.3,0.1]",
+            "terrain.diffuse=0.9",
+            "terrain.rock_slope_deg=6",
+            "terrain.snow_line_m=180",
+        ]);
         let second = r.render_with(&recoloured, quality);
         assert_eq!(second.stats.view_rays, 0, "{:?}", second.stats);
         assert_eq!(second.stats.density_samples, 0);
@@ -239,6 +251,150 @@ fn terrain_colour_change_reuses_the_cloud_layer() {
         let reshaped = r.render_with(&scene(&["terrain.relief=900"]), quality);
         assert!(reshaped.stats.view_rays > 0);
     }
+}
+
+/// The materials reach every integrator's picture, each where it belongs: a plain flooded by
+/// `terrain.water` renders exactly as grass of the water's colour (fast, and path with the
+/// same random streams), and the rock of a steep terrain, or the snow above a snow line below
+/// every hill, shows as exactly that colour change.
+#[test]
+fn ground_materials_colour_the_picture_where_they_belong() {
+    for integrator in ["fast", "path"] {
+        let base = [
+            &format!("render.integrator={integrator}")[..],
+            "render.spp=2",
+            "terrain.relief=0",
+            "clouds.coverage=0.7",
+        ];
+        let water = [
+            &base[..],
+            &["terrain.water=true", "terrain.water_color=[0.2,0.5,0.9]"],
+        ]
+        .concat();
+        let grass = [&base[..], &["terrain.color=[0.2,0.5,0.9]"]].concat();
+        let (a, b) = (
+            RenderManager::new().render(&scene(&water)),
+            RenderManager::new().render(&scene(&grass)),
+        );
+        assert_eq!(a.radiance, b.radiance, "{integrator}");
+        let plain = RenderManager::new().render(&scene(&base));
+        assert_ne!(a.radiance, plain.radiance, "{integrator}");
+    }
+    // Snow everywhere (a snow line below the lowest hill) is grass of the snow's colour; rock
+    // everywhere (any slope is steeper than 0° + the blend) likewise on sloped ground.
+    let snow = RenderManager::new().render(&scene(&["terrain.snow_line_m=-100"]));
+    let white = RenderManager::new().render(&scene(&["terrain.color=[0.95,0.96,0.98]"]));
+    assert_eq!(snow.radiance, white.radiance);
+    let hills = scene(&["terrain.relief=2000", "terrain.rock_slope_deg=90"]);
+    let mut rocky = hills.clone();
+    rocky.terrain.rock_slope_deg = 0.0;
+    let (grass, rock) = (
+        RenderManager::new().render(&hills),
+        RenderManager::new().render(&rocky),
+    );
+    let mut bare = hills.clone();
+    bare.terrain.enabled = false;
+    let bare = RenderManager::new().render(&bare);
+    let differ = |a: &Frame, b: &Frame| {
+        a.radiance
+            .iter()
+            .zip(&b.radiance)
+            .filter(|(x, y)| x != y)
+            .count()
+    };
+    // The terrain pixels change colour, except where opaque cloud hides the ground.
+    let (changed, terrain) = (differ(&grass, &rock), differ(&grass, &bare));
+    assert!(terrain > 1000, "{terrain} terrain pixels");
+    assert!(
+        changed as f64 >= 0.8 * terrain as f64,
+        "{changed} of {terrain}"
+    );
+}
+
+/// The air of `scene`'s view as a frame sees it, with its far depth at `z_max`.
+fn air_of(scene: &Scene, z_max: f32) -> cloudscape::sky::aerial::AerialPerspective {
+    let tables = cloudscape::sky::AtmosphereTables::new(scene.sky.haze);
+    let sky = cloudscape::sky::Sky::with_tables(&scene.sun, scene.sky.model, &tables);
+    let view =
+        cloudscape::camera::View::new(&scene.camera, scene.render.width, scene.render.height);
+    cloudscape::sky::aerial::AerialPerspective::new(
+        &tables,
+        &view,
+        sky.sun_dir,
+        sky.solar_irradiance(),
+        z_max,
+        1.0,
+    )
+}
+
+/// `sky.aerial_perspective`: every surface pixel is `T · L + S` of the air in front of it
+/// (the table looked up at its depth), for the rasterizing integrators and for `path` (at its
+/// first vertex); the sky's pixels, which hold the whole ray's air, are unchanged; the
+/// black sky has no air.
+#[test]
+fn surfaces_are_seen_through_the_air_in_front_of_them() {
+    for integrator in ["fast", "path"] {
+        let base = [
+            &format!("render.integrator={integrator}")[..],
+            "render.spp=1",
+            "render.antialias=false",
+            "clouds.enabled=false",
+        ];
+        let on = scene(&base);
+        let off = scene(&[&base[..], &["sky.aerial_perspective=false"]].concat());
+        let (with_air, without) = (
+            RenderManager::new().render(&on),
+            RenderManager::new().render(&off),
+        );
+        // The terrain's depth per pixel, from the rasterizer (the path tracer's first hits
+        // are the same surface).
+        let mut raster = on.clone();
+        raster.render.integrator = Integrator::Fast;
+        let mut m = RenderManager::new();
+        m.render(&raster);
+        let depth = m.frame_layers(&raster).expect("layers").depth;
+        let far = depth
+            .iter()
+            .copied()
+            .filter(|d| d.is_finite())
+            .fold(0.0, f32::max);
+        let air = air_of(&on, far * 1.5);
+        let (w, mut surfaces, mut worst) = (on.render.width as usize, 0, 0.0f32);
+        let h = on.render.height as usize;
+        for (k, &z) in depth.iter().enumerate() {
+            let (a, b) = (with_air.radiance[k], without.radiance[k]);
+            // On the silhouettes the path tracer's ray and the raster's pixel centre may
+            // see different surfaces.
+            if integrator == "path" && cloudscape::raster::is_edge_in_depth_layer(&depth, w, h, k) {
+                continue;
+            }
+            if !z.is_finite() {
+                assert_eq!(a, b, "{integrator}: sky pixel {k}");
+                continue;
+            }
+            surfaces += 1;
+            let seen = air
+                .at((k % w) as f32 + 0.5, (k / w) as f32 + 0.5, z)
+                .surface(b);
+            worst = worst.max((a - seen).length() / seen.length());
+        }
+        assert!(surfaces > 1000, "{surfaces}");
+        assert!(worst < 0.01, "{integrator}: {worst}");
+        let changed = (0..depth.len())
+            .filter(|&k| (with_air.radiance[k] - without.radiance[k]).length() > 1e-3)
+            .count();
+        assert!(
+            changed >= surfaces / 2,
+            "{integrator}: {changed} of {surfaces} changed"
+        );
+    }
+    let black = scene(&["sky.model=black"]);
+    let mut no_air = black.clone();
+    no_air.sky.aerial_perspective = false;
+    assert_eq!(
+        RenderManager::new().render(&black).radiance,
+        RenderManager::new().render(&no_air).radiance
+    );
 }
 
 #[test]
@@ -379,14 +535,26 @@ fn off_screen_passes_are_skipped() {
 /// frame of the default scene, each change rebuilds exactly these caches.
 #[test]
 fn each_parameter_change_rebuilds_only_what_depends_on_it() {
-    let table: [(&str, &[&str]); 17] = [
+    let table: [(&str, &[&str]); 18] = [
         (
             "camera.yaw_deg=75",
-            &["terrain_raster", "sky_pass", "cloud_layer", "edge_clouds"],
+            &[
+                "aerial_perspective",
+                "terrain_raster",
+                "sky_pass",
+                "cloud_layer",
+                "edge_clouds",
+            ],
         ),
         (
             "render.width=80",
-            &["terrain_raster", "sky_pass", "cloud_layer", "edge_clouds"],
+            &[
+                "aerial_perspective",
+                "terrain_raster",
+                "sky_pass",
+                "cloud_layer",
+                "edge_clouds",
+            ],
         ),
         ("render.exposure=2", &[]),
         ("terrain.color=[0.3,0.3,0.3]", &["terrain_shading"]),
@@ -394,6 +562,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             "terrain.relief=500",
             &[
                 "terrain_mesh",
+                "aerial_perspective",
                 "terrain_shading",
                 "terrain_raster",
                 "cloud_layer",
@@ -452,6 +621,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
                 "sky",
                 "sun_depth_grid",
                 "scattered_light",
+                "aerial_perspective",
                 "terrain_shading",
                 "sky_pass",
                 "cloud_layer",
@@ -462,6 +632,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             "sun.intensity=3",
             &[
                 "sky",
+                "aerial_perspective",
                 "terrain_shading",
                 "sky_pass",
                 "cloud_layer",
@@ -473,6 +644,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             &[
                 "atmosphere_tables",
                 "sky",
+                "aerial_perspective",
                 "terrain_shading",
                 "sky_pass",
                 "cloud_layer",
@@ -480,6 +652,7 @@ fn each_parameter_change_rebuilds_only_what_depends_on_it() {
             ],
         ),
         ("render.view_steps=24", &["cloud_layer", "edge_clouds"]),
+        ("sky.aerial_perspective=false", &[]),
         (
             "render.adaptive_tolerance=0.05",
             &["cloud_layer", "edge_clouds"],

@@ -469,13 +469,50 @@ impl TerrainPanel {
             out,
         );
         int_slider(ui, scene, "terrain.octaves", "Noise octaves", 1..=12, out);
-        color(ui, scene, "terrain.color", "Colour", out);
+        color(ui, scene, "terrain.color", "Grass colour", out);
+        color(ui, scene, "terrain.rock_color", "Rock colour", out);
+        float_slider(
+            ui,
+            scene,
+            "terrain.rock_slope_deg",
+            "Rock above slope °",
+            0.0..=90.0,
+            out,
+        );
+        color(ui, scene, "terrain.snow_color", "Snow colour", out);
+        float_slider(
+            ui,
+            scene,
+            "terrain.snow_line_m",
+            "Snow line",
+            -500.0..=5000.0,
+            out,
+        );
+        checkbox(ui, scene, "terrain.water", "Water below the sea level", out);
+        if scene.terrain.water {
+            float_slider(
+                ui,
+                scene,
+                "terrain.sea_level_m",
+                "Sea level",
+                -500.0..=5000.0,
+                out,
+            );
+            color(ui, scene, "terrain.water_color", "Water colour", out);
+        }
         float_slider(ui, scene, "terrain.diffuse", "Diffuse k_d", 0.0..=1.0, out);
         seed_field(ui, scene, "terrain.seed", out);
         ui.separator();
         choice(ui, scene, "sky.model", "Sky", out);
         if scene.sky.model == SkyModel::Atmosphere {
             float_slider(ui, scene, "sky.haze", "Haze", 0.0..=5.0, out);
+            checkbox(
+                ui,
+                scene,
+                "sky.aerial_perspective",
+                "Aerial perspective",
+                out,
+            );
         }
     }
 }
@@ -682,6 +719,12 @@ impl StatsPanel {
                 }
                 row("total", format!("{:.1} ms", s.total_ms));
                 row("  sun grid", format!("{:.1} ms", s.light_ms));
+                if s.caches
+                    .iter()
+                    .any(|(c, _)| *c == cloudscape::render::Cache::AerialPerspective)
+                {
+                    row("  air", format!("{:.1} ms", s.aerial_ms));
+                }
                 row("  terrain", format!("{:.1} ms", s.terrain_ms));
                 row("  sky", format!("{:.1} ms", s.sky_ms));
                 row("  clouds", format!("{:.1} ms", s.clouds_ms));

@@ -42,6 +42,9 @@ pub enum Cache {
     CloudLayer,
     /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
     EdgeClouds,
+    /// The air's transmittance and in-scattering over the view's frustum
+    /// (`sky.aerial_perspective`).
+    AerialPerspective,
 }
 
 /// What a frame did with a cache.
@@ -74,6 +77,8 @@ pub enum Pass {
     Antialias,
     /// The `path` integrator's samples (the whole frame).
     PathTrace,
+    /// The air's table over the view's frustum (`sky.aerial_perspective`).
+    AerialPerspective,
 }
 
 /// Why there are no clouds to draw (an ordinary state of a scene, not an error).
@@ -174,6 +179,7 @@ impl Cache {
             Cache::SkyPass => "sky_pass",
             Cache::CloudLayer => "cloud_layer",
             Cache::EdgeClouds => "edge_clouds",
+            Cache::AerialPerspective => "aerial_perspective",
         }
     }
 }
@@ -200,6 +206,7 @@ impl Pass {
             Pass::Clouds => "clouds",
             Pass::Antialias => "antialias",
             Pass::PathTrace => "path_trace",
+            Pass::AerialPerspective => "aerial_perspective",
         }
     }
 }
@@ -388,17 +395,52 @@ pub(super) struct SkyKey {
     pub(super) sky: crate::scene::Sky,
 }
 
+impl SkyKey {
+    /// The sun and sky of a scene, but for `sky.aerial_perspective`: the air in front of
+    /// the surfaces changes neither the sky nor the light that reaches them.
+    pub(super) fn of(scene: &Scene) -> SkyKey {
+        let mut sky = scene.sky.clone();
+        sky.aerial_perspective = true;
+        SkyKey {
+            sun: scene.sun.clone(),
+            sky,
+        }
+    }
+}
+
+/// What the aerial-perspective table depends on: the view, the sun and the air, how far the
+/// frame's surfaces and clouds reach, and the nodes' spacing.
+#[derive(Clone, PartialEq)]
+pub(super) struct AerialKey {
+    pub(super) camera: crate::scene::CameraSettings,
+    pub(super) size: (u32, u32),
+    pub(super) sky: SkyKey,
+    pub(super) z_max_bits: u32,
+    pub(super) tile_bits: u32,
+}
+
 /// The mesh depends on the terrain's shape, not its material.
 pub(super) fn mesh_key(t: &Terrain) -> Terrain {
     let mut k = t.clone();
-    k.color = [0.0; 3];
-    k.diffuse = 0.0;
+    clear_materials(&mut k);
     k.enabled = true;
     k
 }
 
-/// What the cloud layer of a frame depends on: everything but the terrain's colour and the
-/// exposure (the terrain's *depth* bounds the view rays, so its shape and the camera count).
+/// Clears the keys that colour the ground without shaping it (the materials of
+/// [`Materials`](crate::terrain::Materials); `terrain.sea_level_m` shapes it and stays).
+fn clear_materials(t: &mut Terrain) {
+    t.color = [0.0; 3];
+    t.diffuse = 0.0;
+    t.rock_color = [0.0; 3];
+    t.rock_slope_deg = 0.0;
+    t.snow_color = [0.0; 3];
+    t.snow_line_m = 0.0;
+    t.water_color = [0.0; 3];
+}
+
+/// What the cloud layer of a frame depends on: everything but the terrain's colour, the
+/// air in front of the clouds and the exposure (the terrain's *depth* bounds the view rays, so its shape and the camera count).
 #[derive(Clone, PartialEq)]
 pub(super) struct CloudLayerKey {
     pub(super) scene: Scene,
@@ -409,9 +451,10 @@ pub(super) struct CloudLayerKey {
 impl CloudLayerKey {
     pub(super) fn new(scene: &Scene, quality: Quality, reference_refinement: f32) -> CloudLayerKey {
         let mut scene = scene.clone();
-        scene.terrain.color = [0.0; 3];
-        scene.terrain.diffuse = 0.0;
+        clear_materials(&mut scene.terrain);
         scene.render.exposure = 1.0;
+        // The air in front of the clouds is applied as they are composited.
+        scene.sky.aerial_perspective = true;
         CloudLayerKey {
             scene,
             quality,

@@ -9,6 +9,7 @@ use super::passes::estimate::{Finished, estimate_error};
 use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
 use crate::scene::{Integrator, Scene};
+use crate::sky::aerial::AerialPerspective;
 
 /// What every pass of a frame reads: the scene, its view, the quality and the cancel flag.
 #[derive(Clone, Copy)]
@@ -18,6 +19,9 @@ pub(super) struct FrameContext<'a> {
     pub quality: Quality,
     pub cancel: &'a AtomicBool,
     pub progress: &'a FrameProgress,
+    /// The air in front of the frame's surfaces and clouds (`None` without air, and until
+    /// the light pass has run).
+    pub aerial: Option<&'a AerialPerspective>,
 }
 
 fn ms_since(t: Instant) -> f64 {
@@ -50,6 +54,7 @@ impl RenderManager {
             quality,
             cancel,
             progress,
+            aerial: None,
         };
 
         // 1. Setup: the caches that outlive frames.
@@ -63,6 +68,15 @@ impl RenderManager {
         let light = self.light(scene, &setup, quality, &mut stats);
         let ctx = light.march_context(scene, &setup.sky, quality, self.reference_refinement);
         stats.light_ms = ms_since(t);
+
+        // The air between the eye and what it sees.
+        let t = Instant::now();
+        let aerial = self.aerial(&frame, &setup, &light, &mut stats);
+        let frame = FrameContext {
+            aerial: aerial.as_deref(),
+            ..frame
+        };
+        stats.aerial_ms = ms_since(t);
 
         // The frame's radiance buffer: terrain, then sky, then clouds over them.
         let mut color = filled(Vec3::ZERO, n);

@@ -3,8 +3,10 @@
 //!
 //! 1. **setup** (cached): terrain mesh, cloud noise textures, sky tables;
 //! 2. **light**: the cloud medium at `render.time` (majorants) and, for `fast`, the τ_sun grid;
-//! 3. **terrain**: per-vertex Gouraud shading `(k_d/π)·color·(max(0, N·L)·E_sun·T_cloud + E_sky)`
-//!    and our rasterizer (depth + colour);
+//!    then the **aerial perspective** table (cached): the air's transmittance and
+//!    in-scattering over the view's frustum, which the later passes see their points through;
+//! 3. **terrain**: per-vertex Gouraud shading `(albedo/π)·(max(0, N·L)·E_sun·T_cloud + E_sky)`
+//!    with each vertex's material, and our rasterizer (depth + colour);
 //! 4. **sky**: background radiance where no terrain was drawn;
 //! 5. **clouds**: per pixel, the view ray through the cloud box bounded by the terrain depth,
 //!    composited as `L_clouds + T_view · background`;
@@ -109,6 +111,9 @@ pub struct FrameStats {
     /// The anti-aliasing pass: the edge pixels' sub-samples shaded and averaged (ms; their
     /// raster is part of the terrain pass).
     pub antialias_ms: f64,
+    /// The aerial-perspective table's build or lookup (ms; applying it is part of the passes
+    /// that draw the terrain and the clouds).
+    pub aerial_ms: f64,
     /// Image width (px).
     pub width: u32,
     /// Image height (px).
@@ -208,6 +213,8 @@ pub struct RenderManager {
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
     /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
     edge_clouds: Option<passes::antialias::EdgeClouds>,
+    /// The air over the last view's frustum (`sky.aerial_perspective`).
+    aerial: Option<(cache::AerialKey, Arc<crate::sky::aerial::AerialPerspective>)>,
     /// The last preview's cloud layer, for temporal reuse.
     history: Option<CloudHistory>,
     /// The last frame's sky background, for frames from the same camera.
@@ -243,9 +250,28 @@ impl RenderManager {
         let (width, height) = (scene.render.width, scene.render.height);
         let n = width as usize * height as usize;
         let cloud_key = CloudLayerKey::new(scene, Quality::Full, self.reference_refinement);
+        // The air the frame was seen through: the layers hold what the picture composites.
+        let view = crate::camera::View::new(&scene.camera, width, height);
+        let aerial = self
+            .aerial
+            .as_ref()
+            .filter(|(k, _)| {
+                passes::aerial::aerial_on(scene)
+                    && k.camera == scene.camera
+                    && k.size == (width, height)
+            })
+            .map(|(_, a)| (&**a, &view));
         let (clouds, clouds_t) = match &self.cloud_layer {
             Some((k, layer)) if *k == cloud_key && layer.pixels.len() == n => (
-                layer.pixels.iter().map(|p| p.radiance).collect(),
+                layer
+                    .pixels
+                    .iter()
+                    .enumerate()
+                    .map(|(k, p)| {
+                        let (x, y) = ((k % width as usize) as f32, (k / width as usize) as f32);
+                        p.seen_through(aerial, x + 0.5, y + 0.5)
+                    })
+                    .collect(),
                 layer.pixels.iter().map(|p| p.transmittance).collect(),
             ),
             _ => (vec![Vec3::ZERO; n], vec![1.0; n]),
@@ -267,6 +293,9 @@ impl RenderManager {
                 &vis.weights,
                 &mut terrain,
             );
+            if let Some((air, _)) = aerial {
+                air.apply_to_surfaces(width as usize, &vis.inv_depth, &mut terrain);
+            }
             for (d, inv) in depth.iter_mut().zip(&vis.inv_depth) {
                 if *inv > 0.0 {
                     *d = 1.0 / inv;

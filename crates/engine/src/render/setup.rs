@@ -205,7 +205,11 @@ impl RenderManager {
         t
     }
 
-    fn atmosphere_tables(&mut self, haze: f64, stats: &mut FrameStats) -> Arc<AtmosphereTables> {
+    pub(super) fn atmosphere_tables(
+        &mut self,
+        haze: f64,
+        stats: &mut FrameStats,
+    ) -> Arc<AtmosphereTables> {
         if let Some((bits, t)) = &self.atmosphere
             && *bits == haze.to_bits()
         {
@@ -225,10 +229,7 @@ impl RenderManager {
     }
 
     fn sky(&mut self, scene: &Scene, stats: &mut FrameStats) -> Arc<Sky> {
-        let key = SkyKey {
-            sun: scene.sun.clone(),
-            sky: scene.sky.clone(),
-        };
+        let key = SkyKey::of(scene);
         if let Some((k, s)) = &self.sky
             && *k == key
         {

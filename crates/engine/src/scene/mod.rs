@@ -52,6 +52,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "Towering cumulus, low sun behind",
         include_str!("../../../../assets/scenes/towering.toml"),
     ),
+    (
+        "Alpine valley: rock, snow, lakes",
+        include_str!("../../../../assets/scenes/alpine.toml"),
+    ),
 ];
 
 /// Default `render.spp`.
@@ -341,6 +345,21 @@ pub struct Terrain {
     pub heightmap_extent_m: f64,
     /// `terrain.height_scale_m` (0 = automatic).
     pub height_scale_m: f64,
+    /// `terrain.rock_color`: the colour of steep slopes.
+    pub rock_color: [f64; 3],
+    /// `terrain.rock_slope_deg`: the slope (°) at which grass turns to rock.
+    pub rock_slope_deg: f64,
+    /// `terrain.snow_color`: the colour above the snow line.
+    pub snow_color: [f64; 3],
+    /// `terrain.snow_line_m`: the height (m) above which gentle slopes are snow.
+    pub snow_line_m: f64,
+    /// `terrain.water`: flood the ground below `sea_level_m` with a flat water surface.
+    pub water: bool,
+    /// `terrain.water_color`: the colour of the water surface.
+    pub water_color: [f64; 3],
+    /// `terrain.sea_level_m`: with `water`, the ground below it is flattened into a water
+    /// surface.
+    pub sea_level_m: f64,
 }
 
 /// `[sky]`.
@@ -350,6 +369,8 @@ pub struct Sky {
     pub model: SkyModel,
     /// Multiplier of the aerosol (Mie) density: 1 = clear day, larger = hazier.
     pub haze: f64,
+    /// `sky.aerial_perspective`: the air between the eye and the terrain and clouds.
+    pub aerial_perspective: bool,
 }
 
 /// A complete, validated scene.
@@ -439,10 +460,18 @@ impl Default for Scene {
                 heightmap: String::new(),
                 heightmap_extent_m: 0.0,
                 height_scale_m: 0.0,
+                rock_color: [0.36, 0.33, 0.29],
+                rock_slope_deg: 30.0,
+                snow_color: [0.95, 0.96, 0.98],
+                snow_line_m: 2500.0,
+                water: false,
+                water_color: [0.06, 0.13, 0.2],
+                sea_level_m: 0.0,
             },
             sky: Sky {
                 model: SkyModel::Atmosphere,
                 haze: 1.0,
+                aerial_perspective: true,
             },
         }
     }

@@ -850,14 +850,14 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             terrain.color,
             Range::closed(0.0, 1.0),
             "linear RGB",
-            "Material colour."
+            "Colour of grass: gentle slopes between the sea level and the snow line (albedo = diffuse × color)."
         ),
         float!(
             "terrain.diffuse",
             terrain.diffuse,
             Range::closed(0.0, 1.0),
             "",
-            "Diffuse reflectance k_d (albedo = diffuse × color)."
+            "Diffuse reflectance k_d of every material (albedo = diffuse × its colour)."
         ),
         ParamSpec {
             key: "terrain.heightmap",
@@ -887,6 +887,53 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "m",
             "Metres per heightmap unit: a PNG sample at full scale is this high, a GeoTIFF sample is multiplied by it; 0 = automatic (`terrain.relief` for a PNG, 1 for a GeoTIFF in metres)."
         ),
+        vec3!(
+            "terrain.rock_color",
+            terrain.rock_color,
+            Range::closed(0.0, 1.0),
+            "linear RGB",
+            "Colour of steep slopes (albedo = diffuse × rock_color)."
+        ),
+        float!(
+            "terrain.rock_slope_deg",
+            terrain.rock_slope_deg,
+            Range::closed(0.0, 90.0),
+            "°",
+            "Slope at which grass turns to rock, blended over ±4°; 90 = no rock."
+        ),
+        vec3!(
+            "terrain.snow_color",
+            terrain.snow_color,
+            Range::closed(0.0, 1.0),
+            "linear RGB",
+            "Colour above the snow line (albedo = diffuse × snow_color)."
+        ),
+        float!(
+            "terrain.snow_line_m",
+            terrain.snow_line_m,
+            Range::closed(-1.0e5, 1.0e5),
+            "m",
+            "Height above which the ground is snow, blended over ±40 m, except on slopes steeper than 45° (the default lies above the bundled scenes' hills)."
+        ),
+        boolean!(
+            "terrain.water",
+            terrain.water,
+            "Flood the ground below `terrain.sea_level_m` with a flat water surface."
+        ),
+        vec3!(
+            "terrain.water_color",
+            terrain.water_color,
+            Range::closed(0.0, 1.0),
+            "linear RGB",
+            "Colour of the water surface (albedo = diffuse × water_color)."
+        ),
+        float!(
+            "terrain.sea_level_m",
+            terrain.sea_level_m,
+            Range::closed(-1.0e5, 1.0e5),
+            "m",
+            "Height of the water surface of `terrain.water` (a DEM's sea is at 0 m)."
+        ),
         choice!(
             "sky.model",
             sky.model,
@@ -899,6 +946,11 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             Range::closed(0.0, 10.0),
             "×",
             "Aerosol amount of the atmosphere (1 = clear day)."
+        ),
+        boolean!(
+            "sky.aerial_perspective",
+            sky.aerial_perspective,
+            "`atmosphere`: the air between the eye and the terrain and clouds dims them and scatters sunlight and skylight in front of them, as the sky's air does, so distance fades to the sky's colour; false draws them as if through a vacuum."
         ),
     ]
 });

@@ -26,6 +26,7 @@
 //! sky-view table (64 · 64 rays × 32 steps, each a density and two table reads); a lookup is
 //! 4 texel reads. The measured times are in `docs/performance.md`.
 
+pub mod aerial;
 pub mod atmosphere;
 pub mod multiple;
 pub mod reference;
@@ -161,20 +162,9 @@ impl AtmosphereTables {
                 let mut l = DVec3::ZERO;
                 for s in &march {
                     let mu_sun = (observer_sun + s.t * c) / s.r;
-                    // Directional sun: the planet shadows it where it is below the sample's
-                    // horizon.
-                    let t_sun = self.transmittance.to_space(s.r, mu_sun);
-                    let mut source =
-                        t_sun * (s.coeff.rayleigh * pr + DVec3::splat(s.coeff.mie * pm));
+                    let mut source = self.single_scattering(s.r, mu_sun, &s.coeff, pr, pm);
                     if let Some(slice) = &s.multiple {
-                        // The view in the point's frame (as `multiple::local_view`, from the
-                        // cosines alone): up, toward the sun's azimuth, across.
-                        let view_y = s.view_up;
-                        let sin_sun = (1.0 - mu_sun * mu_sun).max(1e-12).sqrt();
-                        let view_x = ((c - mu_sun * view_y) / sin_sun).clamp(-1.0, 1.0);
-                        let view_z = (1.0 - view_x * view_x - view_y * view_y).max(0.0).sqrt();
-                        let view = DVec3::new(view_x, view_y, view_z);
-                        source += slice.in_scattering(mu_sun, view);
+                        source += slice.in_scattering(mu_sun, local_view(s.view_up, c, mu_sun));
                     }
                     l += s.t_view * source * s.dt;
                 }
@@ -193,6 +183,37 @@ impl AtmosphereTables {
             })
             .collect()
     }
+}
+
+impl AtmosphereTables {
+    /// The sunlight that air of coefficients `coeff` at radius `r` scatters once toward the
+    /// eye, per metre and per unit sun irradiance: `T_sun · (σ_R p_R + σ_M p_M)`, for a sun at
+    /// zenith cosine `mu_sun` there and the phase functions `pr`, `pm` of the view's angle
+    /// to the sun. The sun is directional: the planet shadows it where it is below the
+    /// point's horizon.
+    #[inline]
+    pub fn single_scattering(
+        &self,
+        r: f64,
+        mu_sun: f64,
+        coeff: &atmosphere::Coefficients,
+        pr: f64,
+        pm: f64,
+    ) -> DVec3 {
+        self.transmittance.to_space(r, mu_sun)
+            * (coeff.rayleigh * pr + DVec3::splat(coeff.mie * pm))
+    }
+}
+
+/// The view direction in a point's frame of the multiple-scattering table (as
+/// `multiple::local_view`, from the cosines alone): up, toward the sun's azimuth, across;
+/// `view_up` is the view's cosine with the local vertical, `c` its cosine with the sun.
+#[inline]
+pub(crate) fn local_view(view_up: f64, c: f64, mu_sun: f64) -> DVec3 {
+    let sin_sun = (1.0 - mu_sun * mu_sun).max(1e-12).sqrt();
+    let view_x = ((c - mu_sun * view_up) / sin_sun).clamp(-1.0, 1.0);
+    let view_z = (1.0 - view_x * view_x - view_up * view_up).max(0.0).sqrt();
+    DVec3::new(view_x, view_up, view_z)
 }
 
 /// The sky for one sun position.
@@ -359,6 +380,11 @@ impl Sky {
         sky.ambient_irradiance = irr.as_vec3();
         sky.ambient_radiance = (rad / std::f64::consts::TAU).as_vec3();
         sky
+    }
+
+    /// The sun's irradiance outside the atmosphere (what the air's in-scattering scales).
+    pub fn solar_irradiance(&self) -> Vec3 {
+        self.e_sun
     }
 
     /// Sky radiance seen in direction `dir` (without the sun disk).

@@ -6,6 +6,7 @@
 
 pub mod heightfield;
 pub mod heightmap;
+pub mod material;
 pub mod mesh_file;
 
 use glam::Vec3;
@@ -15,6 +16,7 @@ use rayon::prelude::*;
 use crate::math::Aabb;
 use crate::scene::Terrain;
 pub use heightmap::{Heightmap, HeightmapError};
+pub use material::Materials;
 
 /// The heightmap of `terrain.heightmap` (read once per file version), or `None` for the
 /// Perlin terrain.
@@ -58,7 +60,8 @@ impl Mesh {
     }
 
     /// Builds the terrain mesh of a scene's `[terrain]` table: the Perlin fBm, or the heights
-    /// of `heightmap` (the file of `terrain.heightmap`, [`load_heightmap`]) when given.
+    /// of `heightmap` (the file of `terrain.heightmap`, [`load_heightmap`]) when given, with
+    /// `terrain.water`, the ground below `terrain.sea_level_m` raised to it (a flat surface).
     pub fn terrain(t: &Terrain, heightmap: Option<&Heightmap>) -> Mesh {
         let n = t.resolution as usize;
         let verts = n + 1;
@@ -80,12 +83,17 @@ impl Mesh {
                 let (i, j) = (k % verts, k / verts);
                 let x = -extent * 0.5 + extent * i as f64 / n as f64;
                 let z = -extent * 0.5 + extent * j as f64 / n as f64;
-                match heightmap {
-                    Some(m) => m.height_at(x, z, map_extent, scale) as f32,
+                let ground = match heightmap {
+                    Some(m) => m.height_at(x, z, map_extent, scale),
                     None => {
                         let v = fbm.get([x, z]).clamp(-1.0, 1.0);
-                        (t.relief * 0.5 * (v + 1.0)) as f32
+                        t.relief * 0.5 * (v + 1.0)
                     }
+                };
+                if t.water {
+                    ground.max(t.sea_level_m) as f32
+                } else {
+                    ground as f32
                 }
             })
             .collect();

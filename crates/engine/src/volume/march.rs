@@ -112,9 +112,9 @@ pub struct RayResult {
     /// Transmittance of the interval: what lies behind is seen times this.
     pub transmittance: f32,
     /// Where along the ray the cloud is: the opacity-weighted mean ray parameter
-    /// `∫ t·dα / ∫ dα` (α = 1 − T) — the depth temporal reuse reprojects with. The middle of
-    /// the interval when the ray gathered (almost) no opacity; only `fast` computes it, the
-    /// other integrators give the middle.
+    /// `∫ t·dα / ∫ dα` (α = 1 − T) — the depth temporal reuse reprojects with and the air in
+    /// front of the cloud is taken at. The middle of the interval when the ray gathered
+    /// (almost) no opacity.
     pub depth: f32,
     /// Density samples taken along the view ray.
     pub density_samples: u32,
@@ -291,18 +291,26 @@ impl MarchContext<'_> {
             transmittance: 1.0,
             ..Default::default()
         };
+        let mut depth_sum = 0.0f32;
         for k in 0..n {
-            let p = ray.at(t0 + (k as f32 + 0.5) * dt);
+            let t = t0 + (k as f32 + 0.5) * dt;
+            let p = ray.at(t);
             let sigma = self.medium.sigma_t(p);
             out.density_samples += 1;
             if sigma > 0.0 {
                 let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 out.radiance += j * sigma * dt * out.transmittance;
+                let t_before = out.transmittance;
                 out.transmittance *= (-sigma * dt).exp();
+                depth_sum += t * (t_before - out.transmittance);
                 if out.transmittance < SEED_MIN_TRANSMITTANCE {
                     break;
                 }
             }
+        }
+        let opacity = 1.0 - out.transmittance;
+        if opacity > 1e-4 {
+            out.depth = depth_sum / opacity;
         }
         out
     }
@@ -406,6 +414,7 @@ impl MarchContext<'_> {
         // Accumulate in f64: thousands of small steps.
         let mut radiance = glam::DVec3::ZERO;
         let mut transmittance = 1.0f64;
+        let mut depth_sum = 0.0f64;
         let mut t = t0;
         let mut iterations = 0;
         while t < t1 && iterations < MAX_ITERATIONS {
@@ -432,10 +441,14 @@ impl MarchContext<'_> {
                 let j = self.source(p, sigma, &phase, &mut out.light_samples);
                 let tau = sigma as f64 * dt as f64;
                 radiance += j.as_dvec3() * (transmittance * -(-tau).exp_m1());
+                let t_before = transmittance;
                 transmittance *= (-tau).exp();
                 if transmittance < REFERENCE_MIN_TRANSMITTANCE as f64 {
                     // Treated as opaque from here: what lies behind is not seen.
                     transmittance = 0.0;
+                }
+                depth_sum += f64::from(t + 0.5 * dt) * (t_before - transmittance);
+                if transmittance == 0.0 {
                     break;
                 }
             }
@@ -443,6 +456,9 @@ impl MarchContext<'_> {
         }
         out.radiance = radiance.as_vec3();
         out.transmittance = transmittance as f32;
+        if 1.0 - transmittance > 1e-4 {
+            out.depth = (depth_sum / (1.0 - transmittance)) as f32;
+        }
         out
     }
 }

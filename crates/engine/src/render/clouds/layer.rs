@@ -3,6 +3,9 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use crate::camera::View;
+use crate::sky::aerial::AerialPerspective;
+
 /// The clouds of one frame, separable from what lies behind them: a pixel's final radiance is
 /// `radiance + transmittance · background`.
 pub struct CloudLayer {
@@ -41,17 +44,44 @@ impl CloudPixel {
 }
 
 impl CloudLayer {
-    /// `radiance + transmittance · background` per pixel, in place.
-    pub(in crate::render) fn composite_over(&self, background: &mut [Vec3]) {
+    /// `radiance + transmittance · background` per pixel, in place; with the air of
+    /// `aerial`, the clouds are seen through the air in front of them (at the pixel's cloud
+    /// depth), and the background keeps its own.
+    pub(in crate::render) fn composite_over(
+        &self,
+        background: &mut [Vec3],
+        aerial: Option<(&AerialPerspective, &View)>,
+    ) {
         background
             .par_chunks_mut(self.width)
             .zip(self.pixels.par_chunks(self.width))
-            .for_each(|(row, cloud)| {
-                for (px, c) in row.iter_mut().zip(cloud) {
+            .enumerate()
+            .for_each(|(j, (row, cloud))| {
+                for (i, (px, c)) in row.iter_mut().zip(cloud).enumerate() {
                     if c.transmittance < 1.0 || c.radiance != Vec3::ZERO {
-                        *px = c.radiance + *px * c.transmittance;
+                        *px = c.seen_through(aerial, i as f32 + 0.5, j as f32 + 0.5)
+                            + *px * c.transmittance;
                     }
                 }
             });
+    }
+}
+
+impl CloudPixel {
+    /// The radiance the clouds of this pixel add at image position `(px, py)`: as marched,
+    /// or seen through the air in front of them (at their depth).
+    #[inline]
+    pub(in crate::render) fn seen_through(
+        &self,
+        aerial: Option<(&AerialPerspective, &View)>,
+        px: f32,
+        py: f32,
+    ) -> Vec3 {
+        match aerial {
+            Some((air, view)) if self.depth > 0.0 => air
+                .along_ray(view, px, py, self.depth)
+                .cloud(self.radiance, self.transmittance),
+            _ => self.radiance,
+        }
     }
 }

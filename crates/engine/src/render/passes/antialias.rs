@@ -1,9 +1,10 @@
 //! The anti-aliasing pass (`render.antialias`): each pixel on the terrain's silhouettes and
 //! occlusion edges becomes the mean of what its 4 × 4 sub-samples see — the terrain's Gouraud
 //! colour or the sky, and the clouds in front of either, marched along the sub-sample's own
-//! ray and bounded by its own depth. The sub-samples are the pixel centres of a frame at 4 ×
-//! the width and height, with that frame's step jitter, so these pixels are what the 4 × 4
-//! box filter of such a frame gives (see [`crate::raster::EdgeSamples`]).
+//! ray and bounded by its own depth, each seen through its own air. The sub-samples are the
+//! pixel centres of a frame at 4 × the width and height, with that frame's step jitter, so
+//! these pixels are what the 4 × 4 box filter of such a frame gives (see
+//! [`crate::raster::EdgeSamples`]).
 
 use std::sync::atomic::Ordering;
 
@@ -11,6 +12,7 @@ use glam::Vec3;
 use rayon::prelude::*;
 
 use super::super::cache::{Cache, CacheEvent, CloudLayerKey};
+use super::super::clouds::layer::CloudPixel;
 use super::super::clouds::march::PixelSegment;
 use super::super::frame::FrameContext;
 use super::super::{FrameStats, Pass, RenderManager};
@@ -27,8 +29,9 @@ pub(in crate::render) struct EdgeClouds {
     pub(in crate::render) key: CloudLayerKey,
     /// The edge pixels they were marched for.
     pub(in crate::render) pixels: Vec<u32>,
-    /// Per sub-sample: in-scattered radiance and transmittance.
-    pub(in crate::render) samples: Vec<(Vec3, f32)>,
+    /// Per sub-sample: in-scattered radiance, transmittance and the clouds' depth along the
+    /// ray (as [`CloudPixel`]).
+    pub(in crate::render) samples: Vec<CloudPixel>,
 }
 
 /// What the march of one sub-sample's view ray gave.
@@ -36,6 +39,7 @@ pub(in crate::render) struct EdgeClouds {
 struct Marched {
     radiance: Vec3,
     transmittance: f32,
+    depth: f32,
     density_samples: u32,
     light_samples: u32,
     /// Whether the ray met the cloud box in front of the terrain.
@@ -46,6 +50,7 @@ impl Marched {
     const CLEAR: Marched = Marched {
         radiance: Vec3::ZERO,
         transmittance: 1.0,
+        depth: 0.0,
         density_samples: 0,
         light_samples: 0,
         marched: false,
@@ -71,6 +76,7 @@ impl RenderManager {
             view,
             quality,
             cancel,
+            aerial,
             ..
         } = *frame;
         let w = view.width;
@@ -105,6 +111,7 @@ impl RenderManager {
                                 out[k] = Marched {
                                     radiance: r.radiance,
                                     transmittance: r.transmittance,
+                                    depth: r.depth,
                                     density_samples: r.density_samples,
                                     light_samples: r.light_samples,
                                     marched: true,
@@ -117,7 +124,11 @@ impl RenderManager {
                 let mut samples = Vec::with_capacity(edges.len() * EDGE_SAMPLES);
                 for m in &marched {
                     for x in m {
-                        samples.push((x.radiance, x.transmittance));
+                        samples.push(CloudPixel {
+                            radiance: x.radiance,
+                            transmittance: x.transmittance,
+                            depth: x.depth,
+                        });
                         stats.view_rays += u64::from(x.marched);
                         stats.density_samples += u64::from(x.density_samples);
                         stats.light_samples += u64::from(x.light_samples);
@@ -141,18 +152,21 @@ impl RenderManager {
                 let (i, j) = (p % w, p / w);
                 let cloud = &clouds.samples[e * EDGE_SAMPLES..(e + 1) * EDGE_SAMPLES];
                 let mut sum = Vec3::ZERO;
-                for (k, (s, &(l, t))) in edges.of_pixel(e).iter().zip(cloud).enumerate() {
+                for (k, (s, c)) in edges.of_pixel(e).iter().zip(cloud).enumerate() {
+                    let (x, y) = EdgeSamples::sample_position(i, j, k);
                     let background = match mesh.indices.get(s.triangle as usize) {
                         Some(tri) => {
                             let [a, b, c] = tri.map(|v| vertex_colors[v as usize]);
-                            a * s.weights.x + b * s.weights.y + c * s.weights.z
+                            let l = a * s.weights.x + b * s.weights.y + c * s.weights.z;
+                            match aerial {
+                                Some(air) => air.at(x, y, 1.0 / s.inv_depth).surface(l),
+                                None => l,
+                            }
                         }
-                        None => {
-                            let (x, y) = EdgeSamples::sample_position(i, j, k);
-                            sky.background(view.ray_at(x, y).dir)
-                        }
+                        None => sky.background(view.ray_at(x, y).dir),
                     };
-                    sum += l + background * t;
+                    sum += c.seen_through(aerial.map(|a| (a, view)), x, y)
+                        + background * c.transmittance;
                 }
                 sum / EDGE_SAMPLES as f32
             })

@@ -38,6 +38,7 @@ impl RenderManager {
             quality,
             cancel,
             progress,
+            aerial,
         } = *frame;
         let cancelled = || cancel.load(Ordering::Relaxed);
         let clouds_culled = scene.render.skip_empty
@@ -118,7 +119,7 @@ impl RenderManager {
                         layer
                     }
                 };
-                layer.composite_over(color);
+                layer.composite_over(color, aerial.map(|a| (a, view)));
                 return Some(layer);
             }
             (None, CloudsToDraw::Nothing(why)) => stats.passes_skipped.push(Skip::NoClouds(*why)),

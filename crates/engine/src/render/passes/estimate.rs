@@ -20,17 +20,18 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
-use super::super::clouds::layer::CloudLayer;
+use super::super::clouds::layer::{CloudLayer, CloudPixel};
 use super::super::clouds::march::PixelSegment;
 use super::super::frame::FrameContext;
 use super::super::{FrameStats, Quality};
 use super::light::Light;
-use super::terrain::{albedo_over_pi, shade_vertex};
+use super::terrain::shade_vertex;
 use crate::math::pixel_jitter;
 use crate::output::CLOUD_PIXEL_THRESHOLD;
 use crate::render::cache::Visibility;
 use crate::scene::Integrator;
 use crate::sky::Sky;
+use crate::terrain::Materials;
 use crate::terrain::Mesh;
 
 /// Probes of a full-quality frame: cloud pixels, terrain pixels, sky pixels. The errors are
@@ -92,25 +93,36 @@ pub(in crate::render) fn estimate_error(
     // front) by more than the threshold — and the other terrain and sky pixels.
     let mean = ordered_sum(color, |_, c| [f64::from(c.max_element()), 0.0])[0] / n.max(1) as f64;
     let threshold = (CLOUD_PIXEL_THRESHOLD * mean) as f32;
-    let albedo = albedo_over_pi(scene);
+    let materials = Materials::of(&scene.terrain);
     let unshadowed: Option<Vec<Vec3>> = done.terrain.map(|(_, mesh)| {
         mesh.positions
             .par_iter()
             .zip(&mesh.normals)
-            .map(|(p, nrm)| shade_vertex(*p, *nrm, albedo, done.sky, done.light.sun_on, None).0)
+            .map(|(p, nrm)| shade_vertex(*p, *nrm, &materials, done.sky, done.light.sun_on, None).0)
             .collect()
     });
+    let air = frame.aerial.map(|a| (a, view));
+    // The air in front of a surface at pixel `k`'s centre.
+    let surface_air = |k: usize, inv_depth: f32, l: Vec3| match frame.aerial {
+        Some(a) => a
+            .at((k % w) as f32 + 0.5, (k / w) as f32 + 0.5, 1.0 / inv_depth)
+            .surface(l),
+        None => l,
+    };
     let is_cloud = |k: usize| {
         let terrain = done.terrain.and_then(|(v, mesh)| {
             let tri = mesh.indices.get(v.triangle[k] as usize)?;
             let c = unshadowed.as_ref()?;
-            let w = v.weights[k];
-            Some(c[tri[0] as usize] * w.x + c[tri[1] as usize] * w.y + c[tri[2] as usize] * w.z)
+            let wt = v.weights[k];
+            let l =
+                c[tri[0] as usize] * wt.x + c[tri[1] as usize] * wt.y + c[tri[2] as usize] * wt.z;
+            Some(surface_air(k, v.inv_depth[k], l))
         });
         let clear = match (terrain, done.layer.map(|l| l.pixels[k])) {
             (Some(t), _) => t,
             (None, Some(px)) if px.transmittance > 1e-3 => {
-                (color[k] - px.radiance) / px.transmittance
+                let (x, y) = ((k % w) as f32 + 0.5, (k / w) as f32 + 0.5);
+                (color[k] - px.seen_through(air, x, y)) / px.transmittance
             }
             (None, Some(_)) => return true,
             (None, None) => color[k],
@@ -150,8 +162,7 @@ pub(in crate::render) fn estimate_error(
     let seed = (scene.render.time.to_bits()
         ^ scene.camera.yaw_deg.to_bits().rotate_left(17)
         ^ scene.camera.pitch_deg.to_bits().rotate_left(41)) as u32;
-    let albedo = albedo_over_pi(scene);
-    // Σ|x − r|² per stratum, scaled to the stratum's size.
+    let materials = Materials::of(&scene.terrain);
     // Per stratum: Σ|x − r|² and Σ(|r|² − |x|²), scaled to the stratum's size.
     let probed: [(f64, f64); STRATA] = std::array::from_fn(|s| {
         let list = &strata[s];
@@ -197,20 +208,21 @@ pub(in crate::render) fn estimate_error(
                             let (c, _) = shade_vertex(
                                 mesh.positions[v],
                                 mesh.normals[v],
-                                albedo,
+                                &materials,
                                 done.sky,
                                 done.light.sun_on,
                                 ctx.as_ref(),
                             );
                             c
                         });
-                        a * wts.x + b * wts.y + c * wts.z
+                        surface_air(p, inv_depth, a * wts.x + b * wts.y + c * wts.z)
                     }
                     // The sky is the same function in the reference's frame: the frame's own
                     // background (its sun rim anti-aliased as the reference's would be).
                     _ => match done.layer.map(|l| l.pixels[p]) {
                         Some(px) if px.transmittance > 1e-3 => {
-                            (color[p] - px.radiance) / px.transmittance
+                            let (x, y) = (i as f32 + 0.5, j as f32 + 0.5);
+                            (color[p] - px.seen_through(air, x, y)) / px.transmittance
                         }
                         None => color[p],
                         _ => done.sky.background(ray.dir),
@@ -225,7 +237,13 @@ pub(in crate::render) fn estimate_error(
                     Some((ctx, seg)) => {
                         let (ray, t0, t1) = seg.ray(view);
                         let m = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
-                        m.radiance + background * m.transmittance
+                        let cloud = CloudPixel {
+                            radiance: m.radiance,
+                            transmittance: m.transmittance,
+                            depth: m.depth,
+                        };
+                        cloud.seen_through(air, i as f32 + 0.5, j as f32 + 0.5)
+                            + background * m.transmittance
                     }
                     None => background,
                 };

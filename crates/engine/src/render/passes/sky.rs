@@ -42,10 +42,7 @@ impl RenderManager {
         let sky_key = SkyPassKey {
             camera: scene.camera.clone(),
             size: (w, h),
-            sky: SkyKey {
-                sun: scene.sun.clone(),
-                sky: scene.sky.clone(),
-            },
+            sky: SkyKey::of(scene),
             quality,
             antialias: antialiased(scene, quality),
         };

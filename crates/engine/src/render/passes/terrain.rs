@@ -1,5 +1,6 @@
 //! The terrain pass: Gouraud vertex colours (Lambert diffuse, sky ambient, the clouds'
-//! Beer–Lambert shadow), our rasterizer's visibility buffer, and its resolve into the frame.
+//! Beer–Lambert shadow), our rasterizer's visibility buffer, and its resolve into the frame,
+//! seen through the air in front of each pixel (`sky.aerial_perspective`).
 //! The raster (which triangle, which weights, which depth per pixel) depends on the camera and
 //! the mesh only, and the vertex colours on everything but the camera, so each is cached apart.
 
@@ -21,7 +22,7 @@ use crate::raster::{
     rasterize_visibility_antialiased, resolve,
 };
 use crate::sky::Sky;
-use crate::terrain::Mesh;
+use crate::terrain::{Materials, Mesh};
 use crate::volume::march::{MarchContext, SunShadow};
 
 impl RenderManager {
@@ -41,6 +42,7 @@ impl RenderManager {
             view,
             quality,
             cancel,
+            aerial,
             ..
         } = *frame;
         let cancelled = || cancel.load(Ordering::Relaxed);
@@ -56,13 +58,10 @@ impl RenderManager {
         match &setup.mesh {
             Some(_) if terrain_culled => stats.passes_skipped.push(Skip::TerrainOutsideFrame),
             Some(mesh) => {
-                let albedo = albedo_over_pi(scene);
+                let materials = Materials::of(&scene.terrain);
                 let key = ShadingKey {
                     terrain: scene.terrain.clone(),
-                    sky: SkyKey {
-                        sun: scene.sun.clone(),
-                        sky: scene.sky.clone(),
-                    },
+                    sky: SkyKey::of(scene),
                     medium: light.medium.as_ref().map(|_| {
                         MediumKey::new(&scene.clouds, scene.render.time, scene.render.skip_empty)
                     }),
@@ -79,7 +78,7 @@ impl RenderManager {
                     }
                     _ => {
                         let (c, light_samples) =
-                            shade_vertices(mesh, albedo, sky, light.sun_on, ctx, cancel);
+                            shade_vertices(mesh, &materials, sky, light.sun_on, ctx, cancel);
                         stats.light_samples += light_samples;
                         stats
                             .caches
@@ -160,6 +159,9 @@ impl RenderManager {
                     &vis.weights,
                     color,
                 );
+                if let Some(air) = aerial {
+                    air.apply_to_surfaces(w as usize, &vis.inv_depth, color);
+                }
                 stats.triangles_drawn = vis.triangles_drawn;
                 terrain_vis = Some((vis, vertex_colors));
                 stats.passes_run.push(Pass::Terrain);
@@ -181,18 +183,12 @@ pub(in crate::render) fn antialiased(scene: &crate::scene::Scene, quality: Quali
         && scene.render.integrator != crate::scene::Integrator::Path
 }
 
-/// The terrain's `albedo / π` (colour times `terrain.diffuse`).
-pub(in crate::render) fn albedo_over_pi(scene: &crate::scene::Scene) -> Vec3 {
-    Vec3::from_array(scene.terrain.color.map(|c| c as f32))
-        * (scene.terrain.diffuse as f32 / std::f32::consts::PI)
-}
-
 /// One vertex's Gouraud colour (see [`shade_vertices`]) and the light samples it took; without
 /// a march context the clouds cast no shadow.
 pub(in crate::render) fn shade_vertex(
     p: Vec3,
     normal: Vec3,
-    albedo_over_pi: Vec3,
+    materials: &Materials,
     sky: &Sky,
     sun_on: bool,
     ctx: Option<&MarchContext<'_>>,
@@ -214,14 +210,15 @@ pub(in crate::render) fn shade_vertex(
     } else {
         Vec3::ZERO
     };
+    let albedo_over_pi = materials.albedo(p.y, normal) * std::f32::consts::FRAC_1_PI;
     (albedo_over_pi * (direct + ambient), samples)
 }
 
-/// Gouraud vertex colours: `albedo/π·(max(0, N·L)·E_sun·T_cloud + E_sky·(1 + N_y)/2)`, where
-/// `albedo` already includes 1/π. Returns the colours and the light samples taken.
+/// Gouraud vertex colours: `albedo/π·(max(0, N·L)·E_sun·T_cloud + E_sky·(1 + N_y)/2)`, with
+/// each vertex's albedo from its material. Returns the colours and the light samples taken.
 fn shade_vertices(
     mesh: &Mesh,
-    albedo_over_pi: Vec3,
+    materials: &Materials,
     sky: &Sky,
     sun_on: bool,
     ctx: Option<&MarchContext<'_>>,
@@ -233,7 +230,7 @@ fn shade_vertices(
         .zip(mesh.normals.par_iter())
         .map(|(p, nrm)| {
             let ctx = ctx.filter(|_| !cancel.load(Ordering::Relaxed));
-            shade_vertex(*p, *nrm, albedo_over_pi, sky, sun_on, ctx)
+            shade_vertex(*p, *nrm, materials, sky, sun_on, ctx)
         })
         .collect();
     let samples = shaded.iter().map(|s| s.1 as u64).sum();

@@ -95,6 +95,7 @@ impl RenderManager {
             quality,
             cancel,
             progress,
+            aerial,
         } = *frame;
         let (w, h) = (view.width as usize, view.height as usize);
         let heightfield = setup.mesh.as_deref().and_then(Heightfield::from_lattice);
@@ -110,8 +111,7 @@ impl RenderManager {
             },
             cloud_albedo: scene.clouds.albedo as f32,
             g: scene.clouds.phase_g as f32,
-            terrain_albedo: Vec3::from_array(scene.terrain.color.map(|c| c as f32))
-                * scene.terrain.diffuse as f32,
+            terrain_materials: crate::terrain::Materials::of(&scene.terrain),
             max_bounces: scene.render.max_bounces.max(1),
         };
         let target = match quality {
@@ -144,7 +144,19 @@ impl RenderManager {
                         .map(|i| {
                             let mut rng =
                                 SampleStream::new(i as u32, j as u32, k, scene.render.sample_seed);
-                            path_scene.radiance(view.ray(i as u32, j as u32), &mut rng)
+                            let mut sample =
+                                path_scene.radiance(view.ray(i as u32, j as u32), &mut rng);
+                            // The camera sees the path from its first vertex on through the
+                            // air in front of that vertex.
+                            if let Some(air) = aerial
+                                && sample.first_vertex_t > 0.0
+                            {
+                                let (x, y) = (i as f32 + 0.5, j as f32 + 0.5);
+                                sample.radiance = air
+                                    .along_ray(view, x, y, sample.first_vertex_t)
+                                    .surface(sample.radiance);
+                            }
+                            sample
                         })
                         .collect::<Vec<_>>();
                     progress.advance(1);

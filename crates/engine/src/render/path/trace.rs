@@ -20,6 +20,7 @@ use glam::Vec3;
 use crate::math::Ray;
 use crate::sampling::{SampleStream, cosine_hemisphere};
 use crate::sky::Sky;
+use crate::terrain::Materials;
 use crate::terrain::heightfield::Heightfield;
 use crate::volume::density::CloudMedium;
 use crate::volume::phase::{henyey_greenstein, sample_henyey_greenstein};
@@ -70,8 +71,8 @@ pub struct PathScene<'a> {
     pub cloud_albedo: f32,
     /// Henyey–Greenstein asymmetry of the clouds.
     pub g: f32,
-    /// Lambertian albedo of the terrain (`terrain.diffuse · terrain.color`).
-    pub terrain_albedo: Vec3,
+    /// The terrain's materials: its Lambertian albedo at each point hit.
+    pub terrain_materials: Materials,
     /// The most scattering events of a path (`render.max_bounces`).
     pub max_bounces: u32,
 }
@@ -85,6 +86,10 @@ pub struct PathSample {
     pub vertices: u32,
     /// Density evaluations of its tracking.
     pub density_samples: u64,
+    /// Distance along the camera ray to the path's first vertex (a collision in the clouds
+    /// or the ground); 0 when the ray escaped to the sky. The air in front of that vertex
+    /// is what the camera sees the rest of the path through.
+    pub first_vertex_t: f32,
 }
 
 impl PathScene<'_> {
@@ -126,6 +131,13 @@ impl PathScene<'_> {
                 }
                 None => FreeFlight::Escaped,
             };
+            if out.vertices == 0 {
+                out.first_vertex_t = match (flight, hit) {
+                    (FreeFlight::Collision(t), _) => t,
+                    (FreeFlight::Escaped, Some(h)) => h.t,
+                    (FreeFlight::Escaped, None) => 0.0,
+                };
+            }
             match (flight, hit) {
                 (FreeFlight::Collision(t), _) => {
                     let p = ray.at(t);
@@ -141,7 +153,8 @@ impl PathScene<'_> {
                 (FreeFlight::Escaped, Some(h)) => {
                     let origin = h.point + h.geometric_normal * SURFACE_OFFSET_M;
                     let n = h.shading_normal;
-                    let brdf = self.terrain_albedo * std::f32::consts::FRAC_1_PI;
+                    let albedo = self.terrain_materials.albedo(h.point.y, n);
+                    let brdf = albedo * std::f32::consts::FRAC_1_PI;
                     if self.sun_on() {
                         let cos = n.dot(self.to_sun);
                         if cos > 0.0 && h.geometric_normal.dot(self.to_sun) > 0.0 {
@@ -150,7 +163,7 @@ impl PathScene<'_> {
                         }
                     }
                     // Cosine sampling: BRDF · cos / pdf = albedo.
-                    weight *= self.terrain_albedo;
+                    weight *= albedo;
                     let dir = cosine_hemisphere(n, rng.uniform2());
                     if dir.dot(h.geometric_normal) <= 0.0 {
                         // Below the triangle itself (shading normal tilted past it): no light.
@@ -206,7 +219,7 @@ mod tests {
                 sun_irradiance: Vec3::ZERO,
                 cloud_albedo: 1.0,
                 g,
-                terrain_albedo: Vec3::ZERO,
+                terrain_materials: Materials::of(&scene.terrain),
                 max_bounces: 1_000_000,
             };
             let c = 0.5 * (medium.bounds.min + medium.bounds.max);
