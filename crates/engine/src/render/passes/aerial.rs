@@ -17,8 +17,9 @@ use crate::sky::aerial::AerialPerspective;
 /// Pixels between the table's nodes at full quality, for 900 image rows (1.3° at the
 /// default field of view); the spacing scales with the image height.
 pub const TILE_PX_AT_900_ROWS: f32 = 24.0;
-/// The spacing in previews: twice as coarse.
-const PREVIEW_TILE_SCALE: f32 = 2.0;
+/// The spacing in previews: four times as coarse (nodes 5° apart; a camera move rebuilds the
+/// table every preview frame, and the preview's own error is several per cent).
+const PREVIEW_TILE_SCALE: f32 = 4.0;
 /// The nearest the table's far depth comes (m).
 const MIN_Z_MAX_M: f32 = 100.0;
 /// The farthest (m): the atmosphere's far side from any camera above it.
