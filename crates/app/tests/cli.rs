@@ -113,6 +113,41 @@ fn stats_json_has_the_contract_keys_and_set_takes_effect() {
     assert_eq!(v["view_rays"], 0, "clouds disabled by --set");
     assert_eq!(v["density_samples"], 0);
     assert!(v["triangles_drawn"].as_u64().unwrap() > 0);
+    // The air: its table built this frame, named as pass and cache; none without it.
+    let names = |v: &serde_json::Value, field: &str| -> Vec<String> {
+        v[field]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|x| match x {
+                serde_json::Value::Array(pair) => pair[0].as_str().unwrap_or("").to_owned(),
+                other => other.as_str().unwrap_or("").to_owned(),
+            })
+            .collect()
+    };
+    assert!(v["aerial_ms"].as_f64().is_some_and(|ms| ms >= 0.0), "{v}");
+    assert!(names(&v, "passes_run").contains(&"aerial_perspective".to_owned()));
+    assert!(names(&v, "caches").contains(&"aerial_perspective".to_owned()));
+    let o = cloudscape(
+        &[
+            &[
+                "render",
+                "--out",
+                out.to_str().unwrap(),
+                "--stats",
+                stats.to_str().unwrap(),
+                "--set",
+                "sky.aerial_perspective=false",
+            ][..],
+            &SMALL,
+        ]
+        .concat(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert!(!names(&v, "passes_run").contains(&"aerial_perspective".to_owned()));
+    assert!(!names(&v, "caches").contains(&"aerial_perspective".to_owned()));
     // --threads wins over RAYON_NUM_THREADS.
     let o = cloudscape(
         &[

@@ -191,6 +191,23 @@ pub(super) fn cameras(out: &mut Vec<CaseResult>) {
             ],
         ),
         (
+            "10 m above flat ground, facing the horizon",
+            &[
+                "terrain.relief=0",
+                "camera.pivot=[0,10,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=2",
+            ],
+        ),
+        (
+            "10 km up, looking down through the air",
+            &[
+                "camera.pivot=[0,10000,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=60",
+            ],
+        ),
+        (
             "rays parallel to box faces",
             &[
                 "camera.pivot=[0,1500,0]",
