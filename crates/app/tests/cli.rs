@@ -78,24 +78,26 @@ fn stats_json_has_the_contract_keys_and_set_takes_effect() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("x.png");
     let stats = dir.path().join("s.json");
-    let o = cloudscape(
-        &[
+    // Renders the small scene with `args` added and reads its `--stats` JSON.
+    let render_stats = |args: &[&str]| -> serde_json::Value {
+        let o = cloudscape(
             &[
-                "render",
-                "--out",
-                out.to_str().unwrap(),
-                "--stats",
-                stats.to_str().unwrap(),
-                "--set",
-                "clouds.enabled=false",
-            ][..],
-            &SMALL,
-        ]
-        .concat(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+                &[
+                    "render",
+                    "--out",
+                    out.to_str().unwrap(),
+                    "--stats",
+                    stats.to_str().unwrap(),
+                ][..],
+                args,
+                &SMALL,
+            ]
+            .concat(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap()
+    };
+    let v = render_stats(&["--set", "clouds.enabled=false"]);
     for key in [
         "total_ms",
         "setup_ms",
@@ -128,45 +130,11 @@ fn stats_json_has_the_contract_keys_and_set_takes_effect() {
     assert!(v["aerial_ms"].as_f64().is_some_and(|ms| ms >= 0.0), "{v}");
     assert!(names(&v, "passes_run").contains(&"aerial_perspective".to_owned()));
     assert!(names(&v, "caches").contains(&"aerial_perspective".to_owned()));
-    let o = cloudscape(
-        &[
-            &[
-                "render",
-                "--out",
-                out.to_str().unwrap(),
-                "--stats",
-                stats.to_str().unwrap(),
-                "--set",
-                "sky.aerial_perspective=false",
-            ][..],
-            &SMALL,
-        ]
-        .concat(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    let v = render_stats(&["--set", "sky.aerial_perspective=false"]);
     assert!(!names(&v, "passes_run").contains(&"aerial_perspective".to_owned()));
     assert!(!names(&v, "caches").contains(&"aerial_perspective".to_owned()));
     // --threads wins over RAYON_NUM_THREADS.
-    let o = cloudscape(
-        &[
-            &[
-                "render",
-                "--threads",
-                "1",
-                "--out",
-                out.to_str().unwrap(),
-                "--stats",
-                stats.to_str().unwrap(),
-            ][..],
-            &SMALL,
-        ]
-        .concat(),
-    );
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    let v = render_stats(&["--threads", "1"]);
     assert_eq!(v["threads"], 1);
 }
 
