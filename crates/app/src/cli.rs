@@ -349,7 +349,9 @@ struct StudyArgs {
 }
 
 /// The preset names `study --scenes` accepts, in the order of `cloudscape::scene::PRESETS`.
-const PRESET_NAMES: [&str; 5] = ["default", "overcast", "sunset", "towering", "alpine"];
+const PRESET_NAMES: [&str; 6] = [
+    "default", "overcast", "sunset", "towering", "alpine", "horizon",
+];
 
 /// The scenes of `study --scenes`: presets by name, files, and every .toml file of a
 /// directory (sorted by name).
@@ -877,10 +879,7 @@ fn export_terrain(a: ExportTerrainArgs) -> anyhow::Result<ExitCode> {
         (mesh, colors.as_ref().clone())
     } else {
         let map = cloudscape::terrain::load_heightmap(&scene.terrain)?;
-        let mesh = std::sync::Arc::new(cloudscape::terrain::Mesh::terrain(
-            &scene.terrain,
-            map.as_deref(),
-        ));
+        let mesh = std::sync::Arc::new(cloudscape::terrain::Mesh::terrain(&scene.terrain, map));
         let colors = cloudscape::terrain::Materials::of(&scene.terrain)
             .vertex_albedos(&mesh.positions, &mesh.normals);
         (mesh, colors)

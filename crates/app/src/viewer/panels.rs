@@ -451,15 +451,33 @@ impl TerrainPanel {
                 out,
             );
         }
-        float_slider(ui, scene, "terrain.extent", "Extent", 1000.0..=50000.0, out);
-        int_slider(
+        checkbox(
             ui,
             scene,
-            "terrain.resolution",
-            "Grid resolution",
-            8..=1024,
+            "terrain.lod",
+            "To the horizon (levels of detail)",
             out,
         );
+        if scene.terrain.lod {
+            float_slider(
+                ui,
+                scene,
+                "terrain.planet_radius_m",
+                "Planet radius (0 = flat)",
+                0.0..=20_000_000.0,
+                out,
+            );
+        } else {
+            float_slider(ui, scene, "terrain.extent", "Extent", 1000.0..=50000.0, out);
+            int_slider(
+                ui,
+                scene,
+                "terrain.resolution",
+                "Grid resolution",
+                8..=1024,
+                out,
+            );
+        }
         log_slider(
             ui,
             scene,
@@ -745,6 +763,12 @@ impl StatsPanel {
                 row("density samples", format!("{}", s.density_samples));
                 row("light samples", format!("{}", s.light_samples));
                 row("triangles", format!("{}", s.triangles_drawn));
+                if let (Some(px), Some([fine, coarse])) = (s.terrain_error_px, s.terrain_levels) {
+                    row(
+                        "terrain levels",
+                        format!("{fine}–{coarse}, ≤ {px:.2} px from the ground"),
+                    );
+                }
                 row("threads", format!("{}", s.threads));
                 row("render fps", format!("{render_fps:.1}"));
                 row("UI fps", format!("{ui_fps:.0}"));

@@ -377,7 +377,7 @@ pub fn rasterize_visibility(
     indices: &[[u32; 3]],
     target: VisibilityTarget<'_>,
 ) -> RasterStats {
-    rasterize_visibility_inner(view, positions, indices, target, false).0
+    rasterize_visibility_inner(view, positions, indices, target, false, false).0
 }
 
 /// [`rasterize_visibility`], and then the 4 × 4 sub-samples of the pixels on the terrain's
@@ -389,7 +389,25 @@ pub fn rasterize_visibility_antialiased(
     indices: &[[u32; 3]],
     target: VisibilityTarget<'_>,
 ) -> (RasterStats, EdgeSamples) {
-    let (stats, edges) = rasterize_visibility_inner(view, positions, indices, target, true);
+    let (stats, edges) = rasterize_visibility_inner(view, positions, indices, target, true, false);
+    (stats, edges.unwrap_or_default())
+}
+
+/// [`rasterize_visibility`] (with `antialias`, [`rasterize_visibility_antialiased`]) of a
+/// surface the eye sees only from its front: with `cull_back_faces` a triangle whose front
+/// (counter-clockwise seen from +Y for the terrain) faces away from the eye is not drawn. That
+/// holds for ground that surrounds the eye and lies below it — the far side of every hill is
+/// hidden by its near side — and it halves the far terrain's overdraw near the horizon.
+pub fn rasterize_surface(
+    view: &View,
+    positions: &[Vec3],
+    indices: &[[u32; 3]],
+    target: VisibilityTarget<'_>,
+    antialias: bool,
+    cull_back_faces: bool,
+) -> (RasterStats, EdgeSamples) {
+    let (stats, edges) =
+        rasterize_visibility_inner(view, positions, indices, target, antialias, cull_back_faces);
     (stats, edges.unwrap_or_default())
 }
 
@@ -399,6 +417,7 @@ fn rasterize_visibility_inner(
     indices: &[[u32; 3]],
     target: VisibilityTarget<'_>,
     antialias: bool,
+    cull_back_faces: bool,
 ) -> (RasterStats, Option<EdgeSamples>) {
     // Per vertex, once: clip coordinates, the frustum planes it is outside of (bit k: plane
     // k of `FRUSTUM`), and its projection when it is inside every clipping plane.
@@ -440,6 +459,12 @@ fn rasterize_visibility_inner(
                     || v[0].outside & v[1].outside & v[2].outside != 0
                 {
                     continue;
+                }
+                if cull_back_faces {
+                    let [a, b, d] = tri.map(|i| positions[i as usize]);
+                    if (b - a).cross(d - a).dot(view.eye - a) < 0.0 {
+                        continue;
+                    }
                 }
                 let pre = match (v[0].projected, v[1].projected, v[2].projected) {
                     (Some(a), Some(b), Some(d)) => Some([a, b, d]),
@@ -727,6 +752,57 @@ mod tests {
                 1.0 / d[centre]
             );
         }
+    }
+
+    /// Ground that surrounds the eye and lies below it hides its back faces: culling them
+    /// draws fewer triangles and changes no pixel, sub-samples included.
+    #[test]
+    fn culled_back_faces_of_surrounding_ground_change_nothing() {
+        let n = 64;
+        let heights: Vec<f32> = (0..(n + 1) * (n + 1))
+            .map(|k| {
+                let (i, j) = ((k % (n + 1)) as f32, (k / (n + 1)) as f32);
+                30.0 * (0.31 * i).sin() * (0.23 * j).cos() + 12.0 * (0.9 * i + 0.4 * j).sin()
+            })
+            .collect();
+        let mesh = crate::terrain::Mesh::from_heightmap(n, 2000.0, &heights);
+        let cam = crate::scene::CameraSettings {
+            pivot: [0.0, 60.0, 0.0],
+            distance: 1.0,
+            yaw_deg: 40.0,
+            pitch_deg: 3.0,
+            fov_y_deg: 60.0,
+        };
+        let (w, h) = (96usize, 64usize);
+        let v = View::new(&cam, w as u32, h as u32);
+        let draw = |cull: bool| {
+            let (mut t, mut wt, mut d) =
+                (vec![0; w * h], vec![Vec3::ZERO; w * h], vec![0.0; w * h]);
+            let (rs, edges) = rasterize_surface(
+                &v,
+                &mesh.positions,
+                &mesh.indices,
+                VisibilityTarget {
+                    width: w,
+                    height: h,
+                    triangle: &mut t,
+                    weights: &mut wt,
+                    inv_depth: &mut d,
+                },
+                true,
+                cull,
+            );
+            (rs, edges, t, d)
+        };
+        let (all, all_edges, t0, d0) = draw(false);
+        let (culled, culled_edges, t1, d1) = draw(true);
+        assert!(
+            culled.triangles_drawn * 10 < all.triangles_drawn * 9,
+            "{culled:?} {all:?}"
+        );
+        assert_eq!((t0, d0), (t1, d1));
+        assert_eq!(all_edges, culled_edges);
+        assert!(!all_edges.is_empty());
     }
 
     #[test]

@@ -327,6 +327,8 @@ pub(super) struct ShadingKey {
     pub(super) sun_grid: Option<Arc<SunDepthGrid>>,
     /// Vertices of the mesh shaded (the preview's coarse mesh has fewer).
     pub(super) vertices: usize,
+    /// The horizon terrain's mesh generation (`None`: the patch lattice).
+    pub(super) lod: Option<u64>,
 }
 
 impl PartialEq for ShadingKey {
@@ -344,6 +346,7 @@ impl PartialEq for ShadingKey {
             && self.light_steps == o.light_steps
             && self.reference_refinement == o.reference_refinement
             && self.vertices == o.vertices
+            && self.lod == o.lod
     }
 }
 
@@ -355,6 +358,8 @@ pub(super) struct VisibilityKey {
     pub(super) mesh: Terrain,
     /// Vertices of the mesh drawn (the preview's coarse mesh has fewer).
     pub(super) vertices: usize,
+    /// The horizon terrain's mesh generation (`None`: the patch lattice).
+    pub(super) lod: Option<u64>,
     /// Whether the edge pixels were drawn at sub-samples too (`render.antialias`).
     pub(super) antialias: bool,
 }

@@ -145,6 +145,12 @@ pub struct FrameStats {
     pub estimate_ms: f64,
     /// Terrain triangles drawn.
     pub triangles_drawn: u64,
+    /// `terrain.lod`: the bound (px) on the screen distance between the drawn terrain and
+    /// the full-resolution ground that the levels of detail meet; `null` for the patch.
+    pub terrain_error_px: Option<f64>,
+    /// `terrain.lod`: the finest and coarsest levels of detail drawn (their cells are
+    /// `3 · 2^level` m); `null` for the patch.
+    pub terrain_levels: Option<[u32; 2]>,
     /// Pixels on the terrain's edges drawn from 4 × 4 sub-samples (`render.antialias`).
     pub edge_pixels: u64,
     /// Worker threads.
@@ -193,6 +199,9 @@ pub fn preview_scene(scene: &Scene, scale: f32) -> Scene {
     scene
 }
 
+/// The horizon terrain's vertex colours per block, with the generation that last drew each.
+type BlockColors = std::collections::HashMap<crate::terrain::lod::BlockKey, (u64, Arc<Vec<Vec3>>)>;
+
 /// Caches keyed by the parameters they depend on, and the passes.
 #[derive(Default)]
 pub struct RenderManager {
@@ -202,14 +211,25 @@ pub struct RenderManager {
     mesh: Option<(Terrain, Arc<Mesh>)>,
     /// The preview's terrain mesh (every second vertex), built with the mesh.
     preview_mesh: Option<Arc<Mesh>>,
+    /// The horizon terrain (`terrain.lod`).
+    lod: Option<setup::LodTerrain>,
+    /// Counts the horizon terrain's joined meshes (their generation).
+    lod_generation: u64,
+    /// The mesh the last frame drew and its horizon generation (`None`: the patch).
+    drawn_mesh: Option<(Option<u64>, Arc<Mesh>)>,
     textures: Option<Arc<CloudTextures>>,
     /// The atmosphere's tables of the last `sky.haze` (its bits), kept across sun changes.
     atmosphere: Option<(u64, Arc<AtmosphereTables>)>,
     sky: Option<(SkyKey, Arc<Sky>)>,
+    /// The sky seen from the camera's altitude, per quantum of altitude (`terrain.lod`).
+    eye_sky: Option<(SkyKey, i64, Arc<Sky>)>,
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
     scattered: Option<(ScatteredKey, Arc<ScatteredLight>)>,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
+    /// The horizon terrain's vertex colours per block, for one moment (`terrain.lod`), with the
+    /// generation that last drew each.
+    block_shading: Option<(ShadingKey, BlockColors)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
     /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
     edge_clouds: Option<passes::antialias::EdgeClouds>,
@@ -278,9 +298,11 @@ impl RenderManager {
         };
         let mut terrain = vec![Vec3::ZERO; n];
         let mut depth = vec![f32::INFINITY; n];
-        if let (Some((vk, vis)), Some((_, colors)), Some((_, mesh))) =
-            (&self.visibility, &self.shading, &self.mesh)
+        if let (Some((vk, vis)), Some((sk, colors)), Some((generation, mesh))) =
+            (&self.visibility, &self.shading, &self.drawn_mesh)
             && scene.terrain.enabled
+            && vk.lod == *generation
+            && sk.lod == *generation
             && vk.camera == scene.camera
             && vk.size == (width, height)
             && vis.triangle.len() == n
@@ -313,9 +335,10 @@ impl RenderManager {
     /// The full terrain mesh and the Gouraud colours of its vertices (sun, sky ambient, cloud
     /// shadows) as the last full-quality frame shaded them; `None` before such a frame.
     pub fn terrain_shading(&self) -> Option<(Arc<Mesh>, Arc<Vec<Vec3>>)> {
-        let (_, mesh) = self.mesh.as_ref()?;
-        let (_, colors) = self.shading.as_ref()?;
-        (colors.len() == mesh.positions.len()).then(|| (mesh.clone(), colors.clone()))
+        let (generation, mesh) = self.drawn_mesh.as_ref()?;
+        let (key, colors) = self.shading.as_ref()?;
+        (key.lod == *generation && colors.len() == mesh.positions.len())
+            .then(|| (mesh.clone(), colors.clone()))
     }
 
     /// Drops what belongs to one moment of the scene (cloud medium, sun-depth grid, terrain
@@ -327,6 +350,7 @@ impl RenderManager {
         self.sun_grid = None;
         self.scattered = None;
         self.shading = None;
+        self.block_shading = None;
         self.cloud_layer = None;
         self.edge_clouds = None;
         self.history = None;

@@ -8,13 +8,62 @@ use super::cache::{Cache, CacheEvent, NoClouds, SkyKey, mesh_key};
 use super::{FrameStats, Quality, RenderManager};
 use crate::scene::{CloudShape, Clouds, Scene, SkyModel, Terrain};
 use crate::sky::{AtmosphereTables, Sky};
-use crate::terrain::{HeightmapError, Mesh, load_heightmap};
+use std::collections::HashMap;
+use std::ops::Range;
+
+use rayon::prelude::*;
+
+use crate::terrain::lod::{self, BlockKey, LevelErrors, LodView};
+use crate::terrain::{Ground, HeightmapError, Mesh, load_heightmap};
 use crate::volume::density::CloudTextures;
 use crate::volume::vdb::{self, Placement};
 use crate::volume::vol_file::{VolError, VolGrid, load_cached};
 
 /// Whether previews draw the terrain on every second vertex.
 pub const PREVIEW_COARSE_MESH: bool = true;
+
+/// The horizon terrain's screen-space error bound (px, `terrain.lod`).
+pub const LOD_TOLERANCE_PX: f64 = 1.0;
+
+/// The eye's sky is built for altitudes this far apart (m): the horizon's dip changes by a
+/// hundredth of a pixel between them.
+const EYE_SKY_ALTITUDE_STEP_M: f64 = 25.0;
+
+/// Frames a built block of the horizon terrain is kept unused, so a camera that returns
+/// finds it.
+pub(super) const LOD_KEEP_FRAMES: u64 = 16;
+
+/// Whether a frame draws the terrain to the horizon (`terrain.lod`); the `path` integrator
+/// traces the patch lattice (`terrain.extent`) instead.
+pub(super) fn lod_drawn(scene: &Scene) -> bool {
+    scene.terrain.lod && scene.render.integrator != crate::scene::Integrator::Path
+}
+
+/// The horizon terrain (`terrain.lod`): its ground, the levels' errors, the blocks built
+/// lately and the mesh they were last joined into.
+pub(super) struct LodTerrain {
+    key: Terrain,
+    map_id: Option<usize>,
+    ground: Ground,
+    errors: LevelErrors,
+    /// Built blocks and the generation that last drew them.
+    built: HashMap<BlockKey, (u64, Arc<Mesh>)>,
+    joined: Option<LodMesh>,
+}
+
+/// The horizon terrain's blocks around one camera, joined into one mesh.
+#[derive(Clone)]
+pub(super) struct LodMesh {
+    /// The blocks drawn and their vertices in the mesh.
+    pub blocks: Arc<Vec<(BlockKey, Range<usize>)>>,
+    pub mesh: Arc<Mesh>,
+    /// Counts the joined meshes: the raster's and the shading's caches are keyed by it.
+    pub generation: u64,
+    /// The error bound the levels meet (px, [`lod::LodSelection::error_px`]).
+    pub error_px: f64,
+    /// The finest and coarsest levels.
+    pub levels: [u32; 2],
+}
 
 /// Where a frame's cloud density comes from.
 #[derive(Clone, Debug)]
@@ -106,8 +155,11 @@ pub fn load_grid(c: &Clouds) -> Result<Arc<VolGrid>, GridError> {
 /// The setup caches a frame reads.
 pub(super) struct Setup {
     pub clouds: CloudsToDraw,
-    /// The mesh to draw (the coarse copy in a preview), when the terrain is on.
+    /// The mesh to draw (the coarse copy in a preview, the levels around the camera with
+    /// `terrain.lod`), when the terrain is on.
     pub mesh: Option<Arc<Mesh>>,
+    /// The horizon terrain's blocks (`None`: the patch lattice).
+    pub lod: Option<LodMesh>,
     /// Why there is no mesh although the terrain is on: its heightmap cannot be read.
     pub terrain_error: Option<HeightmapError>,
     /// The noise textures, for procedural Worley clouds.
@@ -131,11 +183,19 @@ impl RenderManager {
         }
         self.grid_id = grid_id;
         let mut terrain_error = None;
-        let mesh = match scene
-            .terrain
-            .enabled
-            .then(|| self.mesh(&scene.terrain, stats))
-        {
+        let mut lod = None;
+        let mesh = match scene.terrain.enabled.then(|| {
+            if lod_drawn(scene) {
+                self.lod_mesh(scene, stats).map(|l| {
+                    let m = l.mesh.clone();
+                    lod = Some(l);
+                    m
+                })
+            } else {
+                self.mesh(&scene.terrain, stats)
+            }
+        }) {
+            Some(Ok(m)) if lod.is_some() => Some(m),
             Some(Ok(full)) => Some(match (&self.preview_mesh, quality) {
                 // A preview draws the mesh on every second vertex (a quarter of the triangles).
                 (Some(coarse), Quality::Preview) if PREVIEW_COARSE_MESH => coarse.clone(),
@@ -154,9 +214,18 @@ impl RenderManager {
             _ => None,
         };
         let sky = self.sky(scene, stats);
+        let sky = self.eye_sky(scene, sky, stats);
+        if let Some(l) = &lod {
+            stats.terrain_error_px = Some(l.error_px);
+            stats.terrain_levels = Some(l.levels);
+        }
+        self.drawn_mesh = mesh
+            .clone()
+            .map(|m| (lod.as_ref().map(|l| l.generation), m));
         Setup {
             clouds,
             mesh,
+            lod,
             terrain_error,
             textures,
             sky,
@@ -180,12 +249,134 @@ impl RenderManager {
         }
         self.heightmap_id = map_id;
         let started = std::time::Instant::now();
-        let m = Arc::new(Mesh::terrain(t, map.as_deref()));
+        let m = Arc::new(Mesh::terrain(t, map.clone()));
         self.preview_mesh = m.coarsened(t.resolution as usize).map(Arc::new);
         log::debug!("terrain mesh built in {:.1} ms", ms_since(started));
         self.mesh = Some((key, m.clone()));
         stats.caches.push((Cache::TerrainMesh, CacheEvent::Rebuilt));
         Ok(m)
+    }
+
+    /// The horizon terrain's blocks in the scene's view, joined into one mesh: blocks are
+    /// built where missing, the rest reused.
+    fn lod_mesh(
+        &mut self,
+        scene: &Scene,
+        stats: &mut FrameStats,
+    ) -> Result<LodMesh, HeightmapError> {
+        let t = &scene.terrain;
+        let key = mesh_key(t);
+        let map = load_heightmap(t)?;
+        let map_id = map.as_ref().map(|m| Arc::as_ptr(m) as usize);
+        let stale = self
+            .lod
+            .as_ref()
+            .is_none_or(|l| l.key != key || l.map_id != map_id);
+        if stale {
+            let started = std::time::Instant::now();
+            // The errors are sampled where the ground has features: a map's square (its
+            // edges extend flat beyond), or the noise around the origin.
+            let sample_half_m = if map.is_some() {
+                0.5 * if t.heightmap_extent_m > 0.0 {
+                    t.heightmap_extent_m
+                } else {
+                    t.extent
+                }
+            } else {
+                30_000.0
+            };
+            let ground = Ground::new(t, map).bent(t.planet_radius_m);
+            let errors = LevelErrors::measure(&ground, sample_half_m);
+            log::debug!(
+                "terrain level errors measured in {:.1} ms: {:?}",
+                ms_since(started),
+                errors.vertical_m
+            );
+            self.lod = Some(LodTerrain {
+                key,
+                map_id,
+                ground,
+                errors,
+                built: HashMap::new(),
+                joined: None,
+            });
+        }
+        let Some(state) = self.lod.as_mut() else {
+            unreachable!("the horizon terrain was just set")
+        };
+        let view = crate::camera::View::new(
+            &scene.camera,
+            scene.render.width.max(1),
+            scene.render.height.max(1),
+        );
+        let lod_view = LodView::of(&view, LOD_TOLERANCE_PX);
+        let reach = lod::reach_m(
+            lod_view.eye.y,
+            state.errors.max_y,
+            state.ground.planet_radius_m(),
+        );
+        let selection = lod::select(&lod_view, &state.errors, reach);
+        let levels = &selection.levels;
+        let keys = lod::select_blocks(levels, &state.ground, &state.errors, &view);
+        if let Some(joined) = &state.joined
+            && joined.blocks.len() == keys.len()
+            && joined.blocks.iter().zip(&keys).all(|((a, _), b)| a == b)
+        {
+            stats.caches.push((Cache::TerrainMesh, CacheEvent::Hit));
+            return Ok(joined.clone());
+        }
+        let started = std::time::Instant::now();
+        self.lod_generation += 1;
+        let generation = self.lod_generation;
+        let missing: Vec<BlockKey> = keys
+            .iter()
+            .filter(|k| !state.built.contains_key(k))
+            .copied()
+            .collect();
+        let ground = &state.ground;
+        let fresh: Vec<(BlockKey, Arc<Mesh>)> = missing
+            .par_iter()
+            .map(|k| (*k, Arc::new(lod::build_block(ground, k))))
+            .collect();
+        for (k, m) in fresh {
+            state.built.insert(k, (generation, m));
+        }
+        let meshes: Vec<Arc<Mesh>> = keys
+            .iter()
+            .filter_map(|k| {
+                let entry = state.built.get_mut(k)?;
+                entry.0 = generation;
+                Some(entry.1.clone())
+            })
+            .collect();
+        state
+            .built
+            .retain(|_, (used, _)| *used + LOD_KEEP_FRAMES >= generation);
+        let (joined, ranges) = lod::join(&meshes.iter().map(|m| &**m).collect::<Vec<_>>());
+        let joined = Arc::new(joined);
+        log::debug!(
+            "terrain levels {:?}: {} blocks ({} built) joined in {:.1} ms: {} vertices, {} \
+             triangles",
+            levels.iter().map(|k| k.level).collect::<Vec<_>>(),
+            keys.len(),
+            missing.len(),
+            ms_since(started),
+            joined.positions.len(),
+            joined.indices.len()
+        );
+        let lod = LodMesh {
+            blocks: Arc::new(keys.into_iter().zip(ranges).collect()),
+            mesh: joined,
+            generation,
+            error_px: selection.error_px,
+            levels: [
+                levels.first().map_or(0, |l| u32::from(l.level)),
+                levels.last().map_or(0, |l| u32::from(l.level)),
+            ],
+        };
+        state.joined = Some(lod.clone());
+        stats.caches.push((Cache::TerrainMesh, CacheEvent::Rebuilt));
+        Ok(lod)
     }
 
     fn textures(&mut self, seed: u32, stats: &mut FrameStats) -> Arc<CloudTextures> {
@@ -246,6 +437,35 @@ impl RenderManager {
         log::debug!("sky built in {:.1} ms (tables included)", ms_since(started));
         self.sky = Some((key, s.clone()));
         stats.caches.push((Cache::Sky, CacheEvent::Rebuilt));
+        s
+    }
+
+    /// The sky of `scene` with its background seen from the camera's altitude, for the
+    /// terrain to the horizon: from high up the horizon dips below the horizontal, and the
+    /// terrain's edge meets the sky there. Other scenes keep the ground observer's sky.
+    fn eye_sky(&mut self, scene: &Scene, sky: Arc<Sky>, stats: &mut FrameStats) -> Arc<Sky> {
+        if !lod_drawn(scene) || scene.sky.model == SkyModel::Black {
+            return sky;
+        }
+        let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
+        let altitude_m = crate::sky::atmosphere::OBSERVER_ALTITUDE_M + f64::from(eye.y);
+        let quantum = (altitude_m / EYE_SKY_ALTITUDE_STEP_M).round() as i64;
+        let key = SkyKey::of(scene);
+        if let Some((k, q, s)) = &self.eye_sky
+            && *k == key
+            && *q == quantum
+        {
+            return s.clone();
+        }
+        let started = std::time::Instant::now();
+        let tables = self.atmosphere_tables(scene.sky.haze, stats);
+        let s = Arc::new(sky.seen_from(&tables, quantum as f64 * EYE_SKY_ALTITUDE_STEP_M));
+        log::debug!(
+            "sky from {:.0} m built in {:.1} ms",
+            quantum as f64 * EYE_SKY_ALTITUDE_STEP_M,
+            ms_since(started)
+        );
+        self.eye_sky = Some((key, quantum, s.clone()));
         s
     }
 }

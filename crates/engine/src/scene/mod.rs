@@ -56,6 +56,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "Alpine valley: rock, snow, lakes",
         include_str!("../../../../assets/scenes/alpine.toml"),
     ),
+    (
+        "To the horizon: levels of detail, curved planet",
+        include_str!("../../../../assets/scenes/horizon.toml"),
+    ),
 ];
 
 /// Default `render.spp`.
@@ -360,6 +364,10 @@ pub struct Terrain {
     /// `terrain.sea_level_m`: with `water`, the ground below it is flattened into a water
     /// surface.
     pub sea_level_m: f64,
+    /// `terrain.lod`: the terrain to the horizon, in levels of detail around the camera.
+    pub lod: bool,
+    /// `terrain.planet_radius_m`: the planet the horizon terrain bends with (0 = flat).
+    pub planet_radius_m: f64,
 }
 
 /// `[sky]`.
@@ -467,6 +475,8 @@ impl Default for Scene {
                 water: false,
                 water_color: [0.06, 0.13, 0.2],
                 sea_level_m: 0.0,
+                lod: false,
+                planet_radius_m: 6_371_000.0,
             },
             sky: Sky {
                 model: SkyModel::Atmosphere,

@@ -934,6 +934,18 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "m",
             "Height of the water surface of `terrain.water` (a DEM's sea is at 0 m)."
         ),
+        boolean!(
+            "terrain.lod",
+            terrain.lod,
+            "Draw the terrain to the horizon in levels of detail around the camera, within 1 px of the full-resolution ground (`terrain.extent` and `terrain.resolution` then shape only the `path` integrator's patch)."
+        ),
+        float!(
+            "terrain.planet_radius_m",
+            terrain.planet_radius_m,
+            Range::closed(0.0, 1.0e9),
+            "m",
+            "Radius of the planet the terrain of `terrain.lod` bends with, tangent to the ground plane at the origin; 0 = flat."
+        ),
         choice!(
             "sky.model",
             sky.model,

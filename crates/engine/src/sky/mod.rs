@@ -104,11 +104,23 @@ impl AtmosphereTables {
     /// coefficients and the view transmittance are marched once for all of them; only the
     /// sun's angle differs.
     pub fn scattered_radiance_row(&self, dirs: &[DVec3], sun: DVec3, orders: Orders) -> Vec<DVec3> {
+        self.scattered_radiance_row_from(OBSERVER, dirs, sun, orders)
+    }
+
+    /// [`Self::scattered_radiance_row`] seen from `observer` (planet-centred, m) instead of
+    /// the scene's ground observer.
+    pub fn scattered_radiance_row_from(
+        &self,
+        observer: DVec3,
+        dirs: &[DVec3],
+        sun: DVec3,
+        orders: Orders,
+    ) -> Vec<DVec3> {
         let Some(first) = dirs.first() else {
             return Vec::new();
         };
-        let top = ray_sphere(OBSERVER, *first, ATMOSPHERE_TOP_M).unwrap_or(0.0);
-        let ground = ray_sphere(OBSERVER, *first, EARTH_RADIUS_M).filter(|g| *g < top);
+        let top = ray_sphere(observer, *first, ATMOSPHERE_TOP_M).unwrap_or(0.0);
+        let ground = ray_sphere(observer, *first, EARTH_RADIUS_M).filter(|g| *g < top);
         let len = ground.unwrap_or(top);
         // A ray that meets the ground stays in the lowest air, where the density barely
         // changes along it: a third of the steps integrate it as well (to 0.5 %, against
@@ -138,7 +150,7 @@ impl AtmosphereTables {
         let march: Vec<Step> = (0..steps)
             .map(|k| {
                 let (t, dt) = ray_step(len, k, steps);
-                let r = (OBSERVER + *first * t).length();
+                let r = (observer + *first * t).length();
                 let coeff = self.atmosphere.at_altitude(r - EARTH_RADIUS_M);
                 let t_view = (-(optical_depth + coeff.extinction * (0.5 * dt))).exp();
                 optical_depth += coeff.extinction * dt;
@@ -148,13 +160,13 @@ impl AtmosphereTables {
                     r,
                     coeff,
                     t_view,
-                    view_up: (OBSERVER.dot(*first) + t) / r,
+                    view_up: (observer.dot(*first) + t) / r,
                     multiple: (orders == Orders::All)
                         .then(|| self.multiple.slice(&coeff, r - EARTH_RADIUS_M)),
                 }
             })
             .collect();
-        let observer_sun = OBSERVER.dot(sun);
+        let observer_sun = observer.dot(sun);
         dirs.iter()
             .map(|d| {
                 let c = d.dot(sun);
@@ -172,7 +184,7 @@ impl AtmosphereTables {
                     // Lambertian ground lit by the attenuated sun, seen through the air in
                     // front of it. Lift the point 1 m off the sphere so its own surface does
                     // not shadow it.
-                    let q = (OBSERVER + *d * t).normalize() * (EARTH_RADIUS_M + 1.0);
+                    let q = (observer + *d * t).normalize() * (EARTH_RADIUS_M + 1.0);
                     let cos_sun = q.normalize().dot(sun).max(0.0);
                     let t_sun = self.transmittance.from_point(q, sun);
                     l += (-optical_depth).exp()
@@ -243,12 +255,49 @@ pub struct Sky {
     sun_azimuth: f32,
     /// `cos` of the sun's angular radius.
     cos_sun_radius: f32,
+    /// The sky seen from the camera's altitude, when it was built for one
+    /// ([`Sky::seen_from`]); the lighting keeps the ground observer's.
+    eye: Option<std::sync::Arc<EyeSky>>,
 }
 
 /// Fraction of the sun's disk above the horizon for a sun centre at `elevation` (rad).
 pub fn sun_disk_visible_fraction(elevation: f64) -> f64 {
     let x = (elevation / SUN_ANGULAR_RADIUS_RAD).clamp(-1.0, 1.0);
     1.0 - (x.acos() - x * (1.0 - x * x).sqrt()) / std::f64::consts::PI
+}
+
+/// Maps a row of the eye's table to a view elevation (rad): denser near the horizon, which
+/// lies `dip` below the horizontal.
+fn eye_lut_elevation(v: f64, dip: f64) -> f64 {
+    let s = 2.0 * v - 1.0;
+    if s >= 0.0 {
+        -dip + s * s * (std::f64::consts::FRAC_PI_2 + dip)
+    } else {
+        -dip - s * s * (std::f64::consts::FRAC_PI_2 - dip)
+    }
+}
+
+fn eye_lut_v(elevation: f32, dip: f32) -> f32 {
+    use std::f32::consts::FRAC_PI_2;
+    let s = if elevation >= -dip {
+        ((elevation + dip) / (FRAC_PI_2 + dip)).max(0.0).sqrt()
+    } else {
+        -((-dip - elevation) / (FRAC_PI_2 - dip)).max(0.0).sqrt()
+    };
+    0.5 * (s + 1.0)
+}
+
+/// The sky-view table of an eye above the scene's ground observer: what the frame's
+/// background shows when the camera flies high over the terrain to the horizon.
+#[derive(Clone, Debug)]
+pub struct EyeSky {
+    /// The eye's altitude above the planet (m).
+    pub altitude_m: f64,
+    /// How far the horizon lies below the horizontal (rad): `acos(R / (R + h))`.
+    pub dip_rad: f32,
+    /// Radiance per unit sun irradiance, [elevation][relative azimuth], rows by
+    /// [`eye_lut_elevation`].
+    lut: Vec<Vec3>,
 }
 
 /// Maps a table row to a view elevation (rad): denser near the horizon.
@@ -287,6 +336,7 @@ impl Sky {
             sun_disk_radiance: Vec3::ZERO,
             sun_azimuth: 0.0,
             cos_sun_radius: 1.0,
+            eye: None,
         }
     }
 
@@ -358,6 +408,7 @@ impl Sky {
             sun_disk_radiance,
             sun_azimuth: sun_dir.x.atan2(sun_dir.z),
             cos_sun_radius: SUN_ANGULAR_RADIUS_RAD.cos() as f32,
+            eye: None,
         };
         // Ambient: integrate the sky's own radiance over the upper hemisphere (midpoint rule
         // in elevation and azimuth).
@@ -416,9 +467,81 @@ impl Sky {
         l0.lerp(l1, fv) * self.e_sun
     }
 
-    /// Background radiance: the sky plus the sun disk.
+    /// This sky with its background seen from an eye `altitude_m` above the planet (the
+    /// sunlight and the ambient light stay the ground observer's: they light the ground).
+    pub fn seen_from(&self, tables: &AtmosphereTables, altitude_m: f64) -> Sky {
+        if self.model == SkyModel::Black {
+            return self.clone();
+        }
+        let r = EARTH_RADIUS_M + altitude_m.max(0.0);
+        let dip = (EARTH_RADIUS_M / r).clamp(-1.0, 1.0).acos();
+        let observer = DVec3::new(0.0, r, 0.0);
+        let sun_d = self.sun_dir.as_dvec3();
+        let sun_az = sun_d.x.atan2(sun_d.z);
+        let rows: Vec<Vec<DVec3>> = (0..LUT_ELEVATION)
+            .into_par_iter()
+            .map(|ie| {
+                let el = eye_lut_elevation(ie as f64 / (LUT_ELEVATION - 1) as f64, dip);
+                let dirs: Vec<DVec3> = (0..LUT_AZIMUTH)
+                    .map(|ia| {
+                        let rel = std::f64::consts::PI * ia as f64 / (LUT_AZIMUTH - 1) as f64;
+                        let az = sun_az + rel;
+                        DVec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos())
+                    })
+                    .collect();
+                tables.scattered_radiance_row_from(observer, &dirs, sun_d, Orders::All)
+            })
+            .collect();
+        let mut sky = self.clone();
+        sky.eye = Some(std::sync::Arc::new(EyeSky {
+            altitude_m,
+            dip_rad: dip as f32,
+            lut: rows.iter().flatten().map(DVec3::as_vec3).collect(),
+        }));
+        sky
+    }
+
+    /// The eye's table this sky's background comes from, if any.
+    pub fn eye(&self) -> Option<&EyeSky> {
+        self.eye.as_deref()
+    }
+
+    /// Sky radiance the camera sees in direction `dir` (without the sun disk): from the eye's
+    /// altitude where [`Sky::seen_from`] built it, else [`Sky::sky_radiance`].
+    pub fn view_radiance(&self, dir: Vec3) -> Vec3 {
+        let Some(eye) = &self.eye else {
+            return self.sky_radiance(dir);
+        };
+        let el = crate::math::fast_asin(dir.y);
+        let v = eye_lut_v(el, eye.dip_rad);
+        self.lookup(&eye.lut, dir, v)
+    }
+
+    /// Bilinear lookup of a sky-view table at `dir`'s azimuth and table row coordinate `v`.
+    fn lookup(&self, lut: &[Vec3], dir: Vec3, v: f32) -> Vec3 {
+        use std::f32::consts::{PI, TAU};
+        let az = crate::math::fast_atan2(dir.x, dir.z);
+        let mut rel = (az - self.sun_azimuth).abs();
+        if rel > PI {
+            rel = TAU - rel;
+        }
+        let u = rel / PI * (LUT_AZIMUTH - 1) as f32;
+        let v = v * (LUT_ELEVATION - 1) as f32;
+        let (u0, v0) = (
+            u.floor().min((LUT_AZIMUTH - 2) as f32),
+            v.floor().min((LUT_ELEVATION - 2) as f32),
+        );
+        let (fu, fv) = (u - u0, v - v0);
+        let (u0, v0) = (u0.max(0.0) as usize, v0.max(0.0) as usize);
+        let at = |a: usize, e: usize| lut[e * LUT_AZIMUTH + a];
+        let l0 = at(u0, v0).lerp(at(u0 + 1, v0), fu);
+        let l1 = at(u0, v0 + 1).lerp(at(u0 + 1, v0 + 1), fu);
+        l0.lerp(l1, fv) * self.e_sun
+    }
+
+    /// Background radiance: the sky the camera sees plus the sun disk.
     pub fn background(&self, dir: Vec3) -> Vec3 {
-        self.sky_radiance(dir) + self.sun_disk(dir)
+        self.view_radiance(dir) + self.sun_disk(dir)
     }
 
     /// Whether `dir` is within `margin` (radians) of the sun disk's rim or inside it: where a

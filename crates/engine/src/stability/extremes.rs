@@ -208,6 +208,35 @@ pub(super) fn cameras(out: &mut Vec<CaseResult>) {
             ],
         ),
         (
+            "terrain to the horizon, 10 m over the highest hills",
+            &[
+                "terrain.lod=true",
+                "camera.pivot=[0,310,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=1",
+            ],
+        ),
+        (
+            "terrain to the horizon from 10 km",
+            &[
+                "terrain.lod=true",
+                "camera.pivot=[0,10000,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=4",
+            ],
+        ),
+        (
+            "sun exactly on the horizon over the curved planet",
+            &[
+                "terrain.lod=true",
+                "sun.zenith_deg=90",
+                "camera.pivot=[0,1500,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=2",
+                "camera.yaw_deg=120",
+            ],
+        ),
+        (
             "rays parallel to box faces",
             &[
                 "camera.pivot=[0,1500,0]",

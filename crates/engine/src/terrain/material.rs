@@ -41,6 +41,9 @@ pub struct Materials {
     pub snow_line_m: f32,
     /// `terrain.sea_level_m` with `terrain.water`, else −∞ (no water).
     pub sea_level_m: f32,
+    /// The planet the drawn surface bends with (`terrain.planet_radius_m` under
+    /// `terrain.lod`, else 0 = flat): [`Materials::albedo_at`] reads heights above it.
+    pub planet_radius_m: f64,
 }
 
 impl Materials {
@@ -59,7 +62,16 @@ impl Materials {
             } else {
                 f32::NEG_INFINITY
             },
+            planet_radius_m: if t.lod { t.planet_radius_m } else { 0.0 },
         }
+    }
+
+    /// [`Materials::albedo`] at a point of the drawn surface (world, m): its height is
+    /// measured from the planet's surface, not from the plane the curvature bends away from.
+    pub fn albedo_at(&self, p: Vec3, normal: Vec3) -> Vec3 {
+        let drop =
+            super::ground::curvature_drop_m(f64::from(p.x), f64::from(p.z), self.planet_radius_m);
+        self.albedo((f64::from(p.y) + drop) as f32, normal)
     }
 
     /// The diffuse reflectance of the ground at height `height_m` (world y) whose unit surface
@@ -95,7 +107,7 @@ impl Materials {
         positions
             .iter()
             .zip(normals)
-            .map(|(p, n)| self.albedo(p.y, *n))
+            .map(|(p, n)| self.albedo_at(*p, *n))
             .collect()
     }
 }

@@ -4,17 +4,19 @@
 //! plain lies between 0 and `relief` metres. Each grid quad is split into two triangles; vertex
 //! normals are the normalised average of the unit normals of the adjacent faces.
 
+pub mod ground;
 pub mod heightfield;
 pub mod heightmap;
+pub mod lod;
 pub mod material;
 pub mod mesh_file;
 
 use glam::Vec3;
-use noise::{Fbm, MultiFractal, NoiseFn, Perlin};
 use rayon::prelude::*;
 
 use crate::math::Aabb;
 use crate::scene::Terrain;
+pub use ground::Ground;
 pub use heightmap::{Heightmap, HeightmapError};
 pub use material::Materials;
 
@@ -62,39 +64,18 @@ impl Mesh {
     /// Builds the terrain mesh of a scene's `[terrain]` table: the Perlin fBm, or the heights
     /// of `heightmap` (the file of `terrain.heightmap`, [`load_heightmap`]) when given, with
     /// `terrain.water`, the ground below `terrain.sea_level_m` raised to it (a flat surface).
-    pub fn terrain(t: &Terrain, heightmap: Option<&Heightmap>) -> Mesh {
+    pub fn terrain(t: &Terrain, heightmap: Option<std::sync::Arc<Heightmap>>) -> Mesh {
         let n = t.resolution as usize;
         let verts = n + 1;
         let extent = t.extent;
-        let fbm: Fbm<Perlin> = Fbm::new(t.seed)
-            .set_octaves(t.octaves as usize)
-            .set_frequency(t.frequency)
-            .set_persistence(0.5)
-            .set_lacunarity(2.0);
-        let map_extent = if t.heightmap_extent_m > 0.0 {
-            t.heightmap_extent_m
-        } else {
-            extent
-        };
-        let scale = heightmap.map_or(1.0, |m| m.scale(t.height_scale_m, t.relief));
+        let ground = Ground::new(t, heightmap);
         let heights: Vec<f32> = (0..verts * verts)
             .into_par_iter()
             .map(|k| {
                 let (i, j) = (k % verts, k / verts);
                 let x = -extent * 0.5 + extent * i as f64 / n as f64;
                 let z = -extent * 0.5 + extent * j as f64 / n as f64;
-                let ground = match heightmap {
-                    Some(m) => m.height_at(x, z, map_extent, scale),
-                    None => {
-                        let v = fbm.get([x, z]).clamp(-1.0, 1.0);
-                        t.relief * 0.5 * (v + 1.0)
-                    }
-                };
-                if t.water {
-                    ground.max(t.sea_level_m) as f32
-                } else {
-                    ground as f32
-                }
+                ground.height_m(x, z) as f32
             })
             .collect();
         Mesh::from_heightmap(n, extent as f32, &heights)
@@ -138,7 +119,7 @@ impl Mesh {
 
 /// The two triangles of every quad of an `(n + 1)²` vertex lattice (row-major vertices),
 /// counter-clockwise seen from +Y (x right, z toward the viewer below).
-fn lattice_triangles(n: usize) -> Vec<[u32; 3]> {
+pub(crate) fn lattice_triangles(n: usize) -> Vec<[u32; 3]> {
     let verts = n + 1;
     let mut indices = Vec::with_capacity(n * n * 2);
     for j in 0..n {

@@ -61,7 +61,7 @@ impl RenderManager {
                     sky.sun_disk(view.ray_at(x, y).dir)
                 })
                 .sum::<Vec3>();
-            Some(sky.sky_radiance(dir) + disk / EDGE_SAMPLES as f32)
+            Some(sky.view_radiance(dir) + disk / EDGE_SAMPLES as f32)
         };
         let hit = cached.is_some();
         let mut computed = vec![false; n];
@@ -80,9 +80,9 @@ impl RenderManager {
                     let i0 = i / PREVIEW_SKY_STRIDE * PREVIEW_SKY_STRIDE;
                     if span.0 != i0 {
                         let i1 = (i0 + PREVIEW_SKY_STRIDE).min(w as usize - 1);
-                        let a = sky.sky_radiance(dir(i0));
+                        let a = sky.view_radiance(dir(i0));
                         let b = if i1 > i0 {
-                            sky.sky_radiance(dir(i1))
+                            sky.view_radiance(dir(i1))
                         } else {
                             a
                         };

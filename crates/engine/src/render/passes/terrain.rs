@@ -14,16 +14,15 @@ use super::super::cache::{
     Cache, CacheEvent, MediumKey, ShadingKey, Skip, SkyKey, Visibility, VisibilityKey, mesh_key,
 };
 use super::super::frame::FrameContext;
-use super::super::setup::Setup;
+use super::super::setup::{LOD_KEEP_FRAMES, LodMesh, Setup};
 use super::super::{FrameStats, Pass, Quality, RenderManager};
 use super::light::Light;
-use crate::raster::{
-    EdgeSamples, NO_TRIANGLE, VisibilityTarget, rasterize_visibility,
-    rasterize_visibility_antialiased, resolve,
-};
+use crate::raster::{EdgeSamples, NO_TRIANGLE, VisibilityTarget, rasterize_surface, resolve};
 use crate::sky::Sky;
+use crate::terrain::lod::BlockKey;
 use crate::terrain::{Materials, Mesh};
 use crate::volume::march::{MarchContext, SunShadow};
+use std::collections::HashMap;
 
 impl RenderManager {
     /// Draws the terrain into `color`; returns its visibility buffer (whose depths bound the
@@ -70,6 +69,7 @@ impl RenderManager {
                     reference_refinement: self.reference_refinement.to_bits(),
                     sun_grid: light.sun_grid.clone(),
                     vertices: mesh.positions.len(),
+                    lod: setup.lod.as_ref().map(|l| l.generation),
                 };
                 let vertex_colors = match &self.shading {
                     Some((k, c)) if *k == key => {
@@ -77,8 +77,26 @@ impl RenderManager {
                         c.clone()
                     }
                     _ => {
-                        let (c, light_samples) =
-                            shade_vertices(mesh, &materials, sky, light.sun_on, ctx, cancel);
+                        let started = std::time::Instant::now();
+                        let (c, light_samples) = match &setup.lod {
+                            Some(lod) => self.shade_blocks(
+                                lod,
+                                &key,
+                                &materials,
+                                sky,
+                                light.sun_on,
+                                ctx,
+                                cancel,
+                            ),
+                            None => {
+                                shade_vertices(mesh, &materials, sky, light.sun_on, ctx, cancel)
+                            }
+                        };
+                        log::debug!(
+                            "terrain: {} vertices shaded in {:.1} ms",
+                            mesh.positions.len(),
+                            started.elapsed().as_secs_f64() * 1e3
+                        );
                         stats.light_samples += light_samples;
                         stats
                             .caches
@@ -98,6 +116,7 @@ impl RenderManager {
                     size: (w, h),
                     mesh: mesh_key(&scene.terrain),
                     vertices: mesh.positions.len(),
+                    lod: setup.lod.as_ref().map(|l| l.generation),
                     antialias: antialiased(scene, quality),
                 };
                 let vis = match self.visibility.take() {
@@ -130,20 +149,24 @@ impl RenderManager {
                             weights: &mut v.weights,
                             inv_depth: &mut v.inv_depth,
                         };
-                        let rs = if vis_key.antialias {
-                            let (rs, edges) = rasterize_visibility_antialiased(
-                                view,
-                                &mesh.positions,
-                                &mesh.indices,
-                                target,
-                            );
-                            v.edges = edges;
-                            rs
-                        } else {
-                            v.edges = EdgeSamples::default();
-                            rasterize_visibility(view, &mesh.positions, &mesh.indices, target)
-                        };
+                        let started = std::time::Instant::now();
+                        // The ground to the horizon surrounds the eye: its back faces are
+                        // hidden (the patch's are not, seen from beyond its rim).
+                        let (rs, edges) = rasterize_surface(
+                            view,
+                            &mesh.positions,
+                            &mesh.indices,
+                            target,
+                            vis_key.antialias,
+                            setup.lod.is_some(),
+                        );
+                        v.edges = edges;
                         v.triangles_drawn = rs.triangles_drawn;
+                        log::debug!(
+                            "terrain: {} triangles rasterized in {:.1} ms",
+                            mesh.indices.len(),
+                            started.elapsed().as_secs_f64() * 1e3
+                        );
                         let v = Arc::new(v);
                         self.visibility = Some((vis_key, v.clone()));
                         stats
@@ -172,6 +195,88 @@ impl RenderManager {
             }),
         }
         terrain_vis
+    }
+}
+
+impl RenderManager {
+    /// The horizon terrain's vertex colours, block by block: a block shaded for the same
+    /// moment, sun, sky and clouds keeps its colours (a moving camera shades only the blocks
+    /// that came into view). Returns the joined mesh's colours and the light samples taken.
+    #[allow(clippy::too_many_arguments)]
+    fn shade_blocks(
+        &mut self,
+        lod: &LodMesh,
+        key: &ShadingKey,
+        materials: &Materials,
+        sky: &Sky,
+        sun_on: bool,
+        ctx: Option<&MarchContext<'_>>,
+        cancel: &AtomicBool,
+    ) -> (Vec<Vec3>, u64) {
+        let moment = ShadingKey {
+            vertices: 0,
+            lod: None,
+            ..key.clone()
+        };
+        let cache = &mut self.block_shading;
+        if cache.as_ref().is_none_or(|(k, _)| *k != moment) {
+            *cache = Some((moment, HashMap::new()));
+        }
+        let Some((_, blocks)) = cache.as_mut() else {
+            unreachable!("the block cache was just set")
+        };
+        let mesh = &lod.mesh;
+        let missing: Vec<(BlockKey, std::ops::Range<usize>)> = lod
+            .blocks
+            .iter()
+            .filter(|(b, _)| !blocks.contains_key(b))
+            .cloned()
+            .collect();
+        let shaded: Vec<(BlockKey, Vec<Vec3>, u64)> = missing
+            .par_iter()
+            .map(|(b, range)| {
+                let mut samples = 0u64;
+                let colors = mesh.positions[range.clone()]
+                    .iter()
+                    .zip(&mesh.normals[range.clone()])
+                    .map(|(p, n)| {
+                        let ctx = ctx.filter(|_| !cancel.load(Ordering::Relaxed));
+                        let (c, s) = shade_vertex(*p, *n, materials, sky, sun_on, ctx);
+                        samples += u64::from(s);
+                        c
+                    })
+                    .collect();
+                (*b, colors, samples)
+            })
+            .collect();
+        let cancelled = cancel.load(Ordering::Relaxed);
+        let mut light_samples = 0;
+        let mut fresh: HashMap<BlockKey, Arc<Vec<Vec3>>> = HashMap::new();
+        for (b, c, samples) in shaded {
+            light_samples += samples;
+            fresh.insert(b, Arc::new(c));
+        }
+        let mut colors = Vec::with_capacity(mesh.positions.len());
+        let mut kept: HashMap<BlockKey, (u64, Arc<Vec<Vec3>>)> = HashMap::new();
+        for (b, _) in lod.blocks.iter() {
+            let c = match fresh.get(b) {
+                Some(c) => c.clone(),
+                None => blocks.get(b).map(|(_, c)| c.clone()).unwrap_or_default(),
+            };
+            colors.extend_from_slice(&c);
+            kept.insert(*b, (lod.generation, c));
+        }
+        // Blocks out of view stay a few frames, for a camera that returns; nothing shaded
+        // after a cancel (shadows left out) enters the cache.
+        for (b, entry) in blocks.drain() {
+            if entry.0 + LOD_KEEP_FRAMES >= lod.generation && !kept.contains_key(&b) {
+                kept.insert(b, entry);
+            }
+        }
+        if !cancelled {
+            *blocks = kept;
+        }
+        (colors, light_samples)
     }
 }
 
@@ -210,7 +315,7 @@ pub(in crate::render) fn shade_vertex(
     } else {
         Vec3::ZERO
     };
-    let albedo_over_pi = materials.albedo(p.y, normal) * std::f32::consts::FRAC_1_PI;
+    let albedo_over_pi = materials.albedo_at(p, normal) * std::f32::consts::FRAC_1_PI;
     (albedo_over_pi * (direct + ambient), samples)
 }
 

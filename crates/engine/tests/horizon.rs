@@ -1,0 +1,173 @@
+//! The terrain to the horizon (`terrain.lod`): no cracks from any camera, one picture on any
+//! thread count, the sky seen from the eye's altitude, and a horizon where the far ground
+//! fades toward the sky.
+
+use cloudscape::scene::Scene;
+use cloudscape::scene::parse::apply_override;
+use cloudscape::terrain::Ground;
+use cloudscape::{Frame, RenderManager};
+
+fn scene(overrides: &[&str]) -> Scene {
+    let mut s = Scene::bundled_default();
+    s.terrain.lod = true;
+    s.render.width = 264;
+    s.render.height = 225;
+    for o in overrides {
+        apply_override(&mut s, o).unwrap();
+    }
+    s
+}
+
+fn luminance(c: glam::Vec3) -> f32 {
+    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
+}
+
+/// A number in [0, 1) from a counter (splitmix64).
+fn unit(k: u64) -> f64 {
+    let mut z = k.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Black sky, no clouds, terrain only: from 24 random cameras 50 m to 10 km up, pitched
+/// −10° to 60°, every pixel below the terrain's silhouette in its column is terrain (the
+/// ground is a heightfield, so what a column sees of it is one run from the bottom up).
+#[test]
+fn no_background_shows_through_the_terrain_from_any_camera() {
+    for k in 0..24u64 {
+        let height = 50.0 * (200.0f64).powf(unit(4 * k));
+        let pitch = -10.0 + 70.0 * unit(4 * k + 1);
+        let yaw = 360.0 * unit(4 * k + 2);
+        let (x, z) = (
+            40_000.0 * (unit(4 * k + 3) - 0.5),
+            -0.7 * 40_000.0 * (unit(4 * k + 3) - 0.5),
+        );
+        let defaults = Scene::bundled_default();
+        let ground = Ground::new(&defaults.terrain, None).bent(defaults.terrain.planet_radius_m);
+        let y = ground.surface_y(x, z) + height;
+        let s = scene(&[
+            "sky.model=black",
+            "clouds.enabled=false",
+            &format!("camera.pivot=[{x},{y},{z}]"),
+            "camera.distance=1",
+            &format!("camera.pitch_deg={pitch}"),
+            &format!("camera.yaw_deg={yaw}"),
+        ]);
+        let mut r = RenderManager::new();
+        let f = r.render(&s);
+        let layers = r.frame_layers(&s).expect("layers");
+        let (w, h) = (s.render.width as usize, s.render.height as usize);
+        let mut terrain_pixels = 0;
+        for i in 0..w {
+            let Some(top) = (0..h).find(|&j| layers.depth[j * w + i].is_finite()) else {
+                continue;
+            };
+            for j in top..h {
+                assert!(
+                    layers.depth[j * w + i].is_finite(),
+                    "camera {k} ({height:.0} m, pitch {pitch:.1}°): background at ({i}, {j}) \
+                     below the silhouette at row {top}"
+                );
+                terrain_pixels += 1;
+            }
+        }
+        // Looking down, the ground fills the bottom of the frame.
+        if pitch > 30.0 {
+            assert!(terrain_pixels > w * h / 2, "camera {k}");
+            assert!(layers.depth[(h - 1) * w + w / 2].is_finite(), "camera {k}");
+        }
+        assert!(
+            f.stats.terrain_error_px.is_some_and(|e| e <= 1.0),
+            "{:?}",
+            f.stats
+        );
+    }
+}
+
+#[test]
+fn identical_pixels_on_one_and_two_threads() {
+    let s = scene(&["render.time=12.5"]);
+    let render = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| RenderManager::new().render(&s))
+    };
+    let (a, b): (Frame, Frame) = (render(1), render(2));
+    assert_eq!(a.radiance, b.radiance);
+    assert_eq!(a.stats.triangles_drawn, b.stats.triangles_drawn);
+}
+
+/// The ground reaches the horizon: looking level from 1.5 km, the top terrain pixel of every
+/// column lies more than 60 km away, and the picture has no sky-coloured gap below it.
+/// From the eye's altitude, the horizon dips below the horizontal by `acos(R / (R + h))`.
+#[test]
+fn terrain_reaches_the_horizon_and_meets_the_sky_there() {
+    let mut worst = 0.0f32;
+    for (h, pitch) in [(1500.0f64, 0.0f64), (6000.0, 3.0), (10_000.0, 3.5)] {
+        let s = scene(&[
+            "clouds.enabled=false",
+            &format!("camera.pivot=[0,{h},0]"),
+            "camera.distance=1",
+            &format!("camera.pitch_deg={pitch}"),
+            "render.width=1056",
+            "render.height=900",
+        ]);
+        let mut r = RenderManager::new();
+        let f = r.render(&s);
+        let layers = r.frame_layers(&s).expect("layers");
+        let (w, hh) = (s.render.width as usize, s.render.height as usize);
+        // The geometric horizon's row: the eye looks `pitch` down, the horizon lies `dip`
+        // below the horizontal.
+        let dip = (6_371_000.0f64 / (6_371_000.0 + h)).acos();
+        let focal = 0.5 * hh as f64 / 25.0f64.to_radians().tan();
+        // The horizon's row in column `i`: the direction of elevation −dip whose projection
+        // falls in that column (bisection over its azimuth φ from the view's).
+        let (sd, cd, sp, cp) = (
+            dip.sin(),
+            dip.cos(),
+            pitch.to_radians().sin(),
+            pitch.to_radians().cos(),
+        );
+        let horizon_row = |i: usize| {
+            let a = (i as f64 + 0.5 - 0.5 * w as f64) / focal;
+            let project = |phi: f64| {
+                let (x, y, z) = (
+                    cd * phi.sin(),
+                    -sd * cp + cd * phi.cos() * sp,
+                    sd * sp + cd * phi.cos() * cp,
+                );
+                (x / z, 0.5 * hh as f64 - focal * y / z)
+            };
+            let (mut lo, mut hi) = (-1.2f64, 1.2f64);
+            for _ in 0..60 {
+                let mid = 0.5 * (lo + hi);
+                if project(mid).0 < a {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            project(0.5 * (lo + hi)).1
+        };
+        for i in (0..w).step_by(4) {
+            let row = horizon_row(i);
+            let top = (0..hh)
+                .find(|&j| layers.depth[j * w + i].is_finite())
+                .expect("terrain in every column");
+            // The hills stand above the geometric horizon, never far below it.
+            assert!(
+                (top as f64) < row + 4.0,
+                "h {h}: column {i} ends at {top}, horizon {row}"
+            );
+            assert!(layers.depth[(top + 1) * w + i] > 60_000.0, "h {h}");
+            let below = luminance(f.radiance[(top + 1) * w + i]);
+            let above = luminance(f.radiance[(top - 1) * w + i]);
+            worst = worst.max((below - above).abs() / above);
+        }
+    }
+    // The far ground, through more than 60 km of air, is within 12 % of the sky above it.
+    assert!(worst < 0.12, "{worst}");
+}
