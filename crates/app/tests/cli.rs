@@ -133,6 +133,23 @@ fn stats_json_has_the_contract_keys_and_set_takes_effect() {
     let v = render_stats(&["--set", "sky.aerial_perspective=false"]);
     assert!(!names(&v, "passes_run").contains(&"aerial_perspective".to_owned()));
     assert!(!names(&v, "caches").contains(&"aerial_perspective".to_owned()));
+    // The terrain to the horizon reports its levels and their error bound; the patch none.
+    assert!(
+        v["terrain_error_px"].is_null() && v["terrain_levels"].is_null(),
+        "{v}"
+    );
+    let v = render_stats(&["--set", "terrain.lod=true"]);
+    assert!(
+        v["terrain_error_px"]
+            .as_f64()
+            .is_some_and(|px| px > 0.0 && px <= 1.0),
+        "{v}"
+    );
+    let levels = v["terrain_levels"].as_array().expect("terrain_levels");
+    assert!(
+        levels.len() == 2 && levels[0].as_u64() <= levels[1].as_u64(),
+        "{v}"
+    );
     // --threads wins over RAYON_NUM_THREADS.
     let v = render_stats(&["--threads", "1"]);
     assert_eq!(v["threads"], 1);

@@ -171,3 +171,55 @@ fn terrain_reaches_the_horizon_and_meets_the_sky_there() {
     // The far ground, through more than 60 km of air, is within 12 % of the sky above it.
     assert!(worst < 0.12, "{worst}");
 }
+
+/// A new moment re-shades only the blocks under the clouds' shadow and a camera move only
+/// the blocks that came into view: the frames equal fresh renders, for each integrator that
+/// shades the ground.
+#[test]
+fn reused_blocks_render_what_a_fresh_frame_renders() {
+    for integrator in ["fast", "seed"] {
+        let a = scene(&[&format!("render.integrator={integrator}"), "render.time=10"]);
+        let b = scene(&[&format!("render.integrator={integrator}"), "render.time=20"]);
+        let mut c = b.clone();
+        c.camera.yaw_deg += 3.0;
+        c.camera.distance *= 0.8;
+        let mut warm = RenderManager::new();
+        warm.render(&a);
+        for s in [&b, &c, &a] {
+            let reused = warm.render(s);
+            let fresh = RenderManager::new().render(s);
+            assert_eq!(reused.radiance, fresh.radiance, "{integrator}");
+        }
+    }
+}
+
+/// The clouds shadow the ground they hang over and no other: the terrain layer darkens under
+/// them by tens of percent in places, and the far ground (beyond 40 km) is the same with or
+/// without them.
+#[test]
+fn clouds_shadow_the_near_ground_only() {
+    let on = scene(&["camera.pitch_deg=12"]);
+    let off = scene(&["camera.pitch_deg=12", "clouds.enabled=false"]);
+    let layers = |s: &Scene| {
+        let mut r = RenderManager::new();
+        r.render(s);
+        r.frame_layers(s).expect("layers")
+    };
+    let (a, b) = (layers(&on), layers(&off));
+    let mut darkened = 0;
+    for ((ta, tb), d) in a.terrain.iter().zip(&b.terrain).zip(&a.depth) {
+        if !d.is_finite() {
+            continue;
+        }
+        let ratio = luminance(*ta) / luminance(*tb).max(1e-6);
+        if *d > 40_000.0 {
+            assert!(
+                (ratio - 1.0).abs() < 1e-6,
+                "far ground changed by the clouds: {ratio}"
+            );
+        } else if ratio < 0.7 {
+            darkened += 1;
+        }
+    }
+    assert!(darkened > 200, "{darkened} shadowed pixels");
+}

@@ -463,7 +463,7 @@ impl TerrainPanel {
                 ui,
                 scene,
                 "terrain.planet_radius_m",
-                "Planet radius (0 = flat)",
+                "Planet radius",
                 0.0..=20_000_000.0,
                 out,
             );
@@ -764,10 +764,7 @@ impl StatsPanel {
                 row("light samples", format!("{}", s.light_samples));
                 row("triangles", format!("{}", s.triangles_drawn));
                 if let (Some(px), Some([fine, coarse])) = (s.terrain_error_px, s.terrain_levels) {
-                    row(
-                        "terrain levels",
-                        format!("{fine}–{coarse}, ≤ {px:.2} px from the ground"),
-                    );
+                    row("terrain levels", format!("{fine}–{coarse}, ≤ {px:.2} px"));
                 }
                 row("threads", format!("{}", s.threads));
                 row("render fps", format!("{render_fps:.1}"));

@@ -230,6 +230,8 @@ pub struct RenderManager {
     /// The horizon terrain's vertex colours per block, for one moment (`terrain.lod`), with the
     /// generation that last drew each.
     block_shading: Option<(ShadingKey, BlockColors)>,
+    /// The same for the blocks the clouds cannot shadow, for one sun, sky and ground.
+    block_unshadowed: Option<(ShadingKey, BlockColors)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
     /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
     edge_clouds: Option<passes::antialias::EdgeClouds>,

@@ -199,9 +199,12 @@ impl RenderManager {
 }
 
 impl RenderManager {
-    /// The horizon terrain's vertex colours, block by block: a block shaded for the same
-    /// moment, sun, sky and clouds keeps its colours (a moving camera shades only the blocks
-    /// that came into view). Returns the joined mesh's colours and the light samples taken.
+    /// The horizon terrain's vertex colours, block by block. A block the clouds cannot shadow
+    /// (no sun ray from it meets their box) keeps its colours while the sun, sky and ground
+    /// stay — the wind and the clouds' shape do not reach it; a block under their shadow
+    /// keeps its colours for one moment. So a moving camera shades only the blocks that came
+    /// into view, and a new moment only the blocks under the clouds. Returns the joined
+    /// mesh's colours and the light samples taken.
     #[allow(clippy::too_many_arguments)]
     fn shade_blocks(
         &mut self,
@@ -218,63 +221,111 @@ impl RenderManager {
             lod: None,
             ..key.clone()
         };
-        let cache = &mut self.block_shading;
-        if cache.as_ref().is_none_or(|(k, _)| *k != moment) {
-            *cache = Some((moment, HashMap::new()));
+        let unshadowed = ShadingKey {
+            medium: None,
+            sun_grid: None,
+            ..moment.clone()
+        };
+        for (cache, k) in [
+            (&mut self.block_shading, &moment),
+            (&mut self.block_unshadowed, &unshadowed),
+        ] {
+            if cache.as_ref().is_none_or(|(c, _)| c != k) {
+                *cache = Some((k.clone(), HashMap::new()));
+            }
         }
-        let Some((_, blocks)) = cache.as_mut() else {
-            unreachable!("the block cache was just set")
+        let (Some((_, shadowed)), Some((_, sunlit))) =
+            (self.block_shading.as_mut(), self.block_unshadowed.as_mut())
+        else {
+            unreachable!("the block caches were just set")
+        };
+        // The clouds' box, widened by a tenth so that no interpolation of the sun-depth grid
+        // at its rim is missed, and where the sun's rays from a block may meet it.
+        let shadow = ctx.filter(|_| sun_on).map(|c| {
+            let b = c.medium.bounds;
+            let margin = 0.1 * (b.max - b.min);
+            (b.min - margin, b.max + margin, c.to_sun)
+        });
+        let under_clouds = |range: &std::ops::Range<usize>| -> bool {
+            let Some((lo, hi, to_sun)) = shadow else {
+                return false;
+            };
+            if to_sun.y <= 1e-4 {
+                return true;
+            }
+            let pts = &lod.mesh.positions[range.clone()];
+            let (pmin, pmax) = pts.iter().fold(
+                (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+                |(a, b), p| (a.min(*p), b.max(*p)),
+            );
+            // The block's box swept along the sun up to the clouds' top.
+            let reach = ((hi.y - pmin.y) / to_sun.y).max(0.0);
+            let (smin, smax) = (
+                pmin.min(pmin + to_sun * reach),
+                pmax.max(pmax + to_sun * reach),
+            );
+            smin.cmple(hi).all() && smax.cmpge(lo).all()
         };
         let mesh = &lod.mesh;
-        let missing: Vec<(BlockKey, std::ops::Range<usize>)> = lod
+        let missing: Vec<(BlockKey, std::ops::Range<usize>, bool)> = lod
             .blocks
             .iter()
-            .filter(|(b, _)| !blocks.contains_key(b))
-            .cloned()
+            .filter_map(|(b, range)| {
+                let shaded = under_clouds(range);
+                let cached = if shaded {
+                    shadowed.contains_key(b)
+                } else {
+                    sunlit.contains_key(b)
+                };
+                (!cached).then(|| (*b, range.clone(), shaded))
+            })
             .collect();
-        let shaded: Vec<(BlockKey, Vec<Vec3>, u64)> = missing
+        let fresh: Vec<(BlockKey, Vec<Vec3>, u64, bool)> = missing
             .par_iter()
-            .map(|(b, range)| {
+            .map(|(b, range, shaded)| {
                 let mut samples = 0u64;
                 let colors = mesh.positions[range.clone()]
                     .iter()
                     .zip(&mesh.normals[range.clone()])
                     .map(|(p, n)| {
-                        let ctx = ctx.filter(|_| !cancel.load(Ordering::Relaxed));
+                        let ctx = ctx.filter(|_| *shaded && !cancel.load(Ordering::Relaxed));
                         let (c, s) = shade_vertex(*p, *n, materials, sky, sun_on, ctx);
                         samples += u64::from(s);
                         c
                     })
                     .collect();
-                (*b, colors, samples)
+                (*b, colors, samples, *shaded)
             })
             .collect();
         let cancelled = cancel.load(Ordering::Relaxed);
         let mut light_samples = 0;
-        let mut fresh: HashMap<BlockKey, Arc<Vec<Vec3>>> = HashMap::new();
-        for (b, c, samples) in shaded {
+        for (b, c, samples, shaded) in fresh {
             light_samples += samples;
-            fresh.insert(b, Arc::new(c));
+            // Nothing shaded after a cancel (shadows left out) enters the cache.
+            if shaded && cancelled {
+                shadowed.insert(b, (0, Arc::new(c)));
+                continue;
+            }
+            let cache = if shaded { &mut *shadowed } else { &mut *sunlit };
+            cache.insert(b, (lod.generation, Arc::new(c)));
         }
         let mut colors = Vec::with_capacity(mesh.positions.len());
-        let mut kept: HashMap<BlockKey, (u64, Arc<Vec<Vec3>>)> = HashMap::new();
         for (b, _) in lod.blocks.iter() {
-            let c = match fresh.get(b) {
-                Some(c) => c.clone(),
-                None => blocks.get(b).map(|(_, c)| c.clone()).unwrap_or_default(),
+            let entry = match shadowed.get_mut(b) {
+                Some(e) => Some(e),
+                None => sunlit.get_mut(b),
             };
-            colors.extend_from_slice(&c);
-            kept.insert(*b, (lod.generation, c));
-        }
-        // Blocks out of view stay a few frames, for a camera that returns; nothing shaded
-        // after a cancel (shadows left out) enters the cache.
-        for (b, entry) in blocks.drain() {
-            if entry.0 + LOD_KEEP_FRAMES >= lod.generation && !kept.contains_key(&b) {
-                kept.insert(b, entry);
+            if let Some(e) = entry {
+                e.0 = e.0.max(lod.generation);
+                colors.extend_from_slice(&e.1);
             }
         }
-        if !cancelled {
-            *blocks = kept;
+        // Blocks out of view stay a few frames, for a camera that returns.
+        for cache in [shadowed, sunlit] {
+            cache.retain(|_, (used, _)| *used + LOD_KEEP_FRAMES >= lod.generation);
+        }
+        if cancelled {
+            self.block_shading = None;
         }
         (colors, light_samples)
     }
