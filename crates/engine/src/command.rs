@@ -15,6 +15,9 @@ use crate::scene::params::{self, ParamValue, ValueError};
 use crate::scene::parse::apply_override;
 use crate::scene::{CameraSettings, Scene, SceneError};
 
+/// How far above the horizon terrain the viewer's camera moves stop (m).
+pub const GROUND_CLEARANCE_M: f64 = 2.0;
+
 /// One operation on the engine.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Command {
@@ -154,9 +157,26 @@ impl Facade {
             Command::Orbit {
                 d_yaw_deg,
                 d_pitch_deg,
-            } => orbit::rotate(&mut self.camera.camera, d_yaw_deg, d_pitch_deg),
-            Command::Zoom { factor } => orbit::zoom(&mut self.camera.camera, factor),
-            Command::Pan { right_m, up_m } => orbit::pan(&mut self.camera.camera, right_m, up_m),
+            } => {
+                // Into the ground, the pitch stops and the turn goes on.
+                let mut turned = self.camera.camera.clone();
+                orbit::rotate(&mut turned, d_yaw_deg, d_pitch_deg);
+                if self.below_ground(&turned) {
+                    turned = self.camera.camera.clone();
+                    orbit::rotate(&mut turned, d_yaw_deg, 0.0);
+                }
+                self.move_camera(turned);
+            }
+            Command::Zoom { factor } => {
+                let mut c = self.camera.camera.clone();
+                orbit::zoom(&mut c, factor);
+                self.move_camera(c);
+            }
+            Command::Pan { right_m, up_m } => {
+                let mut c = self.camera.camera.clone();
+                orbit::pan(&mut c, right_m, up_m);
+                self.move_camera(c);
+            }
             Command::ResetCamera => self.camera.camera = self.camera.home.clone(),
             Command::Resize { width, height } => {
                 let mut s = self.scene();
@@ -183,6 +203,27 @@ impl Facade {
         }
         debug_assert!(self.camera.camera.pitch_deg.abs() <= 90.0 || PITCH_LIMIT_DEG < 90.0);
         Ok(())
+    }
+
+    /// Whether the eye of `camera` lies less than [`GROUND_CLEARANCE_M`] above the terrain
+    /// drawn to the horizon (`terrain.lod`; the patch may be seen from below, and a
+    /// heightmap's terrain is not checked).
+    fn below_ground(&self, camera: &CameraSettings) -> bool {
+        let t = &self.scenes.scene.terrain;
+        if !(t.enabled && t.lod && t.heightmap.is_empty()) {
+            return false;
+        }
+        let eye = crate::camera::View::new(camera, 1, 1).eye.as_dvec3();
+        let ground = crate::terrain::Ground::new(t, None).bent(t.planet_radius_m);
+        eye.y < ground.surface_y(eye.x, eye.z) + GROUND_CLEARANCE_M
+    }
+
+    /// Moves the orbit camera, unless the move takes the eye into the ground from above it
+    /// (the camera stops at the ground instead; a camera already below may move anywhere).
+    fn move_camera(&mut self, camera: CameraSettings) {
+        if !self.below_ground(&camera) || self.below_ground(&self.camera.camera) {
+            self.camera.camera = camera;
+        }
     }
 
     /// Stores an edited scene (refused if its render would not fit in memory); a camera key
@@ -247,6 +288,57 @@ mod tests {
             .is_err()
         );
         assert_eq!(f.scene(), before);
+    }
+
+    /// Over the terrain to the horizon the camera stops at the ground: pitching up from a low
+    /// camera keeps the turn and the eye above the grass; zooming or panning into a hill is
+    /// refused; from above, everything else moves as before.
+    #[test]
+    fn camera_moves_stop_at_the_horizon_terrain() {
+        let mut s = Scene::default();
+        s.terrain.lod = true;
+        s.camera.pivot = [0.0, 300.0, 0.0];
+        s.camera.distance = 2000.0;
+        s.camera.pitch_deg = 5.0;
+        let mut f = Facade::new(s.clone());
+        let ground = crate::terrain::Ground::new(&s.terrain, None).bent(s.terrain.planet_radius_m);
+        let eye_height = |f: &Facade| {
+            let e = crate::camera::View::new(f.camera(), 1, 1).eye.as_dvec3();
+            e.y - ground.surface_y(e.x, e.z)
+        };
+        assert!(eye_height(&f) > GROUND_CLEARANCE_M);
+        let yaw = f.camera().yaw_deg;
+        f.execute(Command::Orbit {
+            d_yaw_deg: 20.0,
+            d_pitch_deg: -60.0,
+        })
+        .unwrap();
+        assert!(eye_height(&f) >= GROUND_CLEARANCE_M, "{}", eye_height(&f));
+        assert_eq!(f.camera().pitch_deg, 5.0);
+        assert!((f.camera().yaw_deg - yaw - 20.0).abs() < 1e-9);
+        for _ in 0..400 {
+            f.execute(Command::Pan {
+                right_m: 0.0,
+                up_m: -50.0,
+            })
+            .unwrap();
+        }
+        assert!(eye_height(&f) >= GROUND_CLEARANCE_M);
+        // Up and around moves freely; the patch may still be seen from below.
+        f.execute(Command::Orbit {
+            d_yaw_deg: 0.0,
+            d_pitch_deg: 30.0,
+        })
+        .unwrap();
+        assert_eq!(f.camera().pitch_deg, 35.0);
+        let mut patch = Facade::new(Scene::default());
+        patch
+            .execute(Command::Orbit {
+                d_yaw_deg: 0.0,
+                d_pitch_deg: -80.0,
+            })
+            .unwrap();
+        assert!(patch.camera().pitch_deg < -50.0);
     }
 
     #[test]
