@@ -266,6 +266,33 @@ pub fn sun_disk_visible_fraction(elevation: f64) -> f64 {
     1.0 - (x.acos() - x * (1.0 - x * x).sqrt()) / std::f64::consts::PI
 }
 
+/// A sky-view table seen from `observer` (planet-centred, m) for a sun in the unit direction
+/// `sun`: radiance per unit sun irradiance, [row][relative azimuth], in a frame where the sun
+/// lies at relative azimuth 0, with row `v ∈ [0, 1]` at the view elevation `elevation(v)`.
+fn sky_view_table(
+    tables: &AtmosphereTables,
+    observer: DVec3,
+    sun: DVec3,
+    elevation: impl Fn(f64) -> f64 + Sync,
+) -> Vec<Vec3> {
+    let sun_az = sun.x.atan2(sun.z);
+    let rows: Vec<Vec<DVec3>> = (0..LUT_ELEVATION)
+        .into_par_iter()
+        .map(|ie| {
+            let el = elevation(ie as f64 / (LUT_ELEVATION - 1) as f64);
+            let dirs: Vec<DVec3> = (0..LUT_AZIMUTH)
+                .map(|ia| {
+                    let rel = std::f64::consts::PI * ia as f64 / (LUT_AZIMUTH - 1) as f64;
+                    let az = sun_az + rel;
+                    DVec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos())
+                })
+                .collect();
+            tables.scattered_radiance_row_from(observer, &dirs, sun, Orders::All)
+        })
+        .collect();
+    rows.iter().flatten().map(DVec3::as_vec3).collect()
+}
+
 /// Maps a row of the eye's table to a view elevation (rad): denser near the horizon, which
 /// lies `dip` below the horizontal.
 fn eye_lut_elevation(v: f64, dip: f64) -> f64 {
@@ -371,23 +398,7 @@ impl Sky {
         let omega = 2.0 * std::f64::consts::PI * (1.0 - SUN_ANGULAR_RADIUS_RAD.cos());
         let sun_disk_radiance = (e_sun.as_dvec3() * t_sun / omega).as_vec3();
 
-        // Sky-view table in a frame where the sun lies at relative azimuth 0.
-        let sun_az = sun_d.x.atan2(sun_d.z);
-        let rows: Vec<Vec<DVec3>> = (0..LUT_ELEVATION)
-            .into_par_iter()
-            .map(|ie| {
-                let el = lut_elevation(ie as f64 / (LUT_ELEVATION - 1) as f64);
-                let dirs: Vec<DVec3> = (0..LUT_AZIMUTH)
-                    .map(|ia| {
-                        let rel = std::f64::consts::PI * ia as f64 / (LUT_AZIMUTH - 1) as f64;
-                        let az = sun_az + rel;
-                        DVec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos())
-                    })
-                    .collect();
-                tables.scattered_radiance_row(&dirs, sun_d, Orders::All)
-            })
-            .collect();
-        let lut: Vec<Vec3> = rows.iter().flatten().map(DVec3::as_vec3).collect();
+        let lut = sky_view_table(tables, OBSERVER, sun_d, lut_elevation);
         let horizontal = Vec3::new(sun_dir.x, 0.0, sun_dir.z)
             .try_normalize()
             .unwrap_or(Vec3::Z);
@@ -443,28 +454,8 @@ impl Sky {
         if self.model == SkyModel::Black {
             return Vec3::ZERO;
         }
-        // In f32 with polynomial arc tangents (error < 3e-6 rad, a ten-thousandth of a table
-        // cell): the table's resolution, not the lookup's precision, limits the result.
-        use std::f32::consts::{PI, TAU};
         let el = crate::math::fast_asin(dir.y);
-        let az = crate::math::fast_atan2(dir.x, dir.z);
-        // Angular distance from the sun's azimuth, in [0, π] (both azimuths are in [−π, π]).
-        let mut rel = (az - self.sun_azimuth).abs();
-        if rel > PI {
-            rel = TAU - rel;
-        }
-        let u = rel / PI * (LUT_AZIMUTH - 1) as f32;
-        let v = lut_v(el) * (LUT_ELEVATION - 1) as f32;
-        let (u0, v0) = (
-            u.floor().min((LUT_AZIMUTH - 2) as f32),
-            v.floor().min((LUT_ELEVATION - 2) as f32),
-        );
-        let (fu, fv) = (u - u0, v - v0);
-        let (u0, v0) = (u0.max(0.0) as usize, v0.max(0.0) as usize);
-        let at = |a: usize, e: usize| self.lut[e * LUT_AZIMUTH + a];
-        let l0 = at(u0, v0).lerp(at(u0 + 1, v0), fu);
-        let l1 = at(u0, v0 + 1).lerp(at(u0 + 1, v0 + 1), fu);
-        l0.lerp(l1, fv) * self.e_sun
+        self.lookup(&self.lut, dir, lut_v(el))
     }
 
     /// This sky with its background seen from an eye `altitude_m` above the planet (the
@@ -476,27 +467,14 @@ impl Sky {
         let r = EARTH_RADIUS_M + altitude_m.max(0.0);
         let dip = (EARTH_RADIUS_M / r).clamp(-1.0, 1.0).acos();
         let observer = DVec3::new(0.0, r, 0.0);
-        let sun_d = self.sun_dir.as_dvec3();
-        let sun_az = sun_d.x.atan2(sun_d.z);
-        let rows: Vec<Vec<DVec3>> = (0..LUT_ELEVATION)
-            .into_par_iter()
-            .map(|ie| {
-                let el = eye_lut_elevation(ie as f64 / (LUT_ELEVATION - 1) as f64, dip);
-                let dirs: Vec<DVec3> = (0..LUT_AZIMUTH)
-                    .map(|ia| {
-                        let rel = std::f64::consts::PI * ia as f64 / (LUT_AZIMUTH - 1) as f64;
-                        let az = sun_az + rel;
-                        DVec3::new(el.cos() * az.sin(), el.sin(), el.cos() * az.cos())
-                    })
-                    .collect();
-                tables.scattered_radiance_row_from(observer, &dirs, sun_d, Orders::All)
-            })
-            .collect();
+        let lut = sky_view_table(tables, observer, self.sun_dir.as_dvec3(), |v| {
+            eye_lut_elevation(v, dip)
+        });
         let mut sky = self.clone();
         sky.eye = Some(std::sync::Arc::new(EyeSky {
             altitude_m,
             dip_rad: dip as f32,
-            lut: rows.iter().flatten().map(DVec3::as_vec3).collect(),
+            lut,
         }));
         sky
     }
@@ -518,9 +496,12 @@ impl Sky {
     }
 
     /// Bilinear lookup of a sky-view table at `dir`'s azimuth and table row coordinate `v`.
+    /// In f32 with polynomial arc tangents (error < 3e-6 rad, a ten-thousandth of a table
+    /// cell): the table's resolution, not the lookup's precision, limits the result.
     fn lookup(&self, lut: &[Vec3], dir: Vec3, v: f32) -> Vec3 {
         use std::f32::consts::{PI, TAU};
         let az = crate::math::fast_atan2(dir.x, dir.z);
+        // Angular distance from the sun's azimuth, in [0, π] (both azimuths are in [−π, π]).
         let mut rel = (az - self.sun_azimuth).abs();
         if rel > PI {
             rel = TAU - rel;
