@@ -113,6 +113,7 @@ fn kernels(c: &mut Criterion) {
             view_steps: steps,
             light_steps: 8,
             max_view_step_m: f32::INFINITY,
+            horizon: None,
             reference_refinement: 1.0,
         };
         let j = h / 3;

@@ -223,3 +223,152 @@ fn clouds_shadow_the_near_ground_only() {
     }
     assert!(darkened > 200, "{darkened} shadowed pixels");
 }
+
+/// The clouds to the horizon (`clouds.horizon`) from a camera 300 m up looking level: the
+/// sky just above the terrain's edge holds clouds, where the box alone leaves it clear, and
+/// the far ground lies in their shadows.
+#[test]
+fn clouds_reach_the_horizon_and_shadow_the_far_ground() {
+    let camera = [
+        "camera.pivot=[0,300,0]",
+        "camera.distance=6000",
+        "camera.pitch_deg=3",
+        "camera.yaw_deg=40",
+    ];
+    let with = |extra: &[&str]| {
+        let mut o: Vec<&str> = camera.to_vec();
+        o.extend_from_slice(extra);
+        scene(&o)
+    };
+    let render = |s: &Scene| {
+        let mut r = RenderManager::new();
+        let f = r.render(s);
+        (f, r.frame_layers(s).expect("layers"))
+    };
+    let (far, far_layers) = render(&with(&["clouds.horizon=true"]));
+    let (boxed, _) = render(&with(&["clouds.horizon=false"]));
+    let (clear, clear_layers) = render(&with(&["clouds.enabled=false"]));
+    let (w, h) = (264usize, 225usize);
+    // The 20 rows of sky above each column's terrain edge.
+    let (mut band, mut cloudy_far, mut cloudy_box) = (0, 0, 0);
+    for i in 0..w {
+        let Some(top) = (0..h).find(|&j| clear_layers.depth[j * w + i].is_finite()) else {
+            continue;
+        };
+        for j in top.saturating_sub(20)..top {
+            let k = j * w + i;
+            let c = luminance(clear.radiance[k]).max(1e-6);
+            band += 1;
+            cloudy_far += usize::from((luminance(far.radiance[k]) / c - 1.0).abs() > 0.03);
+            cloudy_box += usize::from((luminance(boxed.radiance[k]) / c - 1.0).abs() > 0.03);
+        }
+    }
+    assert!(band > 2000, "{band} band pixels");
+    assert!(
+        cloudy_far * 5 > band,
+        "clouds in {cloudy_far} of {band} pixels above the horizon"
+    );
+    assert!(
+        cloudy_box * 50 < band,
+        "the box alone reaches the horizon in {cloudy_box} of {band}"
+    );
+    // Shadows on the ground beyond 20 km, with the layer and with the box alone.
+    let (_, box_layers) = render(&with(&["clouds.horizon=false"]));
+    let shadowed = |layers: &cloudscape::render::FrameLayers| {
+        let mut far_ground = 0;
+        let mut shadowed = 0;
+        for ((a, b), d) in layers
+            .terrain
+            .iter()
+            .zip(&clear_layers.terrain)
+            .zip(&layers.depth)
+        {
+            if d.is_finite() && *d > 20_000.0 {
+                far_ground += 1;
+                shadowed += usize::from(luminance(*a) < 0.7 * luminance(*b));
+            }
+        }
+        (shadowed, far_ground)
+    };
+    let ((on, ground), (off, _)) = (shadowed(&far_layers), shadowed(&box_layers));
+    assert!(
+        on * 25 > ground && on > 20 && on > 3 * off,
+        "{on} of {ground} far ground pixels shadowed ({off} by the box alone)"
+    );
+    assert!(far.radiance.iter().all(|c| c.is_finite()));
+}
+
+/// The far layer continues the box: the same clouds drawn by the box (a box 60 km wide, with
+/// as many photons per area) and by the far layer (beyond a 12 km box) agree — in single
+/// scattering, where both read τ toward the sun from their grids, closely; with every light
+/// term, where the far layer's scattered light is the 12 km box's profile, within that.
+#[test]
+fn the_far_layer_continues_the_box() {
+    // (physical mode, rel. RMSE bound, brightness bound). With every light term the far
+    // layer reads the 12 km box's photons, which miss the light the clouds scatter to each
+    // other across more than the box: 8–10 % less than the 60 km box's (the box itself
+    // shows the same).
+    for (physical, bound, brightness) in [(true, 0.10, 0.05), (false, 0.22, 0.12)] {
+        let mut o = vec![
+            "clouds.horizon=true",
+            "terrain.planet_radius_m=0",
+            "terrain.enabled=false",
+            "camera.pitch_deg=12",
+            "render.time=0",
+        ];
+        if physical {
+            o.extend(["clouds.multiscatter=false", "clouds.ambient=0"]);
+        }
+        // The wide box with as many photons per area as the 12 km box.
+        let mut wide = o.clone();
+        wide.extend(["clouds.extent=60000", "clouds.multiscatter_photons=5000000"]);
+        let (near, far) = (scene(&wide), scene(&o));
+        let a = RenderManager::new().render(&near);
+        let b = RenderManager::new().render(&far);
+        let mut clear_scene = far.clone();
+        clear_scene.clouds.enabled = false;
+        let clear = RenderManager::new().render(&clear_scene);
+        let e = cloudscape::output::compare_clouds(&b.radiance, &a.radiance, Some(&clear.radiance));
+        // The mean brightness of the clouds (what a seam at the box's walls would show).
+        let mean = |f: &Frame| {
+            let (mut sum, mut n) = (0.0f64, 0);
+            for (c, k) in f.radiance.iter().zip(&clear.radiance) {
+                if (luminance(*c) - luminance(*k)).abs() > 0.02 * luminance(*k) {
+                    sum += f64::from(luminance(*c));
+                    n += 1;
+                }
+            }
+            sum / f64::from(n.max(1))
+        };
+        let ratio = mean(&b) / mean(&a);
+        eprintln!(
+            "far against box (physical {physical}): {:.4} over {} cloud pixels, mean ratio {ratio:.4}",
+            e.cloud_rel_rmse, e.cloud_pixels
+        );
+        assert!(
+            (ratio - 1.0).abs() < brightness,
+            "mean cloud brightness ratio {ratio}"
+        );
+        assert!(e.cloud_pixels > 2000, "{} cloud pixels", e.cloud_pixels);
+        assert!(
+            e.cloud_rel_rmse < bound,
+            "physical {physical}: {:.4} over cloud pixels",
+            e.cloud_rel_rmse
+        );
+    }
+}
+
+#[test]
+fn far_clouds_are_identical_on_one_and_two_threads() {
+    let s = scene(&["render.time=12.5", "clouds.horizon=true"]);
+    let render = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| RenderManager::new().render(&s))
+    };
+    let (a, b): (Frame, Frame) = (render(1), render(2));
+    assert!(a.stats.horizon_ms > 0.0);
+    assert_eq!(a.radiance, b.radiance);
+}

@@ -284,6 +284,10 @@ impl CloudPanel {
                 1000.0..=40000.0,
                 out,
             );
+            checkbox(ui, scene, "clouds.horizon", "To the horizon", out);
+            if scene.clouds.horizon {
+                float_slider(ui, scene, "clouds.weather", "Weather", 0.0..=1.0, out);
+            }
         }
         checkbox(ui, scene, "clouds.multiscatter", "Multiple scattering", out);
         if scene.clouds.multiscatter {
@@ -746,6 +750,9 @@ impl StatsPanel {
                 row("  terrain", format!("{:.1} ms", s.terrain_ms));
                 row("  sky", format!("{:.1} ms", s.sky_ms));
                 row("  clouds", format!("{:.1} ms", s.clouds_ms));
+                if s.horizon_ms > 0.0 {
+                    row("  far clouds", format!("{:.1} ms", s.horizon_ms));
+                }
                 if s.edge_pixels > 0 {
                     row("  antialias", format!("{:.1} ms", s.antialias_ms));
                 }

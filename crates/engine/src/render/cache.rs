@@ -120,6 +120,8 @@ pub enum Skip {
     NoClouds(NoClouds),
     /// The density grid could not be read.
     CloudsUnreadable(GridError),
+    /// `clouds.horizon` with a uniform box or a grid, or the `path` integrator: the box only.
+    FarCloudsBoxOnly,
 }
 
 impl fmt::Display for NoClouds {
@@ -142,6 +144,9 @@ impl fmt::Display for Skip {
                 f.write_str("sun_depth_grid (preview: last grid shifted by the wind)")
             }
             Skip::TerrainOutsideFrame => f.write_str("terrain (outside the frame)"),
+            Skip::FarCloudsBoxOnly => f.write_str(
+                "far clouds (clouds.horizon needs procedural clouds and a marching integrator)",
+            ),
             Skip::TerrainDisabled => f.write_str("terrain (terrain.enabled = false)"),
             Skip::TerrainUnreadable(e) => write!(f, "terrain ({e})"),
             Skip::CloudsOutsideFrame => f.write_str("clouds (cloud box outside the frame)"),

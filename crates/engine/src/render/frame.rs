@@ -6,6 +6,7 @@ use std::time::Instant;
 use glam::Vec3;
 
 use super::passes::estimate::{Finished, estimate_error};
+use super::passes::horizon::{composite, march_far_clouds};
 use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
 use crate::scene::{Integrator, Scene};
@@ -22,6 +23,11 @@ pub(super) struct FrameContext<'a> {
     /// The air in front of the frame's surfaces and clouds (`None` without air, and until
     /// the light pass has run).
     pub aerial: Option<&'a AerialPerspective>,
+}
+
+/// The frame's air and view, as the composites take them.
+fn air<'a>(frame: &FrameContext<'a>) -> Option<(&'a AerialPerspective, &'a View)> {
+    frame.aerial.map(|a| (a, frame.view))
 }
 
 fn ms_since(t: Instant) -> f64 {
@@ -107,7 +113,19 @@ impl RenderManager {
             self.sky_pass(&frame, &setup.sky, inv_depth, &mut color, &mut stats);
             stats.sky_ms = ms_since(t);
 
-            // 5. Clouds, composited over terrain and sky.
+            // 5. The cloud layer beyond the box (`clouds.horizon`): what lies behind the box
+            // over the terrain and sky now, what lies in front of it after the box's clouds.
+            let t = Instant::now();
+            let far = match (&light.horizon, ctx.as_ref()) {
+                (Some(layer), Some(ctx)) => march_far_clouds(&frame, layer, ctx, inv_depth, cancel)
+                    .inspect(|far| {
+                        composite(&far.behind, w as usize, &mut color, air(&frame));
+                    }),
+                _ => None,
+            };
+            stats.horizon_ms = ms_since(t);
+
+            // 6. The box's clouds, composited over terrain, sky and the far layer.
             let t = Instant::now();
             let layer = self.cloud_pass(
                 &frame,
@@ -118,8 +136,15 @@ impl RenderManager {
                 &mut stats,
             );
             stats.clouds_ms = ms_since(t);
+            if let Some(far) = &far {
+                let t = Instant::now();
+                composite(&far.front, w as usize, &mut color, air(&frame));
+                stats.horizon_ms += ms_since(t);
+                stats.view_rays += far.view_rays;
+                stats.density_samples += far.density_samples;
+            }
 
-            // 6. Anti-aliasing: the terrain's edge pixels from their sub-samples.
+            // 7. Anti-aliasing: the terrain's edge pixels from their sub-samples.
             if let (Some((vis, colors)), Some(mesh)) = (&terrain, &setup.mesh)
                 && !vis.edges.is_empty()
             {
@@ -131,13 +156,14 @@ impl RenderManager {
                     mesh,
                     colors,
                     &vis.edges,
+                    far.as_ref(),
                     &mut color,
                     &mut stats,
                 );
                 stats.antialias_ms = ms_since(t);
             }
 
-            // 7. The frame's own error, from probe pixels rendered with the reference.
+            // 8. The frame's own error, from probe pixels rendered with the reference.
             if !cancel.load(Ordering::Relaxed) {
                 let t = Instant::now();
                 let done = Finished {

@@ -114,6 +114,8 @@ pub struct FrameStats {
     /// The aerial-perspective table's build or lookup (ms; applying it is part of the passes
     /// that draw the terrain and the clouds).
     pub aerial_ms: f64,
+    /// The far-cloud pass: the layer beyond the box (`clouds.horizon`; ms).
+    pub horizon_ms: f64,
     /// Image width (px).
     pub width: u32,
     /// Image height (px).
@@ -226,6 +228,8 @@ pub struct RenderManager {
     medium: Option<(MediumKey, Arc<CloudMedium>)>,
     sun_grid: Option<(SunGridKey, Arc<SunDepthGrid>)>,
     scattered: Option<(ScatteredKey, Arc<ScatteredLight>)>,
+    /// The cloud layer beyond the box (`clouds.horizon`).
+    horizon: passes::light::HorizonCache,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
     /// The horizon terrain's vertex colours per block, for one moment (`terrain.lod`), with the
     /// generation that last drew each.

@@ -264,6 +264,10 @@ pub struct Clouds {
     pub thickness: f64,
     /// `clouds.extent` (its range and meaning: the key table, `cloudscape keys`).
     pub extent: f64,
+    /// `clouds.horizon` (its range and meaning: the key table, `cloudscape keys`).
+    pub horizon: bool,
+    /// `clouds.weather` (its range and meaning: the key table, `cloudscape keys`).
+    pub weather: f64,
     /// `clouds.coverage` (its range and meaning: the key table, `cloudscape keys`).
     pub coverage: f64,
     /// Extinction coefficient σt (1/m) at full noise density.
@@ -437,6 +441,8 @@ impl Default for Scene {
                 altitude: 1500.0,
                 thickness: 1200.0,
                 extent: 12000.0,
+                horizon: false,
+                weather: 0.5,
                 coverage: 0.55,
                 density: 0.04,
                 albedo: 0.98,

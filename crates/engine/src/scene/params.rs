@@ -676,6 +676,18 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
             "m",
             "Width of the layer box: x and z in [−extent/2, +extent/2]."
         ),
+        boolean!(
+            "clouds.horizon",
+            clouds.horizon,
+            "Procedural clouds: the layer goes on beyond the box to the horizon (at least 150 km around the origin, on the curved planet of `terrain.planet_radius_m`), marched with steps that grow with distance and varied by the weather map (`clouds.weather`); the box keeps its full-quality light. Off: the box alone, its density fading out at its walls."
+        ),
+        float!(
+            "clouds.weather",
+            clouds.weather,
+            Range::closed(0.0, 1.0),
+            "",
+            "How strongly a low-frequency weather map (features of tens of km, drifting with the wind) varies the clouds of `clouds.horizon` across the layer: 0 = the same field everywhere, 1 = clear regions beside dense ones."
+        ),
         float!(
             "clouds.coverage",
             clouds.coverage,

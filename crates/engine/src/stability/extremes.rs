@@ -237,6 +237,30 @@ pub(super) fn cameras(out: &mut Vec<CaseResult>) {
             ],
         ),
         (
+            "clouds to the horizon under a sun 5° up, from inside the layer",
+            &[
+                "terrain.lod=true",
+                "clouds.horizon=true",
+                "sun.zenith_deg=85",
+                "camera.pivot=[0,2000,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=0",
+                "camera.yaw_deg=200",
+            ],
+        ),
+        (
+            "clouds to the horizon from 10 km, sun on the horizon",
+            &[
+                "terrain.lod=true",
+                "clouds.horizon=true",
+                "clouds.weather=1",
+                "sun.zenith_deg=90",
+                "camera.pivot=[30000,10000,0]",
+                "camera.distance=1",
+                "camera.pitch_deg=3",
+            ],
+        ),
+        (
             "rays parallel to box faces",
             &[
                 "camera.pivot=[0,1500,0]",

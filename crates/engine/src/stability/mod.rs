@@ -167,6 +167,7 @@ fn uniform_ray(integrator: Integrator, sigma: f32, l: f32, h: f32, steps: u32) -
         view_steps: steps,
         light_steps: 8,
         max_view_step_m: f32::INFINITY,
+        horizon: None,
         reference_refinement: 1.0,
     };
     let ray = Ray {

@@ -18,6 +18,7 @@
 use std::sync::Arc;
 
 use glam::{DVec3, Vec3, Vec4};
+use rayon::prelude::*;
 
 use crate::math::{Aabb, smoothstep};
 use crate::noise3d::{Texture3, WorleyOctave, bake_worley_fbm};
@@ -112,12 +113,114 @@ impl CloudTextures {
     }
 }
 
+/// The weather map repeats this many times slower than the base texture: features of tens of
+/// kilometres, at a ratio that is not a small fraction, so the field does not repeat across
+/// the layer.
+pub const WEATHER_PERIOD_RATIO: f64 = 13.7;
+/// The slice of the base texture the weather map is read from (texel row along y).
+const WEATHER_SLICE: usize = 37;
+
+/// The low-frequency coverage ("weather") map of `clouds.horizon`: a factor `W(x, z)` on the
+/// cloud shape, from a horizontal slice of the base texture at [`WEATHER_PERIOD_RATIO`] times
+/// its period, drifting with the wind. `W = 1 + weather · (1.6 · smoothstep(s) − 1)` for the
+/// slice value `s` normalised to [0, 1]: clear regions (`W = 1 − weather`) beside denser ones
+/// (`W = 1 + 0.6 · weather`). Bilinear over mapped texels, so the largest of a cell's four
+/// corner values bounds it there exactly (the majorants use that).
+#[derive(Clone, Debug)]
+pub struct WeatherMap {
+    n: usize,
+    /// `n²` mapped values, x fastest.
+    values: Arc<[f32]>,
+    inv_period: f32,
+    /// Texture-space offset of the wind's drift (x, z).
+    offset: glam::Vec2,
+}
+
+impl WeatherMap {
+    /// The map of `clouds` at `time_s` from the base texture of `tex`.
+    pub fn new(tex: &CloudTextures, clouds: &Clouds, time_s: f64) -> WeatherMap {
+        let n = tex.base.n;
+        let raw: Vec<f32> = (0..n * n)
+            .map(|k| tex.base.texel(k % n, WEATHER_SLICE, k / n))
+            .collect();
+        let (lo, hi) = raw
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                (a.min(v), b.max(v))
+            });
+        let span = (hi - lo).max(1e-6);
+        let weather = clouds.weather as f32;
+        let values = raw
+            .iter()
+            .map(|&v| 1.0 + weather * (1.6 * smoothstep(0.0, 1.0, (v - lo) / span) - 1.0))
+            .collect();
+        let period = clouds.noise_scale * WEATHER_PERIOD_RATIO;
+        let offset = wrap_offset(clouds.wind_velocity() * time_s, period);
+        WeatherMap {
+            n,
+            values,
+            inv_period: (1.0 / period) as f32,
+            offset: glam::Vec2::new(offset.x, offset.z),
+        }
+    }
+
+    /// Lattice coordinates of a world position (texel centres at integers).
+    #[inline]
+    fn lattice(&self, x: f32, z: f32) -> glam::Vec2 {
+        (glam::Vec2::new(x, z) * self.inv_period + self.offset) * self.n as f32
+            - glam::Vec2::splat(0.5)
+    }
+
+    #[inline]
+    fn value(&self, i: i64, k: i64) -> f32 {
+        let m = self.n as i64 - 1;
+        self.values[((k & m) as usize) * self.n + (i & m) as usize]
+    }
+
+    /// `W` at world `(x, z)`.
+    #[inline]
+    pub fn at(&self, x: f32, z: f32) -> f32 {
+        let q = self.lattice(x, z);
+        let f = q.floor();
+        let t = q - f;
+        let (i, k) = (f.x as i64, f.y as i64);
+        let a = self.value(i, k) + (self.value(i + 1, k) - self.value(i, k)) * t.x;
+        let b = self.value(i, k + 1) + (self.value(i + 1, k + 1) - self.value(i, k + 1)) * t.x;
+        a + (b - a) * t.y
+    }
+
+    /// The largest `W` over world `[x0, x1] × [z0, z1]`: the largest corner of every lattice
+    /// cell the rectangle touches.
+    pub fn max_over(&self, x0: f32, x1: f32, z0: f32, z1: f32) -> f32 {
+        let (a, b) = (self.lattice(x0, z0).floor(), self.lattice(x1, z1).floor());
+        let n = self.n as i64;
+        let span = |lo: f32, hi: f32| {
+            let (lo, hi) = (lo as i64, hi as i64 + 1);
+            if hi - lo >= n { (0, n - 1) } else { (lo, hi) }
+        };
+        let (i0, i1) = span(a.x, b.x);
+        let (k0, k1) = span(a.y, b.y);
+        let mut m = f32::NEG_INFINITY;
+        for k in k0..=k1 {
+            for i in i0..=i1 {
+                m = m.max(self.value(i, k));
+            }
+        }
+        m
+    }
+}
+
 #[derive(Clone, Debug)]
 enum Field {
     Uniform,
     Grid(Arc<VolGrid>),
     Worley {
         tex: Arc<CloudTextures>,
+        /// Whether the density fades out at the box's side walls (the box alone); a layer
+        /// that goes on beyond them has none.
+        walls: bool,
+        /// The weather map of a layer to the horizon.
+        weather: Option<WeatherMap>,
         inv_base_period: f32,
         inv_detail_period: f32,
         base_offset: Vec3,
@@ -175,14 +278,56 @@ fn wrap_offset(offset_m: DVec3, period_m: f64) -> Vec3 {
 
 impl CloudMedium {
     /// Builds the medium of `clouds` at `time_s`. `textures` must be given for `worley`.
+    /// With `clouds.horizon`, the box is a part of the layer: no fade at its walls, and the
+    /// weather map.
     pub fn new(clouds: &Clouds, time_s: f64, textures: Option<Arc<CloudTextures>>) -> CloudMedium {
         let bounds = Aabb::new(clouds.box_min(), clouds.box_max());
+        Self::procedural(clouds, time_s, textures, bounds, !clouds.horizon)
+    }
+
+    /// The layer of `clouds.horizon` over a square of x and z, in the
+    /// layer's own coordinates `(x, height above the planet's sphere, z)`: the same field as
+    /// the box's at the same coordinates, with the weather map and no walls. It goes through
+    /// the box too; what looks through it (the far march, the terrain's shadows) leaves out
+    /// the part inside the box, which the box's own medium lights.
+    ///
+    /// `centre_xz` and `half_m`: the square of the layer this medium covers.
+    pub fn layer_to_horizon(
+        clouds: &Clouds,
+        time_s: f64,
+        textures: Arc<CloudTextures>,
+        centre_xz: glam::Vec2,
+        half_m: f32,
+    ) -> CloudMedium {
+        let (lo, hi) = (clouds.box_min(), clouds.box_max());
+        let bounds = Aabb::new(
+            Vec3::new(centre_xz.x - half_m, lo.y, centre_xz.y - half_m),
+            Vec3::new(centre_xz.x + half_m, hi.y, centre_xz.y + half_m),
+        );
+        let mut layer = clouds.clone();
+        layer.horizon = true;
+        layer.shape = CloudShape::Worley;
+        Self::procedural(&layer, time_s, Some(textures), bounds, false)
+    }
+
+    fn procedural(
+        clouds: &Clouds,
+        time_s: f64,
+        textures: Option<Arc<CloudTextures>>,
+        bounds: Aabb,
+        walls: bool,
+    ) -> CloudMedium {
         let density = clouds.density as f32;
         let field = match (clouds.shape, textures) {
             (CloudShape::Worley, Some(tex)) => {
                 let offset = clouds.wind_velocity() * time_s;
                 let detail_period = clouds.noise_scale / DETAIL_PERIOD_RATIO;
+                let weather = clouds
+                    .horizon
+                    .then(|| WeatherMap::new(&tex, clouds, time_s));
                 Field::Worley {
+                    walls,
+                    weather,
                     tex,
                     inv_base_period: (1.0 / clouds.noise_scale) as f32,
                     inv_detail_period: (1.0 / detail_period) as f32,
@@ -254,6 +399,8 @@ impl CloudMedium {
             Field::Grid(g) => g.sample(p),
             Field::Worley {
                 tex,
+                walls,
+                weather,
                 inv_base_period,
                 inv_detail_period,
                 base_offset,
@@ -264,10 +411,15 @@ impl CloudMedium {
             } => {
                 let (lo, hi, inv) = (self.bounds.min, self.bounds.max, self.inv_size);
                 let h = ((p.y - lo.y) * inv.y).clamp(0.0, 1.0);
-                let ex = ((p.x - lo.x) * inv.x).min((hi.x - p.x) * inv.x);
-                let ez = ((p.z - lo.z) * inv.z).min((hi.z - p.z) * inv.z);
-                let edge = smoothstep(0.0, EDGE_FADE, ex.min(ez));
-                let shape = height_profile(h) * edge;
+                let mut shape = height_profile(h);
+                if *walls {
+                    let ex = ((p.x - lo.x) * inv.x).min((hi.x - p.x) * inv.x);
+                    let ez = ((p.z - lo.z) * inv.z).min((hi.z - p.z) * inv.z);
+                    shape *= smoothstep(0.0, EDGE_FADE, ex.min(ez));
+                }
+                if let Some(w) = weather {
+                    shape *= w.at(p.x, p.z);
+                }
                 if shape <= 0.0 {
                     return 0.0;
                 }
@@ -296,6 +448,8 @@ impl CloudMedium {
     pub fn sigma_t_lanes(&self, x: Vec4, y: Vec4, z: Vec4) -> [f32; 4] {
         let Field::Worley {
             tex,
+            walls,
+            weather,
             inv_base_period,
             inv_detail_period,
             base_offset,
@@ -309,10 +463,15 @@ impl CloudMedium {
         };
         let (lo, hi, inv) = (self.bounds.min, self.bounds.max, self.inv_size);
         let h = ((y - Vec4::splat(lo.y)) * inv.y).clamp(Vec4::ZERO, Vec4::ONE);
-        let ex = ((x - Vec4::splat(lo.x)) * inv.x).min((Vec4::splat(hi.x) - x) * inv.x);
-        let ez = ((z - Vec4::splat(lo.z)) * inv.z).min((Vec4::splat(hi.z) - z) * inv.z);
-        let edge = smoothstep4(0.0, EDGE_FADE, ex.min(ez));
-        let shape = height_profile4(h) * edge;
+        let mut shape = height_profile4(h);
+        if *walls {
+            let ex = ((x - Vec4::splat(lo.x)) * inv.x).min((Vec4::splat(hi.x) - x) * inv.x);
+            let ez = ((z - Vec4::splat(lo.z)) * inv.z).min((Vec4::splat(hi.z) - z) * inv.z);
+            shape *= smoothstep4(0.0, EDGE_FADE, ex.min(ez));
+        }
+        if let Some(w) = weather {
+            shape *= Vec4::from_array(std::array::from_fn(|k| w.at(x[k], z[k])));
+        }
         let mut live = shape.cmpgt(Vec4::ZERO);
         if !live.any() {
             return [0.0; 4];
@@ -354,6 +513,8 @@ impl CloudMedium {
             }
             Field::Worley {
                 tex,
+                walls,
+                weather,
                 inv_base_period,
                 base_offset,
                 coverage,
@@ -361,6 +522,8 @@ impl CloudMedium {
                 ..
             } => self.texel_lattice_majorants(
                 tex,
+                *walls,
+                weather.as_ref(),
                 *inv_base_period,
                 *base_offset,
                 *coverage,
@@ -377,9 +540,12 @@ impl CloudMedium {
     /// over the part of the cell inside the box. `stride` is 1 — cells one texel wide (78 m at
     /// the default `noise_scale`, about one view step) — unless that would take more than
     /// [`MAJORANT_MAX_CELLS`]; then the smallest power of two that fits.
+    #[allow(clippy::too_many_arguments)]
     fn texel_lattice_majorants(
         &self,
         tex: &Arc<CloudTextures>,
+        walls: bool,
+        weather: Option<&WeatherMap>,
         inv_base_period: f32,
         base_offset: Vec3,
         coverage: f32,
@@ -423,7 +589,13 @@ impl CloudMedium {
         };
         // The fade is monotone in the distance, so the fade of the nearer wall is the smaller
         // of the two axes' fades: one smoothstep per column and per row, not per cell.
-        let fade = |a: usize, c: usize| smoothstep(0.0, EDGE_FADE, wall(a, c));
+        let fade = |a: usize, c: usize| {
+            if walls {
+                smoothstep(0.0, EDGE_FADE, wall(a, c))
+            } else {
+                1.0
+            }
+        };
         let fade_x: Vec<f32> = (0..dims[0]).map(|i| fade(0, i)).collect();
         let fade_z: Vec<f32> = (0..dims[2]).map(|k| fade(2, k)).collect();
         // Stride 1: the cell maxima are texels of `base_cell_max`; coarser: box maxima.
@@ -438,8 +610,19 @@ impl CloudMedium {
                 .map(|c| (first[a] + c as i64).rem_euclid(n as i64) as usize)
                 .collect()
         });
+        // The weather's largest value over each column of cells.
+        let weather_xz = weather.map(|w| {
+            (0..dims[0] * dims[2])
+                .into_par_iter()
+                .map(|c| {
+                    let ((x0, x1), (z0, z1)) = (span(0, c % dims[0]), span(2, c / dims[0]));
+                    w.max_over(x0, x1, z0, z1)
+                })
+                .collect()
+        });
         let rows = LatticeRows {
             dims,
+            weather_xz,
             tex: tex.clone(),
             b_max,
             wrapped,
@@ -624,6 +807,65 @@ mod tests {
         );
         assert!(g.cell.x >= 20.0 && g.cell.x <= 80.0, "{}", g.cell);
         check_majorants(&m, 91);
+    }
+
+    #[test]
+    fn majorants_bound_the_layer_to_the_horizon_and_its_weather() {
+        let mut clouds = Scene::default().clouds;
+        clouds.horizon = true;
+        let tex = Arc::new(CloudTextures::bake(clouds.seed));
+        for (i, (weather, time)) in [(0.5, 0.0), (1.0, 777.0), (0.0, 50.0)]
+            .into_iter()
+            .enumerate()
+        {
+            clouds.weather = weather;
+            // The box without walls, and layers of two reaches (cells of 1 and 8 texels).
+            let media = [
+                CloudMedium::new(&clouds, time, Some(tex.clone())),
+                CloudMedium::layer_to_horizon(
+                    &clouds,
+                    time,
+                    tex.clone(),
+                    glam::Vec2::new(5000.0, -3000.0),
+                    20_000.0,
+                ),
+                CloudMedium::layer_to_horizon(
+                    &clouds,
+                    time,
+                    tex.clone(),
+                    glam::Vec2::ZERO,
+                    150_000.0,
+                ),
+            ];
+            for (k, m) in media.iter().enumerate() {
+                check_majorants(m, 200 + 10 * i as u32 + k as u32);
+            }
+        }
+        // The weather map varies the field: over the layer, some squares of 20 km hold far
+        // more cloud than others.
+        clouds.weather = 1.0;
+        let m = CloudMedium::layer_to_horizon(&clouds, 0.0, tex, glam::Vec2::ZERO, 150_000.0);
+        let cover: Vec<f32> = (0..16)
+            .map(|c| {
+                let centre = Vec3::new(-150_000.0 + 20_000.0 * c as f32, 1900.0, 40_000.0);
+                let n = (0..2000u32)
+                    .filter(|&k| {
+                        let f = |s: u32| crate::math::pixel_jitter(k, s, c) - 0.5;
+                        m.sigma_t(
+                            centre + Vec3::new(20_000.0 * f(1), 600.0 * f(2), 20_000.0 * f(3)),
+                        ) > 0.0
+                    })
+                    .count();
+                n as f32 / 2000.0
+            })
+            .collect();
+        let (lo, hi) = cover
+            .iter()
+            .fold((1.0f32, 0.0f32), |(a, b), &c| (a.min(c), b.max(c)));
+        assert!(
+            hi > 0.003 && hi > 3.0 * lo,
+            "cloud cover per square {cover:?}"
+        );
     }
 
     #[test]

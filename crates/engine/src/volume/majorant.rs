@@ -303,6 +303,8 @@ pub(crate) struct LatticeRows {
     pub(crate) shape_y: Vec<f32>,
     pub(crate) fade_x: Vec<f32>,
     pub(crate) fade_z: Vec<f32>,
+    /// Per column of cells (x fastest, then z), the weather map's largest value there.
+    pub(crate) weather_xz: Option<Vec<f32>>,
     pub(crate) density: f32,
     pub(crate) coverage: f32,
     pub(crate) inv_coverage: f32,
@@ -339,6 +341,22 @@ impl LatticeRows {
         let bound = |v: &mut f32, b: f32, fade_i: f32| {
             *v = self.bound(b, shape_j * fade_i.min(fade_k));
         };
+        if let Some(w) = &self.weather_xz {
+            // The layer to the horizon: no walls, a weather factor per column.
+            let w = &w[k * dims[0]..][..dims[0]];
+            for (i, (v, &w)) in row.iter_mut().zip(w).enumerate() {
+                let b = match &self.b_max {
+                    Some(b) => b[(k * dims[1] + j) * dims[0] + i],
+                    None => self.tex.base_cell_max.texel(
+                        self.wrapped[0][i],
+                        self.wrapped[1][j],
+                        self.wrapped[2][k],
+                    ),
+                };
+                *v = self.bound(b, shape_j * self.fade_x[i].min(fade_k) * w);
+            }
+            return;
+        }
         match &self.b_max {
             Some(b) => {
                 let b = &b[(k * dims[1] + j) * dims[0]..][..dims[0]];

@@ -99,6 +99,8 @@ pub struct MarchContext<'a> {
     /// `fast`: the longest view step (m); a longer span takes more than `view_steps` steps.
     /// Infinite: exactly `view_steps` equal steps (previews, the convergence tests).
     pub max_view_step_m: f32,
+    /// The cloud layer beyond the box (`clouds.horizon`): its shadow on the terrain.
+    pub horizon: Option<&'a super::horizon::HorizonLayer>,
     /// `reference` only: divides its step bounds (1 = the reference; 2 = twice as fine, to
     /// measure its own convergence; 0.5 = twice as coarse, the bench's cheaper checks).
     pub reference_refinement: f32,
@@ -175,8 +177,9 @@ impl MarchContext<'_> {
             },
             _ => self.sun_tau_anywhere(p),
         };
+        let beyond_box = self.horizon.map_or(0.0, |h| h.sun_tau_from(p, self.to_sun));
         SunShadow {
-            transmittance: (-depth.tau).exp(),
+            transmittance: (-(depth.tau + beyond_box)).exp(),
             samples: depth.samples,
         }
     }
@@ -219,10 +222,18 @@ impl MarchContext<'_> {
     fn source(&self, p: Vec3, sigma_t: f32, phase: &PhaseTerms, samples: &mut u32) -> Vec3 {
         let mut j = Vec3::ZERO;
         let scattered = self.scattered_light();
-        let earlier = scattered.map(|l| l.in_scattered(p, self.g, phase.toward_eye));
+        let mut earlier = scattered.map(|l| l.in_scattered(p, self.g, phase.toward_eye));
+        // Beside a layer that goes on beyond the box, the box's scattered light near its walls
+        // turns into the far layer's (see `horizon::HorizonLayer::wall_blend`).
+        let blend = self.horizon.and_then(|h| h.wall_blend(p));
         if self.sun_on() {
             let OpticalDepth { tau, samples: n } = self.sun_tau(p);
             *samples += n;
+            if let (Some(e), Some((w, profile))) = (earlier.as_mut(), blend) {
+                let h = ((p.y - self.medium.bounds.min.y) / self.medium.bounds.size().y)
+                    .clamp(0.0, 1.0);
+                *e = profile.blend(*e, w, tau, h);
+            }
             let mut s = phase.sun * (-tau).exp();
             if let Some(e) = earlier {
                 s += e.sun;
@@ -233,6 +244,13 @@ impl MarchContext<'_> {
                 s
             };
             j += self.sun_irradiance * s;
+        }
+        if !self.sun_on()
+            && let (Some(e), Some((w, profile))) = (earlier.as_mut(), blend)
+        {
+            let h =
+                ((p.y - self.medium.bounds.min.y) / self.medium.bounds.size().y).clamp(0.0, 1.0);
+            *e = profile.blend(*e, w, 0.0, h);
         }
         if self.ambient.max_element() > 0.0 {
             match (scattered, earlier) {
@@ -531,6 +549,7 @@ mod tests {
             view_steps: steps,
             light_steps: 8,
             max_view_step_m: f32::INFINITY,
+            horizon: None,
             reference_refinement: 1.0,
         };
         let y = 1000.0 - h;

@@ -10,6 +10,8 @@
 
 /// The cloud field σt: baked noise textures, a uniform box or a density grid.
 pub mod density;
+/// The cloud layer beyond the box, to the horizon (`clouds.horizon`).
+pub mod horizon;
 /// Per-cell upper bounds of σt and occupancy bits, for exact empty-space skipping.
 pub mod majorant;
 /// The integrators: `seed`'s equal steps, `fast` and `reference` along a view ray.

@@ -42,7 +42,7 @@ use super::march::PixelSegment;
 use crate::camera::View;
 use crate::math::pixel_jitter;
 use crate::render::filled;
-use crate::volume::march::MarchContext;
+use crate::volume::march::{MarchContext, RayResult};
 
 /// Spacing (pixels) of the first marched lattice at 900 rows and more; a power of two.
 pub const ADAPTIVE_STRIDE: usize = 8;
@@ -109,40 +109,77 @@ enum How {
     Interpolated,
 }
 
-struct Frame<'a> {
-    view: &'a View,
-    ctx: &'a MarchContext<'a>,
-    inv_depth: &'a [f32],
-    footprint: [u32; 4],
-    w: usize,
+/// What adaptive sampling marches: each pixel's ray segment through a medium, its length,
+/// and its march. The box's clouds ([`BoxTracer`]) and the layer beyond the box
+/// (`render/passes/horizon.rs`) share the sampling.
+pub(in crate::render) trait Tracer: Sync {
+    /// What the march of one pixel needs.
+    type Segment: Copy;
+    /// The segment of pixel `(i, j)`; `None` where its ray meets no medium (clear, exactly).
+    fn segment(&self, i: usize, j: usize) -> Option<Self::Segment>;
+    /// Length of the segment (m), bounded by the terrain.
+    fn span_m(&self, seg: &Self::Segment) -> f32;
+    /// The march of pixel `(i, j)` along its segment.
+    fn march(&self, i: usize, j: usize, seg: Self::Segment) -> RayResult;
 }
 
-impl Frame<'_> {
-    fn inside(&self, i: usize, j: usize) -> bool {
-        let [x0, x1, y0, y1] = self.footprint;
-        (x0 as usize..x1 as usize).contains(&i) && (y0 as usize..y1 as usize).contains(&j)
-    }
+/// The box's view rays: each pixel's ray through the cloud box, bounded by the terrain.
+pub(in crate::render) struct BoxTracer<'a> {
+    pub view: &'a View,
+    pub ctx: &'a MarchContext<'a>,
+    pub inv_depth: &'a [f32],
+    pub w: usize,
+}
 
-    /// The ray segment of a pixel, if it meets the box.
-    ///
+impl Tracer for BoxTracer<'_> {
+    type Segment = PixelSegment;
+
     /// Always inlined: as a call it returned the segment through memory, its two depths
     /// stored as two 4-byte words and read back as one 8-byte load, which the CPU cannot
     /// forward from the stores (the refinement's hottest instruction was the one after that
     /// load).
     #[inline(always)]
     fn segment(&self, i: usize, j: usize) -> Option<PixelSegment> {
-        if !self.inside(i, j) {
-            return None;
-        }
         PixelSegment::of_pixel(self.view, self.ctx, self.inv_depth[j * self.w + i], i, j)
     }
 
-    fn march(&self, i: usize, j: usize, seg: PixelSegment) -> (Px, How) {
+    #[inline]
+    fn span_m(&self, seg: &PixelSegment) -> f32 {
+        seg.span_m()
+    }
+
+    fn march(&self, i: usize, j: usize, seg: PixelSegment) -> RayResult {
         let (ray, t0, t1) = seg.ray(self.view);
-        let span = seg.span_m();
-        let r = self
-            .ctx
-            .march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
+        self.ctx
+            .march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0))
+    }
+}
+
+struct Frame<'a, T: Tracer> {
+    tracer: &'a T,
+    footprint: [u32; 4],
+    w: usize,
+    h: usize,
+}
+
+impl<T: Tracer> Frame<'_, T> {
+    fn inside(&self, i: usize, j: usize) -> bool {
+        let [x0, x1, y0, y1] = self.footprint;
+        (x0 as usize..x1 as usize).contains(&i) && (y0 as usize..y1 as usize).contains(&j)
+    }
+
+    /// The ray segment of a pixel, if it meets the medium.
+    #[inline(always)]
+    fn segment(&self, i: usize, j: usize) -> Option<T::Segment> {
+        if !self.inside(i, j) {
+            return None;
+        }
+        self.tracer.segment(i, j)
+    }
+
+    fn march(&self, i: usize, j: usize, seg: T::Segment) -> (Px, How) {
+        let span = self.tracer.span_m(&seg);
+        let r = self.tracer.march(i, j, seg);
         (
             Px {
                 pixel: CloudPixel {
@@ -239,12 +276,32 @@ pub(in crate::render) fn march_adaptive(
     cancel: &AtomicBool,
 ) -> CloudLayer {
     let (w, h) = (view.width as usize, view.height as usize);
-    let frame = Frame {
+    let tracer = BoxTracer {
         view,
         ctx,
         inv_depth,
-        footprint: footprint.unwrap_or([0, view.width, 0, view.height]),
         w,
+    };
+    adaptive_layer(&tracer, w, h, footprint, stride, tolerance, cancel)
+}
+
+/// The layer of `tracer`'s rays over a `w × h` frame by adaptive sampling (see the module
+/// doc), with a lattice of spacing `stride` (a power of two, > 1) and `tolerance` > 0;
+/// pixels outside `footprint` are clear.
+pub(in crate::render) fn adaptive_layer<T: Tracer>(
+    tracer: &T,
+    w: usize,
+    h: usize,
+    footprint: Option<[u32; 4]>,
+    stride: usize,
+    tolerance: f32,
+    cancel: &AtomicBool,
+) -> CloudLayer {
+    let frame = Frame {
+        tracer,
+        footprint: footprint.unwrap_or([0, w as u32, 0, h as u32]),
+        w,
+        h,
     };
     // The layer, and the bookkeeping beside it; every pixel is written by exactly one pass.
     let mut pixels = filled(CloudPixel::CLEAR, w * h);
@@ -343,10 +400,10 @@ fn coarse(
 /// stored in place. Pixels outside the frame's footprint (where no ray meets the box) are left
 /// as they are, clear. Returns the pass's (view rays, density samples, light samples,
 /// interpolated pixels).
-fn pass(
+fn pass<T: Tracer>(
     pixels: &mut [CloudPixel],
     aux: &mut [Aux],
-    frame: &Frame<'_>,
+    frame: &Frame<'_, T>,
     s: usize,
     cancel: &AtomicBool,
     pick: impl Fn(usize, usize) -> bool + Sync,
@@ -388,8 +445,8 @@ fn pass(
 /// One pixel of the level of spacing `s`: interpolated from the coarser pixels around it, or
 /// marched.
 #[allow(clippy::too_many_arguments)]
-fn refine(
-    frame: &Frame<'_>,
+fn refine<T: Tracer>(
+    frame: &Frame<'_, T>,
     (coarse, cw): &(Vec<Px>, usize),
     i: usize,
     j: usize,
@@ -398,7 +455,7 @@ fn refine(
     tolerance: f32,
     radiance_floor: f32,
 ) -> (Px, How) {
-    let (w, h) = (frame.w, frame.inv_depth.len() / frame.w);
+    let (w, h) = (frame.w, frame.h);
     let (odd_i, odd_j) = (!on_lattice(i, 2 * s), !on_lattice(j, 2 * s));
     // The last rows and columns have no coarse pixel beyond them: marched.
     if (odd_i && i + s >= w) || (odd_j && j + s >= h) {
@@ -430,7 +487,7 @@ fn refine(
             &n[..]
         }
     };
-    let span = seg.span_m();
+    let span = frame.tracer.span_m(&seg);
     // The fringe guard applies to the first level only: its neighbours are a lattice
     // spacing apart, where a wisp can hide between them; at finer levels the wisps it would
     // catch are small against the rays a guard there would add.

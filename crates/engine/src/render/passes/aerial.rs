@@ -57,6 +57,10 @@ impl RenderManager {
                 (b.min, b.max)
             }),
             light.medium.as_ref().map(|m| (m.bounds.min, m.bounds.max)),
+            light
+                .horizon
+                .as_ref()
+                .map(|h| (h.medium.bounds.min, h.medium.bounds.max)),
         ];
         let z_far = boxes
             .iter()

@@ -16,6 +16,7 @@ use super::super::clouds::layer::CloudPixel;
 use super::super::clouds::march::PixelSegment;
 use super::super::frame::FrameContext;
 use super::super::{FrameStats, Pass, RenderManager};
+use super::horizon::FarClouds;
 use crate::math::pixel_jitter;
 use crate::raster::{EDGE_SAMPLES, EdgeSamples, SAMPLE_GRID};
 use crate::sky::Sky;
@@ -68,6 +69,7 @@ impl RenderManager {
         mesh: &Mesh,
         vertex_colors: &[Vec3],
         edges: &EdgeSamples,
+        far: Option<&FarClouds>,
         color: &mut [Vec3],
         stats: &mut FrameStats,
     ) {
@@ -165,8 +167,25 @@ impl RenderManager {
                         }
                         None => sky.background(view.ray_at(x, y).dir),
                     };
-                    sum += c.seen_through(aerial.map(|a| (a, view)), x, y)
-                        + background * c.transmittance;
+                    let air = aerial.map(|a| (a, view));
+                    // The far layer (`clouds.horizon`) at the pixel's centre: behind the box's
+                    // clouds over the background, in front of them after.
+                    let over = |c: &CloudPixel, bg: Vec3| {
+                        if *c == CloudPixel::CLEAR {
+                            bg
+                        } else {
+                            c.seen_through(air, x, y) + bg * c.transmittance
+                        }
+                    };
+                    let background = match far {
+                        Some(f) => over(&f.behind[p as usize], background),
+                        None => background,
+                    };
+                    let near = c.seen_through(air, x, y) + background * c.transmittance;
+                    sum += match far {
+                        Some(f) => over(&f.front[p as usize], near),
+                        None => near,
+                    };
                 }
                 sum / EDGE_SAMPLES as f32
             })

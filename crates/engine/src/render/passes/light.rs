@@ -9,9 +9,13 @@ use glam::Vec3;
 use super::super::cache::{Cache, CacheEvent, MediumKey, ScatteredKey, Skip, SunGridKey};
 use super::super::setup::{CloudSource, CloudsToDraw, Setup};
 use super::super::{FrameStats, Pass, Quality, RenderManager};
-use crate::scene::{Integrator, Scene};
+use crate::scene::{Clouds, Integrator, Scene};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
+use crate::volume::horizon::{
+    FAR_STEP_FRACTION, FAR_SUN_CENTRE_STEP_M, FAR_SUN_COLUMNS, FAR_SUN_NESTED_HALF_M, HorizonLayer,
+    ScatteredProfile, reach_for,
+};
 use crate::volume::march::{FAST_MAX_VIEW_STEP_M, MarchContext};
 use crate::volume::scattered::{ScatteredLight, ScatteredLightResolution};
 use crate::volume::sun::SunDepthGrid;
@@ -35,8 +39,37 @@ pub(in crate::render) struct Light {
     pub medium: Option<Arc<CloudMedium>>,
     pub sun_grid: Option<Arc<SunDepthGrid>>,
     pub scattered: Option<Arc<ScatteredLight>>,
+    /// The layer beyond the box (`clouds.horizon`).
+    pub horizon: Option<Arc<HorizonLayer>>,
     pub sun_on: bool,
 }
+
+/// The caches of the layer to the horizon: its medium for one moment and reach, its
+/// sun-depth grid for one sun (served to later moments shifted with the wind: the layer has
+/// no walls, so the shift is exact).
+#[derive(Default)]
+pub(in crate::render) struct HorizonCache {
+    medium: Option<(MediumKey, u32, Arc<CloudMedium>)>,
+    sun: Option<(FarSunKey, FarSunGrids)>,
+}
+
+/// What the layer's sun-depth grids were built for: the medium (its moment), the sun, the
+/// reach, the eye's snapped ground point and the quality.
+struct FarSunKey {
+    medium: MediumKey,
+    to_sun: [u32; 3],
+    reach: u32,
+    centre: [u32; 2],
+    quality: Quality,
+}
+
+/// The layer's sun-depth grids with the squares (centre, half-width) they cover, finest
+/// first.
+type FarSunGrids = Vec<(Arc<SunDepthGrid>, glam::Vec2, f32)>;
+
+/// The layer's sun-depth grid is rebuilt once the wind has carried it this fraction of its
+/// reach (its domain's rim would show).
+const HORIZON_MAX_DRIFT: f32 = 0.05;
 
 impl Light {
     /// How the view rays and the shadow rays march through this frame's clouds.
@@ -52,6 +85,7 @@ impl Light {
             medium: m,
             sun_grid: self.sun_grid.as_deref(),
             scattered: self.scattered.as_deref(),
+            horizon: self.horizon.as_deref(),
             to_sun: sky.light_dir,
             sun_irradiance: if self.sun_on {
                 sky.sun_irradiance
@@ -97,7 +131,22 @@ impl RenderManager {
                     CloudSource::Grid(g) => Some(g.clone()),
                     CloudSource::Procedural => None,
                 };
-                Some(self.medium(scene, setup.textures.clone(), grid, stats))
+                // `path` traces the box alone, with its walls' fade.
+                let box_only;
+                let scene_of_box =
+                    if scene.clouds.horizon && scene.render.integrator == Integrator::Path {
+                        box_only = Scene {
+                            clouds: Clouds {
+                                horizon: false,
+                                ..scene.clouds.clone()
+                            },
+                            ..scene.clone()
+                        };
+                        &box_only
+                    } else {
+                        scene
+                    };
+                Some(self.medium(scene_of_box, setup.textures.clone(), grid, stats))
             }
             _ => None,
         };
@@ -137,11 +186,147 @@ impl RenderManager {
             }
             _ => None,
         };
+        let horizon = match (&medium, &setup.clouds, &setup.textures) {
+            (Some(_), CloudsToDraw::Draw(CloudSource::Procedural), Some(tex))
+                if scene.clouds.horizon && scene.render.integrator != Integrator::Path =>
+            {
+                let mut layer =
+                    self.horizon_layer(scene, tex.clone(), sky.light_dir, sun_on, quality, stats);
+                // The far layer's multiple scattering, as the box's photons found it.
+                if let (Some(m), Some(l)) = (&medium, &scattered)
+                    && scene.clouds.multiscatter
+                {
+                    let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
+                    let sun_tau = |p: Vec3| sun_grid.as_ref().map_or(0.0, |g| g.tau(p));
+                    layer.scattered =
+                        ScatteredProfile::measure(m, sun_tau, l, scene.clouds.phase_g as f32, eye);
+                }
+                Some(Arc::new(layer))
+            }
+            (Some(_), _, _) if scene.clouds.horizon => {
+                stats.passes_skipped.push(Skip::FarCloudsBoxOnly);
+                None
+            }
+            _ => None,
+        };
         Light {
             medium,
             sun_grid,
             scattered,
+            horizon,
             sun_on,
+        }
+    }
+
+    /// The layer beyond the box at the scene's time: its medium (rebuilt per moment, or when
+    /// the camera needs a longer reach) and its sun-depth grid (per sun; later moments shift
+    /// it with the wind).
+    fn horizon_layer(
+        &mut self,
+        scene: &Scene,
+        textures: Arc<CloudTextures>,
+        to_sun: Vec3,
+        sun_on: bool,
+        quality: Quality,
+        stats: &mut FrameStats,
+    ) -> HorizonLayer {
+        let clouds = &scene.clouds;
+        let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
+        let top = (clouds.altitude + clouds.thickness) as f32;
+        let reach = reach_for(eye, top, scene.terrain.planet_radius_m);
+        let key = MediumKey::new(clouds, scene.render.time, scene.render.skip_empty);
+        let cache = &mut self.horizon;
+        let medium = match &cache.medium {
+            Some((k, r, m)) if *k == key && *r == reach.to_bits() => m.clone(),
+            _ => {
+                let m = Arc::new(
+                    CloudMedium::layer_to_horizon(
+                        clouds,
+                        scene.render.time,
+                        textures.clone(),
+                        glam::Vec2::ZERO,
+                        reach,
+                    )
+                    .with_skipping(scene.render.skip_empty),
+                );
+                cache.medium = Some((key.clone(), reach.to_bits(), m.clone()));
+                m
+            }
+        };
+        let sun_key = to_sun.to_array().map(f32::to_bits);
+        let snap = |v: f32| (v / FAR_SUN_CENTRE_STEP_M).round() * FAR_SUN_CENTRE_STEP_M;
+        let centre = glam::Vec2::new(snap(eye.x), snap(eye.z));
+        let centre_key = [centre.x.to_bits(), centre.y.to_bits()];
+        let sun_grids = if sun_on {
+            let cached = match &cache.sun {
+                Some((k, grids))
+                    if k.to_sun == sun_key
+                        && k.reach == reach.to_bits()
+                        && k.centre == centre_key
+                        && (k.quality == quality || k.quality == Quality::Full) =>
+                {
+                    k.medium
+                        .drift_to(&key)
+                        .filter(|d| d.length() <= HORIZON_MAX_DRIFT * FAR_SUN_NESTED_HALF_M[0])
+                        .map(|d| {
+                            grids
+                                .iter()
+                                .map(|(g, c, half)| (Arc::new(g.drifted(d)), *c, *half))
+                                .collect::<Vec<_>>()
+                        })
+                }
+                _ => None,
+            };
+            match cached {
+                Some(g) => {
+                    stats
+                        .caches
+                        .push((Cache::SunDepthGrid, CacheEvent::Drifted));
+                    g
+                }
+                None => {
+                    let columns = match quality {
+                        Quality::Full => FAR_SUN_COLUMNS,
+                        Quality::Preview => FAR_SUN_COLUMNS / 2,
+                    };
+                    let grids = HorizonLayer::build_sun_grids(
+                        clouds,
+                        scene.render.time,
+                        &textures,
+                        &medium,
+                        centre,
+                        to_sun,
+                        columns,
+                    );
+                    stats.light_samples += grids.iter().map(|(g, _, _)| g.samples).sum::<u64>();
+                    stats
+                        .caches
+                        .push((Cache::SunDepthGrid, CacheEvent::Rebuilt));
+                    let built_for = FarSunKey {
+                        medium: key.clone(),
+                        to_sun: sun_key,
+                        reach: reach.to_bits(),
+                        centre: centre_key,
+                        quality,
+                    };
+                    cache.sun = Some((built_for, grids.clone()));
+                    grids
+                }
+            }
+        } else {
+            Vec::new()
+        };
+        HorizonLayer {
+            medium,
+            sun_grids,
+            near_box: crate::math::Aabb::new(clouds.box_min(), clouds.box_max()),
+            planet_radius_m: scene.terrain.planet_radius_m,
+            reach_m: reach,
+            scattered: None,
+            step_fraction: match quality {
+                Quality::Full => FAR_STEP_FRACTION,
+                Quality::Preview => 2.0 * FAR_STEP_FRACTION,
+            },
         }
     }
 

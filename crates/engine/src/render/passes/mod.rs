@@ -4,6 +4,7 @@ pub mod aerial;
 pub mod antialias;
 pub mod clouds;
 pub mod estimate;
+pub mod horizon;
 pub mod light;
 pub mod sky;
 pub mod terrain;

@@ -246,10 +246,15 @@ impl RenderManager {
             let margin = 0.1 * (b.max - b.min);
             (b.min - margin, b.max + margin, c.to_sun)
         });
+        // The layer to the horizon can shadow any block.
+        let layer_everywhere = sun_on && ctx.is_some_and(|c| c.horizon.is_some());
         let under_clouds = |range: &std::ops::Range<usize>| -> bool {
             let Some((lo, hi, to_sun)) = shadow else {
                 return false;
             };
+            if layer_everywhere {
+                return true;
+            }
             if to_sun.y <= 1e-4 {
                 return true;
             }
