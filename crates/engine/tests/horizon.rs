@@ -372,3 +372,24 @@ fn far_clouds_are_identical_on_one_and_two_threads() {
     assert!(a.stats.horizon_ms > 0.0);
     assert_eq!(a.radiance, b.radiance);
 }
+
+/// A change of the terrain's colour keeps the far layer's pixels, as it keeps the box's: the
+/// picture is the one a fresh manager renders.
+#[test]
+fn a_terrain_colour_change_reuses_the_far_clouds() {
+    let s = scene(&["render.time=3", "clouds.horizon=true"]);
+    let mut recoloured = s.clone();
+    recoloured.terrain.color = [0.3, 0.5, 0.2];
+    let mut r = RenderManager::new();
+    let first = r.render(&s);
+    let reused = r.render(&recoloured);
+    let fresh = RenderManager::new().render(&recoloured);
+    assert!(first.stats.view_rays > 0);
+    assert_eq!(reused.radiance, fresh.radiance);
+    assert!(
+        reused.stats.view_rays == 0 && reused.stats.density_samples == 0,
+        "{} rays, {} samples",
+        reused.stats.view_rays,
+        reused.stats.density_samples
+    );
+}

@@ -5,12 +5,14 @@ use std::time::Instant;
 
 use glam::Vec3;
 
+use super::cache::CloudLayerKey;
 use super::passes::estimate::{Finished, estimate_error};
 use super::passes::horizon::{composite, march_far_clouds};
 use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
 use crate::scene::{Integrator, Scene};
 use crate::sky::aerial::AerialPerspective;
+use std::sync::Arc;
 
 /// What every pass of a frame reads: the scene, its view, the quality and the cancel flag.
 #[derive(Clone, Copy)]
@@ -116,11 +118,25 @@ impl RenderManager {
             // 5. The cloud layer beyond the box (`clouds.horizon`): what lies behind the box
             // over the terrain and sky now, what lies in front of it after the box's clouds.
             let t = Instant::now();
+            let mut far_marched = false;
             let far = match (&light.horizon, ctx.as_ref()) {
-                (Some(layer), Some(ctx)) => march_far_clouds(&frame, layer, ctx, inv_depth, cancel)
-                    .inspect(|far| {
-                        composite(&far.behind, w as usize, &mut color, air(&frame));
-                    }),
+                (Some(layer), Some(ctx)) => {
+                    // Like the box's layer, kept while only the terrain's colour changes.
+                    let key = CloudLayerKey::new(scene, quality, self.reference_refinement);
+                    let far = match &self.far_clouds {
+                        Some((k, f)) if *k == key => Some(f.clone()),
+                        _ => march_far_clouds(&frame, layer, ctx, inv_depth, cancel)
+                            .map(Arc::new)
+                            .inspect(|f| {
+                                far_marched = true;
+                                self.far_clouds = Some((key, f.clone()));
+                            }),
+                    };
+                    if let Some(f) = &far {
+                        composite(&f.behind, w as usize, &mut color, air(&frame));
+                    }
+                    far
+                }
                 _ => None,
             };
             stats.horizon_ms = ms_since(t);
@@ -140,8 +156,10 @@ impl RenderManager {
                 let t = Instant::now();
                 composite(&far.front, w as usize, &mut color, air(&frame));
                 stats.horizon_ms += ms_since(t);
-                stats.view_rays += far.view_rays;
-                stats.density_samples += far.density_samples;
+                if far_marched {
+                    stats.view_rays += far.view_rays;
+                    stats.density_samples += far.density_samples;
+                }
             }
 
             // 7. Anti-aliasing: the terrain's edge pixels from their sub-samples.
@@ -156,7 +174,7 @@ impl RenderManager {
                     mesh,
                     colors,
                     &vis.edges,
-                    far.as_ref(),
+                    far.as_deref(),
                     &mut color,
                     &mut stats,
                 );

@@ -237,6 +237,9 @@ pub struct RenderManager {
     /// The same for the blocks the clouds cannot shadow, for one sun, sky and ground.
     block_unshadowed: Option<(ShadingKey, BlockColors)>,
     cloud_layer: Option<(CloudLayerKey, Arc<CloudLayer>)>,
+    /// The far layer's pixels of the last frame (`clouds.horizon`), for frames that change
+    /// only the terrain's colour.
+    far_clouds: Option<(CloudLayerKey, Arc<passes::horizon::FarClouds>)>,
     /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
     edge_clouds: Option<passes::antialias::EdgeClouds>,
     /// The air over the last view's frustum (`sky.aerial_perspective`).

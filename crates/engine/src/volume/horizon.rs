@@ -501,7 +501,6 @@ impl HorizonLayer {
             self.medium.bounds.min.y,
             1.0 / self.medium.bounds.size().y.max(1e-3),
         );
-        let grid = self.medium.majorants();
         // Steps of `f · t` (at least the minimum) take `ln(t1 / t0) / f` steps over a span
         // beyond `t_floor`, where `f · t` reaches the minimum, and one per minimum step before
         // it. A ray that would need more than the budget (a long span skimming the layer)
@@ -533,9 +532,9 @@ impl HorizonLayer {
                 let ts = t + jitter * dt;
                 t += dt;
                 let q = self.to_layer(eye + dir * ts);
-                if self.medium.skip_empty && !grid.occupied_at(q) {
-                    continue;
-                }
+                // No majorant lookup first: over the layer's reach its cells are hundreds of
+                // metres wide and mostly occupied, so the lookup cost more than the samples it
+                // saved (design.md).
                 let sigma = self.medium.sigma_t(q);
                 out.density_samples += 1;
                 if sigma <= 0.0 {
