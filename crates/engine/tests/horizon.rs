@@ -18,6 +18,15 @@ fn scene(overrides: &[&str]) -> Scene {
     s
 }
 
+/// `s` rendered by a fresh manager on a pool of `threads` threads.
+fn render_on(threads: usize, s: &Scene) -> Frame {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| RenderManager::new().render(s))
+}
+
 fn luminance(c: glam::Vec3) -> f32 {
     0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
 }
@@ -88,14 +97,7 @@ fn no_background_shows_through_the_terrain_from_any_camera() {
 #[test]
 fn identical_pixels_on_one_and_two_threads() {
     let s = scene(&["render.time=12.5"]);
-    let render = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| RenderManager::new().render(&s))
-    };
-    let (a, b): (Frame, Frame) = (render(1), render(2));
+    let (a, b) = (render_on(1, &s), render_on(2, &s));
     assert_eq!(a.radiance, b.radiance);
     assert_eq!(a.stats.triangles_drawn, b.stats.triangles_drawn);
 }
@@ -361,14 +363,7 @@ fn the_far_layer_continues_the_box() {
 #[test]
 fn far_clouds_are_identical_on_one_and_two_threads() {
     let s = scene(&["render.time=12.5", "clouds.horizon=true"]);
-    let render = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| RenderManager::new().render(&s))
-    };
-    let (a, b): (Frame, Frame) = (render(1), render(2));
+    let (a, b) = (render_on(1, &s), render_on(2, &s));
     assert!(a.stats.horizon_ms > 0.0);
     assert_eq!(a.radiance, b.radiance);
 }

@@ -190,13 +190,20 @@ impl RenderManager {
             (Some(_), CloudsToDraw::Draw(CloudSource::Procedural), Some(tex))
                 if scene.clouds.horizon && scene.render.integrator != Integrator::Path =>
             {
-                let mut layer =
-                    self.horizon_layer(scene, tex.clone(), sky.light_dir, sun_on, quality, stats);
+                let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
+                let mut layer = self.horizon_layer(
+                    scene,
+                    eye,
+                    tex.clone(),
+                    sky.light_dir,
+                    sun_on,
+                    quality,
+                    stats,
+                );
                 // The far layer's multiple scattering, as the box's photons found it.
                 if let (Some(m), Some(l)) = (&medium, &scattered)
                     && scene.clouds.multiscatter
                 {
-                    let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
                     let sun_tau = |p: Vec3| sun_grid.as_ref().map_or(0.0, |g| g.tau(p));
                     layer.scattered =
                         ScatteredProfile::measure(m, sun_tau, l, scene.clouds.phase_g as f32, eye);
@@ -218,12 +225,14 @@ impl RenderManager {
         }
     }
 
-    /// The layer beyond the box at the scene's time: its medium (rebuilt per moment, or when
+    /// The layer beyond the box at the scene's time, seen from `eye`: its medium (rebuilt per moment, or when
     /// the camera needs a longer reach) and its sun-depth grid (per sun; later moments shift
     /// it with the wind).
+    #[allow(clippy::too_many_arguments)]
     fn horizon_layer(
         &mut self,
         scene: &Scene,
+        eye: Vec3,
         textures: Arc<CloudTextures>,
         to_sun: Vec3,
         sun_on: bool,
@@ -231,7 +240,6 @@ impl RenderManager {
         stats: &mut FrameStats,
     ) -> HorizonLayer {
         let clouds = &scene.clouds;
-        let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
         let top = (clouds.altitude + clouds.thickness) as f32;
         let reach = reach_for(eye, top, scene.terrain.planet_radius_m);
         let key = MediumKey::new(clouds, scene.render.time, scene.render.skip_empty);
