@@ -388,3 +388,79 @@ fn a_terrain_colour_change_reuses_the_far_clouds() {
         reused.stats.density_samples
     );
 }
+
+/// Previews reuse the far layer's pixels as they reuse the box's: after one orbit step with
+/// the wind on, the far layer too is marched one pixel in four and reprojected elsewhere, and
+/// the picture stays close to a preview marched from scratch, much closer than the last frame
+/// as it was. The profile and the layer's medium are kept across previews, but the
+/// full-quality frame of the same moment equals a render from scratch, and a frame after
+/// `forget_frame_data` measures everything anew.
+#[test]
+fn far_previews_reproject_and_full_frames_stay_fresh() {
+    use cloudscape::output::compare;
+    use cloudscape::render::{Cache, CacheEvent, Quality};
+    let s0 = scene(&[
+        "clouds.horizon=true",
+        "render.width=192",
+        "render.height=160",
+        "clouds.wind_speed=60",
+        "render.time=10",
+        "camera.pitch_deg=4",
+    ]);
+    let mut s1 = s0.clone();
+    s1.camera.yaw_deg += 1.5;
+    s1.render.time += 0.5;
+    let mut r = RenderManager::new();
+    let f0 = r.render_with(&s0, Quality::Preview);
+    let f1 = r.render_with(&s1, Quality::Preview);
+    let mut fresh = s1.clone();
+    fresh.render.temporal_reuse = false;
+    let g1 = RenderManager::new().render_with(&fresh, Quality::Preview);
+    assert_eq!(g1.stats.pixels_reprojected, 0);
+    assert!(f0.stats.horizon_ms > 0.0 && f1.stats.horizon_ms > 0.0);
+    // More pixels are reprojected than the box alone holds: the far layer's are too.
+    let mut box_only = s1.clone();
+    box_only.clouds.horizon = false;
+    let mut rb = RenderManager::new();
+    let mut b0 = s0.clone();
+    b0.clouds.horizon = false;
+    rb.render_with(&b0, Quality::Preview);
+    let box_reused = rb
+        .render_with(&box_only, Quality::Preview)
+        .stats
+        .pixels_reprojected;
+    assert!(
+        f1.stats.pixels_reprojected > box_reused + (192 * 160) / 4,
+        "{} reprojected with the far layer, {box_reused} without",
+        f1.stats.pixels_reprojected
+    );
+    assert!(
+        f1.stats
+            .caches
+            .contains(&(Cache::ScatteredProfile, CacheEvent::Drifted)),
+        "{:?}",
+        f1.stats.caches
+    );
+    let reprojected = compare(&f1.radiance, &g1.radiance, 1.0).rel_rmse;
+    let stale = compare(&f0.radiance, &g1.radiance, 1.0).rel_rmse;
+    assert!(
+        reprojected < 0.05 && reprojected < 0.5 * stale,
+        "reprojected vs fresh: {reprojected} (stale: {stale})"
+    );
+    assert!(f1.radiance.iter().all(|c| c.is_finite()));
+
+    let full = r.render(&s1);
+    assert_eq!(full.stats.pixels_reprojected, 0);
+    assert_eq!(full.radiance, RenderManager::new().render(&s1).radiance);
+    r.forget_frame_data();
+    let again = r.render(&s1);
+    assert!(
+        again
+            .stats
+            .caches
+            .contains(&(Cache::ScatteredProfile, CacheEvent::Rebuilt)),
+        "{:?}",
+        again.stats.caches
+    );
+    assert_eq!(again.radiance, full.radiance);
+}

@@ -45,6 +45,9 @@ pub enum Cache {
     /// The air's transmittance and in-scattering over the view's frustum
     /// (`sky.aerial_perspective`).
     AerialPerspective,
+    /// The far layer's multiple-scattering profile, measured on the box's photons
+    /// (`clouds.horizon`).
+    ScatteredProfile,
 }
 
 /// What a frame did with a cache.
@@ -185,6 +188,7 @@ impl Cache {
             Cache::CloudLayer => "cloud_layer",
             Cache::EdgeClouds => "edge_clouds",
             Cache::AerialPerspective => "aerial_perspective",
+            Cache::ScatteredProfile => "scattered_profile",
         }
     }
 }

@@ -6,6 +6,7 @@ use std::time::Instant;
 use glam::Vec3;
 
 use super::cache::CloudLayerKey;
+use super::clouds::temporal::{CloudHistory, INTERLEAVE};
 use super::passes::estimate::{Finished, estimate_error};
 use super::passes::horizon::{composite, march_far_clouds};
 use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
@@ -125,12 +126,38 @@ impl RenderManager {
                     let key = CloudLayerKey::new(scene, quality, self.reference_refinement);
                     let far = match &self.far_clouds {
                         Some((k, f)) if *k == key => Some(f.clone()),
-                        _ => march_far_clouds(&frame, layer, ctx, inv_depth, cancel)
-                            .map(Arc::new)
-                            .inspect(|f| {
+                        _ => {
+                            // Previews reuse the last preview's far pixels as the box's do.
+                            let temporal = quality == Quality::Preview
+                                && scene.render.integrator == Integrator::Fast
+                                && scene.render.temporal_reuse;
+                            let history_key = temporal.then(|| CloudHistory::key_of(scene));
+                            let (marched, phase) = {
+                                let history = match (&self.far_history, &history_key) {
+                                    (Some(h), Some(k)) if h.reusable(k, &view, scene) => Some(h),
+                                    _ => None,
+                                };
+                                let phase = history.map_or(0, |h| h.phase + 1) % INTERLEAVE.len();
+                                let f = march_far_clouds(
+                                    &frame, layer, ctx, inv_depth, history, cancel,
+                                );
+                                (f, phase)
+                            };
+                            marched.map(Arc::new).inspect(|f| {
                                 far_marched = true;
                                 self.far_clouds = Some((key, f.clone()));
-                            }),
+                                if let Some(k) = history_key {
+                                    self.far_history = Some(CloudHistory {
+                                        key: k,
+                                        view,
+                                        time: scene.render.time,
+                                        wind: scene.clouds.wind_velocity().as_vec3(),
+                                        phase,
+                                        layer: f.clone(),
+                                    });
+                                }
+                            })
+                        }
                     };
                     if let Some(f) = &far {
                         composite(&f.behind, w as usize, &mut color, air(&frame));
@@ -159,6 +186,7 @@ impl RenderManager {
                 if far_marched {
                     stats.view_rays += far.view_rays;
                     stats.density_samples += far.density_samples;
+                    stats.pixels_reprojected += far.reprojected;
                 }
             }
 

@@ -240,6 +240,8 @@ pub struct RenderManager {
     /// The far layer's pixels of the last frame (`clouds.horizon`), for frames that change
     /// only the terrain's colour.
     far_clouds: Option<(CloudLayerKey, Arc<passes::horizon::FarClouds>)>,
+    /// The far layer's last preview, for temporal reuse.
+    far_history: Option<passes::horizon::FarHistory>,
     /// The clouds in front of the edge pixels' sub-samples (`render.antialias`).
     edge_clouds: Option<passes::antialias::EdgeClouds>,
     /// The air over the last view's frustum (`sky.aerial_perspective`).
@@ -351,9 +353,11 @@ impl RenderManager {
     }
 
     /// Drops what belongs to one moment of the scene (cloud medium, sun-depth grid, terrain
-    /// shading, cloud layer, preview history) and keeps the setup caches (mesh, noise textures,
-    /// sky tables) and what depends on the camera only (terrain raster, sky background): the
-    /// next frame costs what a frame at a new time costs. Used to time still frames.
+    /// shading, cloud layer and far clouds, preview history) and keeps the setup caches
+    /// (mesh, noise textures, sky tables), what depends on the camera only (terrain raster,
+    /// sky background) and the far layer's sun-depth grids, which a new moment takes shifted
+    /// with the wind: the next frame costs what a frame at a new time costs. Used to time
+    /// still frames.
     pub fn forget_frame_data(&mut self) {
         self.medium = None;
         self.sun_grid = None;
@@ -364,6 +368,9 @@ impl RenderManager {
         self.edge_clouds = None;
         self.history = None;
         self.path = None;
+        self.horizon.forget_moment();
+        self.far_clouds = None;
+        self.far_history = None;
     }
 
     /// Renders one frame of a validated scene at full quality.

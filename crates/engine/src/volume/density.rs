@@ -310,12 +310,46 @@ impl CloudMedium {
         Self::procedural(&layer, time_s, Some(textures), bounds, false)
     }
 
+    /// [`Self::layer_to_horizon`] with one majorant cell over the whole square (σt never
+    /// exceeds the density): for what reads no majorants, as the far march does, which then
+    /// skips the fine grid's build at every moment. The field is the same.
+    pub fn layer_to_horizon_coarse(
+        clouds: &Clouds,
+        time_s: f64,
+        textures: Arc<CloudTextures>,
+        centre_xz: glam::Vec2,
+        half_m: f32,
+    ) -> CloudMedium {
+        let (lo, hi) = (clouds.box_min(), clouds.box_max());
+        let bounds = Aabb::new(
+            Vec3::new(centre_xz.x - half_m, lo.y, centre_xz.y - half_m),
+            Vec3::new(centre_xz.x + half_m, hi.y, centre_xz.y + half_m),
+        );
+        let mut layer = clouds.clone();
+        layer.horizon = true;
+        layer.shape = CloudShape::Worley;
+        Self::procedural_with(&layer, time_s, Some(textures), bounds, false, false)
+    }
+
     fn procedural(
         clouds: &Clouds,
         time_s: f64,
         textures: Option<Arc<CloudTextures>>,
         bounds: Aabb,
         walls: bool,
+    ) -> CloudMedium {
+        Self::procedural_with(clouds, time_s, textures, bounds, walls, true)
+    }
+
+    /// The procedural medium, with its fine majorant grid or (`fine_majorants = false`) one
+    /// cell of the density over the whole box.
+    fn procedural_with(
+        clouds: &Clouds,
+        time_s: f64,
+        textures: Option<Arc<CloudTextures>>,
+        bounds: Aabb,
+        walls: bool,
+        fine_majorants: bool,
     ) -> CloudMedium {
         let density = clouds.density as f32;
         let field = match (clouds.shape, textures) {
@@ -348,7 +382,9 @@ impl CloudMedium {
             field,
             majorant: MajorantGrid::new([1, 1, 1], bounds.size(), bounds.min, vec![density]),
         };
-        medium.majorant = medium.build_majorants();
+        if fine_majorants {
+            medium.majorant = medium.build_majorants();
+        }
         medium
     }
 

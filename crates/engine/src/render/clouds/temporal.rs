@@ -19,7 +19,7 @@ use crate::scene::Scene;
 /// does not show nearby — a cloud edge seen from a moved camera, a wrong depth — the clamp
 /// removes it; in smooth regions it changes nothing (the neighbourhood clamp of temporal
 /// antialiasing).
-pub(super) fn clamp_to_fresh_neighbours(
+pub(in crate::render) fn clamp_to_fresh_neighbours(
     hist: &Reprojection<'_>,
     w: usize,
     h: usize,
@@ -76,7 +76,8 @@ pub(super) fn clamp_to_fresh_neighbours(
 pub(in crate::render) const INTERLEAVE: [(usize, usize); 4] = [(0, 0), (1, 1), (1, 0), (0, 1)];
 
 /// The last preview's cloud layer and where it was seen from: the source of temporal reuse.
-pub(in crate::render) struct CloudHistory {
+/// `L` is what was kept: the box's [`CloudLayer`], or the far layer's two parts.
+pub(in crate::render) struct CloudHistory<L = Arc<CloudLayer>> {
     /// The frame's scene with the camera and the time left out.
     pub(in crate::render) key: CloudLayerKey,
     pub(in crate::render) view: View,
@@ -84,14 +85,15 @@ pub(in crate::render) struct CloudHistory {
     pub(in crate::render) wind: Vec3,
     /// Position in [`INTERLEAVE`] of the pixels that frame marched.
     pub(in crate::render) phase: usize,
-    pub(in crate::render) layer: Arc<CloudLayer>,
+    pub(in crate::render) layer: L,
 }
 
 /// How a preview frame reuses the last one: the pixels of this frame's phase are marched, the
 /// others are looked up where their cloud was in the last frame, moved by the wind.
 pub(in crate::render) struct Reprojection<'a> {
     pub(in crate::render) prev: &'a View,
-    pub(in crate::render) layer: &'a CloudLayer,
+    /// The last frame's pixels.
+    pub(in crate::render) pixels: &'a [CloudPixel],
     /// The wind's displacement of the clouds since the last frame (world metres).
     pub(in crate::render) drift: Vec3,
     pub(in crate::render) phase: (usize, usize),
@@ -100,6 +102,7 @@ pub(in crate::render) struct Reprojection<'a> {
 }
 
 impl CloudHistory {
+    /// What a history is kept under: the scene without its camera and time.
     pub(in crate::render) fn key_of(scene: &Scene) -> CloudLayerKey {
         let mut s = scene.clone();
         s.camera = Scene::default().camera;
@@ -107,33 +110,52 @@ impl CloudHistory {
         CloudLayerKey::new(&s, Quality::Preview, 0.0)
     }
 
-    /// How the frame of `scene` seen through `view` reuses this one, if it can: the same
-    /// scene but for the camera and the time, the same image size, at most
-    /// `TEMPORAL_MAX_GAP_S` apart in time and with the eye moved by at most
-    /// `TEMPORAL_MAX_EYE_MOVE` of its distance to the pivot.
+    /// How the box's frame of `scene` seen through `view` reuses this one, if it can
+    /// ([`CloudHistory::reusable`]).
     pub(in crate::render) fn reprojection(
         &self,
         key: &CloudLayerKey,
         view: &View,
         scene: &Scene,
     ) -> Option<Reprojection<'_>> {
+        self.reusable(key, view, scene)
+            .then(|| self.reprojection_of(&self.layer.pixels, scene))
+    }
+}
+
+impl<L> CloudHistory<L> {
+    /// Whether the frame of `scene` seen through `view` can reuse this one: the same scene
+    /// but for the camera and the time, the same image size, at most `TEMPORAL_MAX_GAP_S`
+    /// apart in time and with the eye moved by at most `TEMPORAL_MAX_EYE_MOVE` of its
+    /// distance to the pivot.
+    pub(in crate::render) fn reusable(
+        &self,
+        key: &CloudLayerKey,
+        view: &View,
+        scene: &Scene,
+    ) -> bool {
         let dt = scene.render.time - self.time;
         let moved = (view.eye - self.view.eye).length();
-        let ok = self.key == *key
+        self.key == *key
             && (self.view.width, self.view.height) == (view.width, view.height)
             && dt.abs() <= TEMPORAL_MAX_GAP_S
-            && moved <= TEMPORAL_MAX_EYE_MOVE * scene.camera.distance as f32;
-        if !ok {
-            return None;
-        }
-        let phase_index = self.phase;
-        Some(Reprojection {
+            && moved <= TEMPORAL_MAX_EYE_MOVE * scene.camera.distance as f32
+    }
+
+    /// The reprojection of `pixels`, kept in this history, into the frame of `scene`.
+    pub(in crate::render) fn reprojection_of<'a>(
+        &'a self,
+        pixels: &'a [CloudPixel],
+        scene: &Scene,
+    ) -> Reprojection<'a> {
+        let dt = scene.render.time - self.time;
+        Reprojection {
             prev: &self.view,
-            layer: &self.layer,
+            pixels,
             drift: self.wind * dt as f32,
-            phase: INTERLEAVE[phase_index],
-            phase_index,
-        })
+            phase: INTERLEAVE[self.phase],
+            phase_index: self.phase,
+        }
     }
 }
 
@@ -169,7 +191,7 @@ impl Reprojection<'_> {
         t1: f32,
     ) -> Option<CloudPixel> {
         let (w, h) = (self.prev.width as usize, self.prev.height as usize);
-        let last = &self.layer.pixels;
+        let last = self.pixels;
         let mut z = last[j * w + i].depth;
         if z <= 0.0 {
             z = 0.5 * (t0 + t1);

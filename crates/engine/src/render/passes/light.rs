@@ -49,8 +49,27 @@ pub(in crate::render) struct Light {
 /// no walls, so the shift is exact).
 #[derive(Default)]
 pub(in crate::render) struct HorizonCache {
-    medium: Option<(MediumKey, u32, Arc<CloudMedium>)>,
+    /// The layer's medium: its moment, reach, whether it has fine majorants.
+    medium: Option<(MediumKey, u32, bool, Arc<CloudMedium>)>,
     sun: Option<(FarSunKey, FarSunGrids)>,
+    profile: Option<(ProfileKey, Option<ScatteredProfile>)>,
+}
+
+impl HorizonCache {
+    /// Drops what belongs to one moment (the medium, the profile measured on the box's
+    /// light) and keeps the sun-depth grids, which any later moment takes shifted with the
+    /// wind, exactly.
+    pub(in crate::render) fn forget_moment(&mut self) {
+        self.medium = None;
+        self.profile = None;
+    }
+}
+
+/// What the far layer's scattering profile was measured on: the box's scattered light (its
+/// moment, sun, optics and quality) and the eye.
+struct ProfileKey {
+    light: ScatteredKey,
+    eye: [u32; 3],
 }
 
 /// What the layer's sun-depth grids were built for: the medium (its moment), the sun, the
@@ -204,9 +223,28 @@ impl RenderManager {
                 if let (Some(m), Some(l)) = (&medium, &scattered)
                     && scene.clouds.multiscatter
                 {
-                    let sun_tau = |p: Vec3| sun_grid.as_ref().map_or(0.0, |g| g.tau(p));
-                    layer.scattered =
-                        ScatteredProfile::measure(m, sun_tau, l, scene.clouds.phase_g as f32, eye);
+                    let key = ProfileKey {
+                        light: ScatteredKey {
+                            medium: MediumKey::new(
+                                &scene.clouds,
+                                scene.render.time,
+                                scene.render.skip_empty,
+                            ),
+                            to_sun: sky.light_dir.to_array().map(f32::to_bits),
+                            albedo_g: [
+                                scene.clouds.albedo.to_bits(),
+                                scene.clouds.phase_g.to_bits(),
+                            ],
+                            photons: scene.clouds.multiscatter_photons,
+                            sky: ambient.max_element() > 0.0,
+                            quality,
+                        },
+                        eye: eye.to_array().map(f32::to_bits),
+                    };
+                    layer.scattered = self.scattered_profile(key, stats, || {
+                        let sun_tau = |p: Vec3| sun_grid.as_ref().map_or(0.0, |g| g.tau(p));
+                        ScatteredProfile::measure(m, sun_tau, l, scene.clouds.phase_g as f32, eye)
+                    });
                 }
                 Some(Arc::new(layer))
             }
@@ -244,11 +282,43 @@ impl RenderManager {
         let reach = reach_for(eye, top, scene.terrain.planet_radius_m);
         let key = MediumKey::new(clouds, scene.render.time, scene.render.skip_empty);
         let cache = &mut self.horizon;
+        let sun_key = to_sun.to_array().map(f32::to_bits);
+        let snap = |v: f32| (v / FAR_SUN_CENTRE_STEP_M).round() * FAR_SUN_CENTRE_STEP_M;
+        let centre = glam::Vec2::new(snap(eye.x), snap(eye.z));
+        let centre_key = [centre.x.to_bits(), centre.y.to_bits()];
+        // The last sun-depth grids, shifted with the wind, while they serve.
+        let cached = match &cache.sun {
+            Some((k, grids))
+                if sun_on
+                    && k.to_sun == sun_key
+                    && k.reach == reach.to_bits()
+                    && k.centre == centre_key
+                    && (k.quality == quality || k.quality == Quality::Full) =>
+            {
+                k.medium
+                    .drift_to(&key)
+                    .filter(|d| d.length() <= HORIZON_MAX_DRIFT * FAR_SUN_NESTED_HALF_M[0])
+                    .map(|d| {
+                        grids
+                            .iter()
+                            .map(|(g, c, half)| (Arc::new(g.drifted(d)), *c, *half))
+                            .collect::<Vec<_>>()
+                    })
+            }
+            _ => None,
+        };
+        // Only the grids' build reads the layer's majorants: without it, one cell will do.
+        let fine = sun_on && cached.is_none();
         let medium = match &cache.medium {
-            Some((k, r, m)) if *k == key && *r == reach.to_bits() => m.clone(),
+            Some((k, r, f, m)) if *k == key && *r == reach.to_bits() && (*f || !fine) => m.clone(),
             _ => {
+                let build = if fine {
+                    CloudMedium::layer_to_horizon
+                } else {
+                    CloudMedium::layer_to_horizon_coarse
+                };
                 let m = Arc::new(
-                    CloudMedium::layer_to_horizon(
+                    build(
                         clouds,
                         scene.render.time,
                         textures.clone(),
@@ -257,34 +327,11 @@ impl RenderManager {
                     )
                     .with_skipping(scene.render.skip_empty),
                 );
-                cache.medium = Some((key.clone(), reach.to_bits(), m.clone()));
+                cache.medium = Some((key.clone(), reach.to_bits(), fine, m.clone()));
                 m
             }
         };
-        let sun_key = to_sun.to_array().map(f32::to_bits);
-        let snap = |v: f32| (v / FAR_SUN_CENTRE_STEP_M).round() * FAR_SUN_CENTRE_STEP_M;
-        let centre = glam::Vec2::new(snap(eye.x), snap(eye.z));
-        let centre_key = [centre.x.to_bits(), centre.y.to_bits()];
         let sun_grids = if sun_on {
-            let cached = match &cache.sun {
-                Some((k, grids))
-                    if k.to_sun == sun_key
-                        && k.reach == reach.to_bits()
-                        && k.centre == centre_key
-                        && (k.quality == quality || k.quality == Quality::Full) =>
-                {
-                    k.medium
-                        .drift_to(&key)
-                        .filter(|d| d.length() <= HORIZON_MAX_DRIFT * FAR_SUN_NESTED_HALF_M[0])
-                        .map(|d| {
-                            grids
-                                .iter()
-                                .map(|(g, c, half)| (Arc::new(g.drifted(d)), *c, *half))
-                                .collect::<Vec<_>>()
-                        })
-                }
-                _ => None,
-            };
             match cached {
                 Some(g) => {
                     stats
@@ -336,6 +383,44 @@ impl RenderManager {
                 Quality::Preview => 2.0 * FAR_STEP_FRACTION,
             },
         }
+    }
+
+    /// The far layer's scattering profile for `key`. A full frame measures it anew unless
+    /// the same light was measured from the same eye. A preview keeps the last one while
+    /// the sun and the optics stay: the profile is a mean over the box's clouds by depth
+    /// toward the sun and by height, which neither the wind nor the camera's path shifts by
+    /// much, and measuring it costs more than the rest of a preview's light pass.
+    fn scattered_profile(
+        &mut self,
+        key: ProfileKey,
+        stats: &mut FrameStats,
+        measure: impl FnOnce() -> Option<ScatteredProfile>,
+    ) -> Option<ScatteredProfile> {
+        let quality = key.light.quality;
+        if let Some((k, p)) = &self.horizon.profile {
+            let exact = k.light.medium == key.light.medium
+                && k.light.same_light(&key.light)
+                && k.eye == key.eye
+                && (k.light.quality == quality || k.light.quality == Quality::Full);
+            if exact {
+                stats
+                    .caches
+                    .push((Cache::ScatteredProfile, CacheEvent::Hit));
+                return p.clone();
+            }
+            if quality == Quality::Preview && k.light.same_light(&key.light) {
+                stats
+                    .caches
+                    .push((Cache::ScatteredProfile, CacheEvent::Drifted));
+                return p.clone();
+            }
+        }
+        let p = measure();
+        stats
+            .caches
+            .push((Cache::ScatteredProfile, CacheEvent::Rebuilt));
+        self.horizon.profile = Some((key, p.clone()));
+        p
     }
 
     /// The cloud medium at the scene's time (rebuilt when the cloud shape or the time change).
