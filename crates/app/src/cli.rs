@@ -271,6 +271,10 @@ struct BenchArgs {
     /// Leave out the skips-and-caches section (the presets).
     #[arg(long)]
     no_skips: bool,
+    /// Leave out the `patch` and `horizon` sections (the same still, anti-aliasing and orbit
+    /// measurements on the 12 km patch and on the `horizon` preset) and the budgets from them.
+    #[arg(long)]
+    no_sections: bool,
     /// Frames of the animation section (`render --frames` at 24 fps against frames rendered
     /// alone); 0 leaves it out.
     #[arg(long, default_value_t = 24, value_name = "N")]
@@ -730,7 +734,7 @@ fn render(a: RenderArgs) -> anyhow::Result<ExitCode> {
 
 fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
     use crate::report::bench::markdown;
-    use cloudscape::bench::{BenchConfig, run};
+    use cloudscape::bench::{BenchConfig, run, run_with_sections};
     let scene = a.source.load()?;
     if let Some(j) = &a.json {
         check_output_path(j, "--json")?;
@@ -779,10 +783,15 @@ fn bench(a: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     let t0 = std::time::Instant::now();
     let spinner = crate::progress::spinner(a.quiet);
-    let report = run(&cfg, &mut |stage| {
+    let mut progress = |stage: &str| {
         log::info!("[{:>6.1} s] {stage}", t0.elapsed().as_secs_f64());
         spinner.set_message(stage.to_string());
-    });
+    };
+    let report = if a.no_sections {
+        run(&cfg, &mut progress)
+    } else {
+        run_with_sections(&cfg, &mut progress)
+    };
     spinner.finish_and_clear();
     let report_md = markdown(&report);
     emit(&report_md)?;

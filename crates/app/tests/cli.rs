@@ -377,7 +377,7 @@ fn bench_writes_the_contract_keys() {
     );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    for key in [
+    let keys = [
         "seed_ms",
         "default_ms",
         "seed_error",
@@ -395,10 +395,45 @@ fn bench_writes_the_contract_keys() {
         "animation_frame_ms_median",
         "aa_error",
         "aa_cost",
-    ] {
+    ];
+    for key in keys {
         let x = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x >= 0.0, "{key} = {}", v[key]);
     }
+    // The sections: the default scene is the patch, so `patch` repeats the top level; the
+    // `horizon` preset is measured with the same keys (no animation in a section), its far
+    // clouds included; the budgets come from both.
+    assert_eq!(v["patch"]["repeats_top_level"], true);
+    assert_eq!(v["patch"]["default_ms"], v["default_ms"]);
+    let h = &v["horizon"];
+    for key in keys.iter().filter(|k| **k != "animation_frame_ms_median") {
+        let x = h[key].as_f64().unwrap_or(f64::NAN);
+        assert!(x.is_finite() && x >= 0.0, "horizon.{key} = {}", h[key]);
+    }
+    assert!(h.get("repeats_top_level").is_none() && h["patch"].is_null());
+    assert!(
+        h["still"][1]["horizon_ms"]["median"].as_f64() > Some(0.0),
+        "{h}"
+    );
+    assert!(h["interactive"]["pass_ms"]["far_clouds"].as_f64() > Some(0.0));
+    assert!(v["still"][1]["horizon_ms"]["median"].as_f64() < Some(0.01));
+    let b = &v["budgets"];
+    for key in [
+        "horizon_over_patch_frame",
+        "horizon_terrain_ms",
+        "horizon_preview_terrain_ms",
+        "horizon_orbit_ms_median",
+        "horizon_orbit_ms_p95",
+    ] {
+        assert!(
+            b[key].as_f64().is_some_and(|x| x > 0.0),
+            "budgets.{key}: {b}"
+        );
+    }
+    assert!(
+        stdout.contains("The landscape's budgets") && stdout.contains("## Section `horizon`"),
+        "{stdout}"
+    );
     // Anti-aliasing brings the frame closer to the box-filtered one.
     let aa = &v["antialias"];
     assert!(aa["aa_error"].as_f64() < aa["no_aa_error"].as_f64(), "{aa}");
@@ -426,10 +461,18 @@ fn bench_writes_the_contract_keys() {
     assert_eq!(v["interactive"]["checks"].as_array().map(Vec::len), Some(2));
     // The orbit's per-pass medians add up to no more than its median frame.
     let p = &v["interactive"]["pass_ms"];
-    let passes: f64 = ["light", "terrain", "sky", "clouds", "tonemap"]
-        .iter()
-        .map(|k| p[*k].as_f64().unwrap_or(f64::NAN))
-        .sum();
+    let passes: f64 = [
+        "setup",
+        "light",
+        "terrain",
+        "sky",
+        "clouds",
+        "far_clouds",
+        "tonemap",
+    ]
+    .iter()
+    .map(|k| p[*k].as_f64().unwrap_or(f64::NAN))
+    .sum();
     assert!(passes > 0.0 && passes <= 1.5 * v["frame_ms_median"].as_f64().unwrap_or(0.0));
     assert!(stdout.contains("median pass times per frame"));
 }

@@ -464,3 +464,35 @@ fn far_previews_reproject_and_full_frames_stay_fresh() {
     );
     assert_eq!(again.radiance, full.radiance);
 }
+
+/// `reference` marches the far layer `REFERENCE_FAR_REFINEMENT` times finer than `fast`, and
+/// its frames converge with the step count: at a quarter of the reference's refinement (the
+/// fast march's far steps) the frame is further from a 4× refined reference than the
+/// reference is, by more than twice.
+#[test]
+fn the_reference_far_march_converges_with_step_count() {
+    use cloudscape::output::compare;
+    let s = scene(&[
+        "clouds.horizon=true",
+        "render.integrator=\"reference\"",
+        "render.width=96",
+        "render.height=72",
+        "camera.pitch_deg=3",
+        "terrain.enabled=false",
+    ]);
+    let at = |refinement: f32| {
+        let mut r = RenderManager::new();
+        r.reference_refinement = refinement;
+        r.render(&s)
+    };
+    let (coarse, reference, fine) = (at(0.25), at(1.0), at(4.0));
+    assert!(reference.stats.horizon_ms > 0.0);
+    let e_coarse = compare(&coarse.radiance, &fine.radiance, 1.0).rel_rmse;
+    let e_reference = compare(&reference.radiance, &fine.radiance, 1.0).rel_rmse;
+    eprintln!("far march against 4× refined: coarse {e_coarse:.5}, reference {e_reference:.5}");
+    assert!(e_coarse > 0.0, "the refinement changes the far layer");
+    assert!(
+        e_reference < 0.5 * e_coarse,
+        "reference {e_reference} against coarse {e_coarse}"
+    );
+}

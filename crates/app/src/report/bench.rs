@@ -13,13 +13,13 @@ pub fn markdown(r: &BenchReport) -> String {
     );
     let _ = writeln!(
         s,
-        "| integrator | total ms (min–max) | light | terrain | sky | clouds | composite | density samples/px | light samples/px | rel. RMSE | over cloud pixels | PSNR dB |"
+        "| integrator | total ms (min–max) | light | terrain | sky | clouds | far clouds | composite | density samples/px | light samples/px | rel. RMSE | over cloud pixels | PSNR dB |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for x in &r.still {
         let _ = writeln!(
             s,
-            "| {} | {:.0} ({:.0}–{:.0}) | {:.0} | {:.1} | {:.1} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} % | {:.2} % | {:.1} |",
+            "| {} | {:.0} ({:.0}–{:.0}) | {:.0} | {:.1} | {:.1} | {:.0} | {:.0} | {:.1} | {:.1} | {:.1} | {:.2} % | {:.2} % | {:.1} |",
             x.name,
             x.total_ms.median,
             x.total_ms.min,
@@ -28,6 +28,7 @@ pub fn markdown(r: &BenchReport) -> String {
             x.terrain_ms.median,
             x.sky_ms.median,
             x.clouds_ms.median,
+            x.horizon_ms.median,
             x.composite_ms.median,
             x.density_samples_per_pixel,
             x.light_samples_per_pixel,
@@ -135,7 +136,7 @@ pub fn markdown(r: &BenchReport) -> String {
     }
     let _ = writeln!(
         s,
-        "\nmedian pass times per frame (ms):\n\n| path | sun-depth grid | terrain | sky | clouds | tone map |\n|---|---|---|---|---|---|"
+        "\nmedian pass times per frame (ms):\n\n| path | setup | sun-depth grid | terrain | sky | clouds | far clouds | tone map |\n|---|---|---|---|---|---|---|---|"
     );
     for (name, i) in [
         ("viewer (temporal reuse on)", &r.interactive),
@@ -144,8 +145,8 @@ pub fn markdown(r: &BenchReport) -> String {
         let p = &i.pass_ms;
         let _ = writeln!(
             s,
-            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
-            name, p.light, p.terrain, p.sky, p.clouds, p.tonemap
+            "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            name, p.setup, p.light, p.terrain, p.sky, p.clouds, p.far_clouds, p.tonemap
         );
     }
     let _ = writeln!(
@@ -244,6 +245,47 @@ pub fn markdown(r: &BenchReport) -> String {
         let _ = writeln!(
             s,
             "peak resident memory after the still frames (default and seed): {m:.0} MiB"
+        );
+    }
+    if let Some(b) = &r.budgets {
+        let _ = writeln!(
+            s,
+            "\n## The landscape's budgets (sections `patch` and `horizon` below)\n\n| | measured | budget | met |\n|---|---|---|---|"
+        );
+        for (name, value, budget, met) in b.rows() {
+            let _ = writeln!(
+                s,
+                "| {name} | {value:.1} | {budget:.0} | {} |",
+                if met { "yes" } else { "no" }
+            );
+        }
+    }
+    for (name, section, what) in [
+        (
+            "patch",
+            &r.patch,
+            "the 12 km patch (`terrain.lod` and `clouds.horizon` off)",
+        ),
+        (
+            "horizon",
+            &r.horizon,
+            "the `horizon` preset (terrain and clouds to the horizon)",
+        ),
+    ] {
+        let Some(x) = section else { continue };
+        if x.repeats_top_level {
+            let _ = writeln!(
+                s,
+                "\nSection `{name}`: the bench's own scene is {what}, so the section repeats the numbers above."
+            );
+            continue;
+        }
+        let _ = writeln!(
+            s,
+            "\n## Section `{name}`: {what}\n\n{}",
+            markdown(x)
+                .replace("\n## ", "\n### ")
+                .replacen("## ", "### ", 1)
         );
     }
     let _ = writeln!(s, "bench time: {:.0} s", r.bench_seconds);

@@ -31,8 +31,8 @@ mod report;
 
 use report::percentile_sorted;
 pub use report::{
-    AnimationResult, AntialiasResult, BenchReport, EstimatePair, InteractiveResult, OrbitPasses,
-    ScalingRow, SkipRow, Stat, StillResult,
+    AnimationResult, AntialiasResult, BenchReport, EstimatePair, InteractiveResult,
+    LandscapeBudgets, OrbitPasses, ScalingRow, SkipRow, Stat, StillResult,
 };
 
 /// The design's method: `seed` at 240 view / 8 light steps.
@@ -235,6 +235,7 @@ fn still_result(
         terrain_ms: stat(|s| s.terrain_ms),
         sky_ms: stat(|s| s.sky_ms),
         clouds_ms: stat(|s| s.clouds_ms),
+        horizon_ms: stat(|s| s.horizon_ms),
         composite_ms: Stat::of(&runs.composite),
         cloud_pass_ms: stat(|s| s.clouds_ms + s.light_ms).median,
         view_rays: last_stats.view_rays,
@@ -274,7 +275,7 @@ fn orbit(
         .collect();
     let exposure = scene.render.exposure as f32;
     let (mut times, mut kept) = (Vec::new(), Vec::new());
-    let mut passes: Vec<[f64; 5]> = Vec::new();
+    let mut passes: Vec<[f64; 7]> = Vec::new();
     let (mut pw, mut ph) = (0, 0);
     let (mut share_sum, mut drifted) = (0.0f64, 0u32);
     for k in 0..frames {
@@ -297,6 +298,8 @@ fn orbit(
             st.sky_ms,
             st.clouds_ms,
             ms_since(t_tonemap),
+            st.setup_ms,
+            st.horizon_ms,
         ]);
         std::hint::black_box(bytes);
         (pw, ph) = (f.width, f.height);
@@ -342,6 +345,8 @@ fn orbit(
                     sky: m(2),
                     clouds: m(3),
                     tonemap: m(4),
+                    setup: m(5),
+                    far_clouds: m(6),
                 }
             },
         },
@@ -701,7 +706,88 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
         antialias,
         error_estimates,
         bench_seconds: t_bench.elapsed().as_secs_f64(),
+        patch: None,
+        horizon: None,
+        repeats_top_level: false,
+        budgets: None,
     }
+}
+
+/// Whether `scene` is the 12 km patch: neither the terrain nor the clouds go to the horizon.
+pub fn is_patch(scene: &Scene) -> bool {
+    !scene.terrain.lod && !scene.clouds.horizon
+}
+
+/// Whether `scene` draws both the terrain and the clouds to the horizon.
+pub fn is_horizon(scene: &Scene) -> bool {
+    scene.terrain.lod && scene.clouds.horizon
+}
+
+/// The patch scene at the size of `like`: the bundled default scene with the terrain and
+/// the clouds kept to their boxes.
+pub fn patch_scene(like: &Scene) -> Scene {
+    let mut s = Scene::bundled_default();
+    s.terrain.lod = false;
+    s.clouds.horizon = false;
+    s.render.width = like.render.width;
+    s.render.height = like.render.height;
+    s
+}
+
+/// The `horizon` preset at the size of `like`.
+pub fn horizon_scene(like: &Scene) -> Scene {
+    // The embedded preset is checked by a unit test; fall back to the key defaults anyway.
+    let mut s = crate::scene::parse_scene(crate::scene::HORIZON_SCENE_TOML, "horizon.toml")
+        .unwrap_or_default();
+    s.render.width = like.render.width;
+    s.render.height = like.render.height;
+    s
+}
+
+/// The bench of a section's scene: the still frames, anti-aliasing and the orbit as `cfg`
+/// asks (at most four orbit checks), without scaling, animation and skips.
+fn section_config(cfg: &BenchConfig, scene: Scene) -> BenchConfig {
+    BenchConfig {
+        scene,
+        frames: cfg.frames,
+        runs: cfg.runs,
+        checks: cfg.checks.min(4),
+        check_refinement: cfg.check_refinement,
+        scaling_threads: Vec::new(),
+        skip_scenes: Vec::new(),
+        animation_frames: 0,
+    }
+}
+
+/// [`run`], then the `patch` and `horizon` sections (each measured anew unless the bench's
+/// own scene is that scene) and the landscape's budgets from them.
+pub fn run_with_sections(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
+    let mut report = run(cfg, progress);
+    let copy = || {
+        Box::new(BenchReport {
+            repeats_top_level: true,
+            ..report.clone()
+        })
+    };
+    let section = |name: &str, scene: Scene, progress: &mut dyn FnMut(&str)| {
+        Box::new(run(&section_config(cfg, scene), &mut |stage| {
+            progress(&format!("{name}: {stage}"));
+        }))
+    };
+    let patch = if is_patch(&cfg.scene) {
+        copy()
+    } else {
+        section("patch", patch_scene(&cfg.scene), progress)
+    };
+    let horizon = if is_horizon(&cfg.scene) {
+        copy()
+    } else {
+        section("horizon", horizon_scene(&cfg.scene), progress)
+    };
+    report.budgets = Some(LandscapeBudgets::of(&patch, &horizon));
+    report.patch = Some(patch);
+    report.horizon = Some(horizon);
+    report
 }
 
 #[cfg(test)]

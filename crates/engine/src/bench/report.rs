@@ -55,6 +55,8 @@ pub struct StillResult {
     pub sky_ms: Stat,
     /// The cloud pass (ms).
     pub clouds_ms: Stat,
+    /// The far-cloud pass (`clouds.horizon`; ms).
+    pub horizon_ms: Stat,
     /// Tone mapping to 8-bit sRGB (what the viewer's worker does after each render).
     pub composite_ms: Stat,
     /// The cloud pass including its light data: `clouds_ms + light_ms` (per-run medians).
@@ -134,6 +136,11 @@ pub struct OrbitPasses {
     pub clouds: f64,
     /// The tone map (ms).
     pub tonemap: f64,
+    /// Setup (ms): with `terrain.lod`, choosing and building the blocks around the moved
+    /// camera.
+    pub setup: f64,
+    /// The far-cloud pass (`clouds.horizon`; ms).
+    pub far_clouds: f64,
 }
 
 /// One row of the scaling section.
@@ -276,6 +283,91 @@ pub struct BenchReport {
     pub error_estimates: Vec<EstimatePair>,
     /// Time the bench took (s).
     pub bench_seconds: f64,
+    /// The same measurements on the 12 km patch (`terrain.lod` and `clouds.horizon` off, the
+    /// scene the design's method is compared on), when the bench's own scene is not it; a
+    /// copy of the top level when it is. Its own sections are left out; its scaling,
+    /// animation and skips sections are empty.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub patch: Option<Box<BenchReport>>,
+    /// The same measurements on the `horizon` preset (terrain and clouds to the horizon), or a
+    /// copy of the top level when the bench's own scene reaches the horizon.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<Box<BenchReport>>,
+    /// Whether this section is a copy of the top level (the bench's own scene is the
+    /// section's scene).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub repeats_top_level: bool,
+    /// The landscape's budgets, from the `patch` and `horizon` sections.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub budgets: Option<LandscapeBudgets>,
+}
+
+/// What the landscape to the horizon costs against its budgets, measured in one bench run.
+#[derive(Clone, Debug, Serialize)]
+pub struct LandscapeBudgets {
+    /// The horizon scene's still frame over the patch scene's (medians; budget 2).
+    pub horizon_over_patch_frame: f64,
+    /// The horizon scene's terrain pass in a still frame at the bench size (ms; budget 8).
+    pub horizon_terrain_ms: f64,
+    /// The horizon scene's terrain pass in the orbit's half-size previews, with the blocks'
+    /// choice and build (setup) (ms; budget 4).
+    pub horizon_preview_terrain_ms: f64,
+    /// The horizon scene's orbit: median frame (ms; budget 33).
+    pub horizon_orbit_ms_median: f64,
+    /// … and its 95th percentile (ms; budget 50).
+    pub horizon_orbit_ms_p95: f64,
+    /// The largest peak resident memory of the two sections (MiB; budget 500).
+    pub peak_rss_mib: Option<f64>,
+}
+
+impl LandscapeBudgets {
+    /// The budgets of `patch` and `horizon`.
+    pub fn of(patch: &BenchReport, horizon: &BenchReport) -> LandscapeBudgets {
+        let p = &horizon.interactive.pass_ms;
+        LandscapeBudgets {
+            horizon_over_patch_frame: horizon.default_ms / patch.default_ms.max(1e-9),
+            horizon_terrain_ms: horizon.still.last().map_or(0.0, |x| x.terrain_ms.median),
+            horizon_preview_terrain_ms: p.terrain + p.setup,
+            horizon_orbit_ms_median: horizon.frame_ms_median,
+            horizon_orbit_ms_p95: horizon.frame_ms_p95,
+            peak_rss_mib: match (
+                patch.default_render_peak_rss_mib,
+                horizon.default_render_peak_rss_mib,
+            ) {
+                (Some(a), Some(b)) => Some(a.max(b)),
+                (a, b) => a.or(b),
+            },
+        }
+    }
+
+    /// Each budget: its name, the measured value, the budget, and whether it is met.
+    pub fn rows(&self) -> Vec<(&'static str, f64, f64, bool)> {
+        let mut rows = vec![
+            (
+                "horizon frame / patch frame",
+                self.horizon_over_patch_frame,
+                2.0,
+            ),
+            (
+                "terrain pass, still frame (ms)",
+                self.horizon_terrain_ms,
+                8.0,
+            ),
+            (
+                "terrain pass with block setup, preview (ms)",
+                self.horizon_preview_terrain_ms,
+                4.0,
+            ),
+            ("orbit median (ms)", self.horizon_orbit_ms_median, 33.0),
+            ("orbit p95 (ms)", self.horizon_orbit_ms_p95, 50.0),
+        ];
+        if let Some(m) = self.peak_rss_mib {
+            rows.push(("peak memory (MiB)", m, 500.0));
+        }
+        rows.into_iter()
+            .map(|(name, value, budget)| (name, value, budget, value <= budget))
+            .collect()
+    }
 }
 
 /// Anti-aliasing (`render.antialias`) against its reference: the same scene with

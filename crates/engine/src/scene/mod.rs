@@ -58,9 +58,12 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
     (
         "To the horizon: levels of detail, curved planet",
-        include_str!("../../../../assets/scenes/horizon.toml"),
+        HORIZON_SCENE_TOML,
     ),
 ];
+
+/// The `horizon` preset (`assets/scenes/horizon.toml`): terrain and clouds to the horizon.
+pub const HORIZON_SCENE_TOML: &str = include_str!("../../../../assets/scenes/horizon.toml");
 
 /// Default `render.spp`.
 pub const DEFAULT_SPP: u32 = 64;
@@ -521,6 +524,8 @@ mod tests {
     #[test]
     fn bundled_default_scene_parses() {
         parse_scene(DEFAULT_SCENE_TOML, "default.toml").expect("bundled default.toml is valid");
+        let h = parse_scene(HORIZON_SCENE_TOML, "horizon.toml").expect("horizon.toml is valid");
+        assert!(h.terrain.lod && h.clouds.horizon);
     }
 
     #[test]

@@ -51,6 +51,10 @@ pub const FAR_STEP_FRACTION: f32 = 0.01;
 pub const FAR_MIN_STEP_M: f32 = 50.0;
 /// The most steps of one view ray through the layer.
 pub const FAR_MAX_STEPS: u32 = 192;
+/// How much finer than the fast march the `reference` integrator marches the layer (every
+/// step bound divided, the budget multiplied): the bench's errors on a scene with the layer
+/// then include the far march's.
+pub const REFERENCE_FAR_REFINEMENT: f32 = 4.0;
 /// The march stops once the view transmittance falls below this.
 const FAR_MIN_TRANSMITTANCE: f32 = 1e-3;
 /// Columns of each of the layer's sun-depth grids per grid width.
@@ -242,6 +246,10 @@ pub struct HorizonLayer {
     /// A view step's length per metre of distance from the eye ([`FAR_STEP_FRACTION`]; twice
     /// that in previews).
     pub step_fraction: f32,
+    /// Divides every step bound (the fraction, the shortest step, a span's share) and
+    /// multiplies the step budget: 1 for the fast march, [`REFERENCE_FAR_REFINEMENT`] times the
+    /// reference's own refinement for `reference`.
+    pub refinement: f32,
     /// The planet's radius (m; 0 = flat).
     pub planet_radius_m: f64,
     /// Horizontal reach from the origin (m).
@@ -505,27 +513,29 @@ impl HorizonLayer {
         // beyond `t_floor`, where `f · t` reaches the minimum, and one per minimum step before
         // it. A ray that would need more than the budget (a long span skimming the layer)
         // stretches every step alike, so its near steps stay finer than its far ones.
-        let f = self.step_fraction;
-        let t_floor = FAR_MIN_STEP_M / f;
+        let refine = self.refinement.max(1e-3);
+        let (f, min_step) = (self.step_fraction / refine, FAR_MIN_STEP_M / refine);
+        let max_steps = (FAR_MAX_STEPS as f32 * refine).ceil() as u32;
+        let t_floor = min_step / f;
         let needed: f32 = spans
             .as_slice()
             .iter()
             .map(|&(a, b)| {
-                let near = (b.min(t_floor) - a).max(0.0) / FAR_MIN_STEP_M;
+                let near = (b.min(t_floor) - a).max(0.0) / min_step;
                 let a = a.max(t_floor);
                 near + if b > a { (b / a).ln() / f } else { 0.0 }
             })
             .sum();
-        let stretch = (needed / FAR_MAX_STEPS as f32).max(1.0);
-        let (f, min_step) = (f * stretch, FAR_MIN_STEP_M * stretch);
+        let stretch = (needed / max_steps as f32).max(1.0);
+        let (f, min_step) = (f * stretch, min_step * stretch);
         let sun_lit = sun_on && !self.sun_grids.is_empty();
         let mut depth_sum = 0.0f32;
         let mut steps = 0u32;
         for &(t0, t1) in spans.as_slice() {
             let mut t = t0;
-            let span_cap = (t1 - t0) / FAR_MIN_STEPS_PER_SPAN;
+            let span_cap = (t1 - t0) / (FAR_MIN_STEPS_PER_SPAN * refine);
             // The budget's rounding may leave a few steps over.
-            while t < t1 && steps < 2 * FAR_MAX_STEPS {
+            while t < t1 && steps < 2 * max_steps {
                 // Steps grow with distance, at least a few per span.
                 let dt = (f * t).min(span_cap).max(min_step).min(t1 - t);
                 steps += 1;
@@ -647,6 +657,7 @@ mod tests {
             sun_grids: Vec::new(),
             near_box: Aabb::new(clouds.box_min(), clouds.box_max()),
             step_fraction: FAR_STEP_FRACTION,
+            refinement: 1.0,
             planet_radius_m,
             reach_m,
             scattered: None,

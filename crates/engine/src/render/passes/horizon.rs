@@ -16,6 +16,7 @@ use super::super::clouds::temporal::{CloudHistory, Reprojection, clamp_to_fresh_
 use super::super::frame::FrameContext;
 use crate::camera::View;
 use crate::math::pixel_jitter;
+use crate::scene::Integrator;
 use crate::sky::aerial::AerialPerspective;
 use crate::volume::horizon::{HorizonLayer, Intervals};
 use crate::volume::march::{MarchContext, RayResult};
@@ -110,7 +111,8 @@ pub(in crate::render) fn march_far_clouds(
             w,
             behind,
         };
-        if tolerance > 0.0 && stride > 1 {
+        // As for the box: only the fast integrator samples adaptively.
+        if frame.scene.render.integrator == Integrator::Fast && tolerance > 0.0 && stride > 1 {
             let l = adaptive_layer(&tracer, w, h, None, stride, tolerance, cancel);
             (l.pixels, l.view_rays, l.density_samples, 0)
         } else {

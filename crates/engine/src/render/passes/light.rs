@@ -14,7 +14,7 @@ use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::horizon::{
     FAR_STEP_FRACTION, FAR_SUN_CENTRE_STEP_M, FAR_SUN_COLUMNS, FAR_SUN_NESTED_HALF_M, HorizonLayer,
-    ScatteredProfile, reach_for,
+    REFERENCE_FAR_REFINEMENT, ScatteredProfile, reach_for,
 };
 use crate::volume::march::{FAST_MAX_VIEW_STEP_M, MarchContext};
 use crate::volume::scattered::{ScatteredLight, ScatteredLightResolution};
@@ -381,6 +381,13 @@ impl RenderManager {
             step_fraction: match quality {
                 Quality::Full => FAR_STEP_FRACTION,
                 Quality::Preview => 2.0 * FAR_STEP_FRACTION,
+            },
+            refinement: match scene.render.integrator {
+                Integrator::Reference => {
+                    let own = self.reference_refinement;
+                    REFERENCE_FAR_REFINEMENT * if own > 0.0 { own } else { 1.0 }
+                }
+                _ => 1.0,
             },
         }
     }
