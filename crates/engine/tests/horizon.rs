@@ -496,3 +496,48 @@ fn the_reference_far_march_converges_with_step_count() {
         "reference {e_reference} against coarse {e_coarse}"
     );
 }
+
+/// With the far layer, a frame's own error estimate includes the far clouds: the cloud pixels
+/// the layer covers are a stratum of their own, whose probes march it as the reference does.
+/// Left out, the estimate was a fifth of the error measured against the `reference` frame; now
+/// it is within a factor of 2 of it over the frame and over cloud pixels, toward the sun and
+/// away from it (the anti-aliased edge pixels along the horizon, never probed, hold some of
+/// the far layer's error: the estimate stays low rather than high).
+#[test]
+fn the_error_estimate_includes_the_far_clouds() {
+    use cloudscape::output::{compare, compare_clouds};
+    for yaw in [30.0, 250.0] {
+        let mut s = scene(&[
+            "clouds.horizon=true",
+            "camera.pivot=[0.0, 300.0, 0.0]",
+            "camera.distance=6000",
+            "camera.pitch_deg=5",
+        ]);
+        s.camera.yaw_deg = yaw;
+        let with = |o: &str| {
+            let mut x = s.clone();
+            apply_override(&mut x, o).unwrap();
+            RenderManager::new().render(&x)
+        };
+        let (fast, reference, clear) = (
+            with("render.integrator=fast"),
+            with("render.integrator=reference"),
+            with("clouds.enabled=false"),
+        );
+        let e = compare(&fast.radiance, &reference.radiance, 1.0).rel_rmse;
+        let c = compare_clouds(&fast.radiance, &reference.radiance, Some(&clear.radiance))
+            .cloud_rel_rmse;
+        let (est, cloud_est) = (
+            fast.stats.error_estimate.expect("an estimate"),
+            fast.stats.cloud_error_estimate.expect("cloud pixels"),
+        );
+        eprintln!("yaw {yaw}: estimate {est:.5} measured {e:.5}; clouds {cloud_est:.5} {c:.5}");
+        assert!(fast.stats.horizon_ms > 0.0);
+        for (what, est, measured) in [("frame", est, e), ("clouds", cloud_est, c)] {
+            assert!(
+                est / measured > 0.5 && est / measured < 2.0,
+                "yaw {yaw}, {what}: estimate {est}, measured {measured}"
+            );
+        }
+    }
+}

@@ -90,6 +90,13 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// Resets the peak resident set size of this process to its current size (Linux ≥ 4.0,
+/// best effort), so a later [`peak_rss_mib`] measures what came after: a section of the
+/// bench is not charged with the peaks of the sections before it.
+pub fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
 /// The CPU model and core count, best effort.
 pub fn machine_description() -> String {
     let cores = std::thread::available_parallelism()
@@ -594,6 +601,7 @@ pub fn animation(scene: &Scene, frames: u32) -> Option<AnimationResult> {
 /// The whole bench.
 pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     let t_bench = Instant::now();
+    reset_peak_rss();
     let scene = &cfg.scene;
     progress("reference frame");
     let t = Instant::now();

@@ -218,6 +218,7 @@ impl RenderManager {
                     terrain: terrain
                         .as_ref()
                         .and_then(|(v, _)| Some((&**v, setup.mesh.as_deref()?))),
+                    far: far.as_deref(),
                     sky: &setup.sky,
                     light: &light,
                 };

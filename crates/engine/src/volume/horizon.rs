@@ -235,6 +235,7 @@ fn lerp_bins<const N: usize>(bins: &[f32; N], x: f32) -> f32 {
 }
 
 /// The layer to the horizon of one frame.
+#[derive(Clone)]
 pub struct HorizonLayer {
     /// The field in layer coordinates ([`CloudMedium::layer_to_horizon`]).
     pub medium: Arc<CloudMedium>,

@@ -3,11 +3,12 @@
 //! frame, estimated from a few probe pixels rendered with the reference, for full-quality
 //! `fast` and `seed` frames.
 //!
-//! The pixels are split in three strata: the cloud pixels (where the frame differs from the
+//! The pixels are split in strata: the cloud pixels (where the frame differs from the
 //! same view without clouds — the terrain without their shadows, the sky without them in
 //! front — by more than [`CLOUD_PIXEL_THRESHOLD`] of
 //! the frame's mean, as `compare` counts them), the other terrain pixels and the other sky
-//! pixels. Each stratum gets a fixed number of probes, drawn with probability proportional
+//! pixels; with `clouds.horizon` the cloud pixels the far layer covers are a stratum of their
+//! own, and their probes march the far layer as the reference does. Each stratum gets a fixed number of probes, drawn with probability proportional
 //! to the pixel's radiance (plus a floor) by systematic sampling of that distribution, from an
 //! offset set by the scene's time and camera; `Σ |x − r|² / (n · P(p))` over a stratum's probes
 //! is an unbiased estimate of its squared error. The denominators `Σ|r|²` are the frame's own
@@ -24,6 +25,7 @@ use super::super::clouds::layer::{CloudLayer, CloudPixel};
 use super::super::clouds::march::PixelSegment;
 use super::super::frame::FrameContext;
 use super::super::{FrameStats, Quality};
+use super::horizon::FarClouds;
 use super::light::Light;
 use super::terrain::shade_vertex;
 use crate::math::pixel_jitter;
@@ -31,17 +33,25 @@ use crate::output::CLOUD_PIXEL_THRESHOLD;
 use crate::render::cache::Visibility;
 use crate::scene::Integrator;
 use crate::sky::Sky;
+use crate::sky::aerial::AerialPerspective;
 use crate::terrain::Materials;
 use crate::terrain::Mesh;
+use crate::volume::horizon::{HorizonLayer, REFERENCE_FAR_REFINEMENT};
 
 /// Probes of a full-quality frame: cloud pixels, terrain pixels, sky pixels. The errors are
 /// heavy-tailed: at cloud edges and detail, and on the terrain along the edges of the
 /// clouds' shadows (a third of the default frame's squared error, in about 1 % of its
 /// pixels). The sky is the same function in every integrator's full-quality frame, so its
 /// few probes only guard that.
-pub const FULL_PROBES: [usize; STRATA] = [256, 192, 16];
-/// Strata of the probes: cloud pixels, terrain pixels, sky pixels.
-const STRATA: usize = 3;
+/// The fourth stratum holds the cloud pixels the far layer (`clouds.horizon`) covers: its
+/// error lies mostly in a thin band of long, grazing rays at the horizon, which probes drawn
+/// among all the cloud pixels hit too rarely to weigh.
+pub const FULL_PROBES: [usize; STRATA] = [256, 192, 16, 256];
+/// Strata of the probes: cloud pixels, terrain pixels, sky pixels, far cloud pixels.
+const STRATA: usize = 4;
+/// A cloud pixel is a far cloud pixel where the far layer takes more than this of the light
+/// behind it.
+const FAR_OPACITY: f32 = 0.01;
 /// Within a stratum a pixel is probed with probability proportional to its radiance `|x|`
 /// plus this fraction of the stratum's mean: the error is roughly relative, so the bright
 /// pixels hold most of it (on the default scene and under a grazing sun, 256 cloud probes
@@ -58,8 +68,24 @@ pub(in crate::render) struct Finished<'a> {
     pub color: &'a [Vec3],
     pub layer: Option<&'a CloudLayer>,
     pub terrain: Option<(&'a Visibility, &'a Mesh)>,
+    /// The far layer's pixels (`clouds.horizon`).
+    pub far: Option<&'a FarClouds>,
     pub sky: &'a Sky,
     pub light: &'a Light,
+}
+
+/// What lies behind a pixel's clouds: `color` with the clouds composited over it taken off
+/// again (`(color − L) / T`), front to back; `None` where they are nearly opaque.
+fn peeled(
+    color: Vec3,
+    layers: &[Option<CloudPixel>],
+    air: Option<(&AerialPerspective, &crate::camera::View)>,
+    x: f32,
+    y: f32,
+) -> Option<Vec3> {
+    layers.iter().flatten().try_fold(color, |c, px| {
+        (px.transmittance > 1e-3).then(|| (c - px.seen_through(air, x, y)) / px.transmittance)
+    })
 }
 
 /// Sets `stats.error_estimate` and `stats.cloud_error_estimate` for a `fast` or `seed` frame.
@@ -109,6 +135,15 @@ pub(in crate::render) fn estimate_error(
             .surface(l),
         None => l,
     };
+    // The clouds composited over pixel `k`, front to back: the far layer in front of the
+    // box, the box's, the far layer behind it.
+    let clouds_at = |k: usize| {
+        [
+            done.far.map(|f| f.front[k]),
+            done.layer.map(|l| l.pixels[k]),
+            done.far.map(|f| f.behind[k]),
+        ]
+    };
     let is_cloud = |k: usize| {
         let terrain = done.terrain.and_then(|(v, mesh)| {
             let tri = mesh.indices.get(v.triangle[k] as usize)?;
@@ -118,14 +153,15 @@ pub(in crate::render) fn estimate_error(
                 c[tri[0] as usize] * wt.x + c[tri[1] as usize] * wt.y + c[tri[2] as usize] * wt.z;
             Some(surface_air(k, v.inv_depth[k], l))
         });
-        let clear = match (terrain, done.layer.map(|l| l.pixels[k])) {
-            (Some(t), _) => t,
-            (None, Some(px)) if px.transmittance > 1e-3 => {
+        let clear = match terrain {
+            Some(t) => t,
+            None => {
                 let (x, y) = ((k % w) as f32 + 0.5, (k / w) as f32 + 0.5);
-                (color[k] - px.seen_through(air, x, y)) / px.transmittance
+                match peeled(color[k], &clouds_at(k), air, x, y) {
+                    Some(c) => c,
+                    None => return true,
+                }
             }
-            (None, Some(_)) => return true,
-            (None, None) => color[k],
         };
         (color[k] - clear).abs().max_element() > threshold
     };
@@ -135,17 +171,31 @@ pub(in crate::render) fn estimate_error(
         done.terrain
             .is_some_and(|(v, _)| v.triangle[k] != crate::raster::NO_TRIANGLE)
     };
+    let far_opaque = |k: usize| {
+        done.far.is_some_and(|f| {
+            1.0 - f.front[k].transmittance * f.behind[k].transmittance > FAR_OPACITY
+        })
+    };
     let stratum: Vec<u8> = (0..n)
         .into_par_iter()
         .map(|k| match (is_cloud(k), on_terrain(k)) {
+            (true, _) if far_opaque(k) => 3,
             (true, _) => 0,
             (false, true) => 1,
             (false, false) => 2,
         })
         .collect();
+    let is_cloud_stratum = |s: u8| s == 0 || s == 3;
     let [sum_all, sum_cloud] = ordered_sum(color, |k, c| {
         let x2 = f64::from(c.length_squared());
-        [x2, if stratum[k] == 0 { x2 } else { 0.0 }]
+        [
+            x2,
+            if is_cloud_stratum(stratum[k]) {
+                x2
+            } else {
+                0.0
+            },
+        ]
     });
     let strata: [Vec<u32>; STRATA] = std::array::from_fn(|s| {
         (0..n as u32)
@@ -159,6 +209,12 @@ pub(in crate::render) fn estimate_error(
     let ctx = done
         .light
         .march_context(&reference, done.sky, Quality::Full, PROBE_REFINEMENT);
+    // The far layer as the full reference marches it (its steps are already coarse: the
+    // probes' refinement would make them coarser than `fast`'s).
+    let far_reference = done.light.horizon.as_deref().map(|l| HorizonLayer {
+        refinement: REFERENCE_FAR_REFINEMENT,
+        ..l.clone()
+    });
     let seed = (scene.render.time.to_bits()
         ^ scene.camera.yaw_deg.to_bits().rotate_left(17)
         ^ scene.camera.pitch_deg.to_bits().rotate_left(41)) as u32;
@@ -219,15 +275,45 @@ pub(in crate::render) fn estimate_error(
                     }
                     // The sky is the same function in the reference's frame: the frame's own
                     // background (its sun rim anti-aliased as the reference's would be).
-                    _ => match done.layer.map(|l| l.pixels[p]) {
-                        Some(px) if px.transmittance > 1e-3 => {
-                            let (x, y) = (i as f32 + 0.5, j as f32 + 0.5);
-                            (color[p] - px.seen_through(air, x, y)) / px.transmittance
-                        }
-                        None => color[p],
-                        _ => done.sky.background(ray.dir),
-                    },
+                    _ => peeled(color[p], &clouds_at(p), air, i as f32 + 0.5, j as f32 + 0.5)
+                        .unwrap_or_else(|| done.sky.background(ray.dir)),
                 };
+                // The far layer behind the box and in front of it, marched as the reference
+                // marches it.
+                let (far_front, far_behind) = match (&far_reference, ctx.as_ref()) {
+                    (Some(layer), Some(c)) => {
+                        let depth_dir = view.depth_dir_at(i as f32 + 0.5, j as f32 + 0.5);
+                        let len = depth_dir.length();
+                        let dir = Vec3::from(depth_dir / len);
+                        let t_max = if inv_depth > 0.0 {
+                            len / inv_depth
+                        } else {
+                            f32::INFINITY
+                        };
+                        let (front, behind) = layer.spans(view.eye, dir, t_max);
+                        let jitter = pixel_jitter(i as u32, j as u32, 0x4f41_5252);
+                        let seen = |spans: &crate::volume::horizon::Intervals| {
+                            (!spans.as_slice().is_empty()).then(|| {
+                                let m = layer.march(c, view.eye, dir, spans, jitter);
+                                CloudPixel {
+                                    radiance: m.radiance,
+                                    transmittance: m.transmittance,
+                                    depth: m.depth,
+                                }
+                            })
+                        };
+                        (seen(&front), seen(&behind))
+                    }
+                    _ => (None, None),
+                };
+                let over = |px: Option<CloudPixel>, under: Vec3| match px {
+                    Some(px) => {
+                        px.seen_through(air, i as f32 + 0.5, j as f32 + 0.5)
+                            + under * px.transmittance
+                    }
+                    None => under,
+                };
+                let background = over(far_behind, background);
                 let r = match ctx.as_ref().and_then(|c| {
                     Some((
                         c,
@@ -247,6 +333,7 @@ pub(in crate::render) fn estimate_error(
                     }
                     None => background,
                 };
+                let r = over(far_front, r);
                 let x = color[p];
                 (
                     weight * f64::from((x - r).length_squared()),
@@ -261,9 +348,10 @@ pub(in crate::render) fn estimate_error(
     // control variate: exact in expectation, and nearly noiseless while x is close to r).
     let squared: f64 = probed.iter().map(|p| p.0).sum();
     let frame_r2 = (sum_all + probed.iter().map(|p| p.1).sum::<f64>()).max(1e-30);
-    let cloud_r2 = (sum_cloud + probed[0].1).max(1e-30);
+    let cloud_r2 = (sum_cloud + probed[0].1 + probed[3].1).max(1e-30);
     stats.error_estimate = Some((squared / frame_r2).sqrt());
-    stats.cloud_error_estimate = (!strata[0].is_empty()).then(|| (probed[0].0 / cloud_r2).sqrt());
+    stats.cloud_error_estimate = (!strata[0].is_empty() || !strata[3].is_empty())
+        .then(|| ((probed[0].0 + probed[3].0) / cloud_r2).sqrt());
     stats.error_probes = (0..STRATA)
         .map(|s| counts[s].min(strata[s].len()) as u64)
         .sum();
