@@ -18,7 +18,7 @@ use crate::volume::horizon::{
 };
 use crate::volume::march::{FAST_MAX_VIEW_STEP_M, MarchContext};
 use crate::volume::scattered::{ScatteredLight, ScatteredLightResolution};
-use crate::volume::sun::SunDepthGrid;
+use crate::volume::sun::{FineMarch, SunDepthGrid, march_equal_steps, march_fine};
 use crate::volume::vol_file::VolGrid;
 
 /// The scattered-light grid's cells at full quality (m; previews: twice as coarse). Finer
@@ -70,6 +70,8 @@ impl HorizonCache {
 struct ProfileKey {
     light: ScatteredKey,
     eye: [u32; 3],
+    /// How the profile's τ toward the sun was taken.
+    integrator: Integrator,
 }
 
 /// What the layer's sun-depth grids were built for: the medium (its moment), the sun, the
@@ -85,6 +87,15 @@ struct FarSunKey {
 /// The layer's sun-depth grids with the squares (centre, half-width) they cover, finest
 /// first.
 type FarSunGrids = Vec<(Arc<SunDepthGrid>, glam::Vec2, f32)>;
+
+/// The light march of the far layer's profile under `reference`: the sun grid's 25 m layers
+/// (the profile bins τ in half octaves; the reference's own 4 m steps would take seconds over
+/// the profile's 4096 rays).
+const PROFILE_REFERENCE_LIGHT: FineMarch = FineMarch {
+    max_step_m: 25.0,
+    max_step_tau: f32::INFINITY,
+    tau_cutoff: 40.0,
+};
 
 /// The layer's sun-depth grid is rebuilt once the wind has carried it this fraction of its
 /// reach (its domain's rim would show).
@@ -240,9 +251,21 @@ impl RenderManager {
                             quality,
                         },
                         eye: eye.to_array().map(f32::to_bits),
+                        integrator: scene.render.integrator,
                     };
                     layer.scattered = self.scattered_profile(key, stats, || {
-                        let sun_tau = |p: Vec3| sun_grid.as_ref().map_or(0.0, |g| g.tau(p));
+                        // τ toward the sun as the frame's integrator takes it: the sun grid
+                        // of `fast`, equal steps for `seed`, a fine march for `reference`.
+                        let to_sun = sky.light_dir;
+                        let light_steps = scene.render.light_steps;
+                        let integrator = scene.render.integrator;
+                        let sun_tau = |p: Vec3| match (sun_grid.as_ref(), integrator) {
+                            (Some(g), _) => g.tau(p),
+                            (None, Integrator::Reference) => {
+                                march_fine(m, p, to_sun, PROFILE_REFERENCE_LIGHT).tau
+                            }
+                            (None, _) => march_equal_steps(m, p, to_sun, light_steps).tau,
+                        };
                         ScatteredProfile::measure(m, sun_tau, l, scene.clouds.phase_g as f32, eye)
                     });
                 }
@@ -408,6 +431,7 @@ impl RenderManager {
             let exact = k.light.medium == key.light.medium
                 && k.light.same_light(&key.light)
                 && k.eye == key.eye
+                && k.integrator == key.integrator
                 && (k.light.quality == quality || k.light.quality == Quality::Full);
             if exact {
                 stats
@@ -415,7 +439,10 @@ impl RenderManager {
                     .push((Cache::ScatteredProfile, CacheEvent::Hit));
                 return p.clone();
             }
-            if quality == Quality::Preview && k.light.same_light(&key.light) {
+            if quality == Quality::Preview
+                && k.light.same_light(&key.light)
+                && k.integrator == key.integrator
+            {
                 stats
                     .caches
                     .push((Cache::ScatteredProfile, CacheEvent::Drifted));
