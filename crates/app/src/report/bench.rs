@@ -286,6 +286,7 @@ pub fn markdown(r: &BenchReport) -> String {
             markdown(x)
                 .replace("\n## ", "\n### ")
                 .replacen("## ", "### ", 1)
+                .replace("bench time:", "section time:")
         );
     }
     let _ = writeln!(s, "bench time: {:.0} s", r.bench_seconds);
