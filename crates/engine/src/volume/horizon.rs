@@ -412,6 +412,16 @@ impl HorizonLayer {
     /// Where the ray from `eye` along unit `dir` is in the layer within its reach, over
     /// `(0, t_max)`, leaving out the box: the spans in front of the box, then those behind.
     pub fn spans(&self, eye: Vec3, dir: Vec3, t_max: f32) -> (Intervals, Intervals) {
+        // A ray that starts and ends (on the terrain) below the layer stays below it: its
+        // height above the sphere is convex in t (the sphere falls away quadratically), so it
+        // is highest at an end. Half the frame's pixels end on the terrain.
+        let base = self.medium.bounds.min.y;
+        if t_max.is_finite()
+            && self.to_layer(eye).y < base
+            && self.to_layer(eye + dir * t_max).y < base
+        {
+            return Default::default();
+        }
         let (lo, hi) = (
             self.medium.bounds.min.y as f64,
             self.medium.bounds.max.y as f64,
@@ -690,6 +700,54 @@ mod tests {
         // The terrain bounds the ray.
         let (_, behind) = l.spans(eye, Vec3::X, 30_000.0);
         assert_eq!(behind.as_slice().last().map(|s| s.1), Some(30_000.0));
+    }
+
+    /// A ray ending at `t_max` has the spans of the unbounded ray cut at `t_max`, also where
+    /// the march skips the computation because both ends lie below the layer.
+    #[test]
+    fn bounded_spans_are_the_unbounded_ones_cut() {
+        let tex = Arc::new(CloudTextures::bake(1));
+        for r in [0.0, 6_371_000.0] {
+            let l = layer(r, 300_000.0, tex.clone());
+            let mut k = 0x9e37_79b9_u32;
+            let mut next = || {
+                k = crate::math::hash_u32(k);
+                k as f32 / u32::MAX as f32
+            };
+            let mut skipped = 0;
+            for _ in 0..3000 {
+                let eye = Vec3::new(
+                    (next() - 0.5) * 40_000.0,
+                    10.0 + next() * 3000.0,
+                    (next() - 0.5) * 40_000.0,
+                );
+                let (phi, up) = (next() * std::f32::consts::TAU, (next() - 0.6) * 0.3);
+                let dir = Vec3::new(phi.cos(), up, phi.sin()).normalize();
+                let t_max = 1000.0 + next() * 300_000.0;
+                let (f_inf, b_inf) = l.spans(eye, dir, f32::INFINITY);
+                let (f, b) = l.spans(eye, dir, t_max);
+                let cut = |spans: &Intervals| -> Vec<(f32, f32)> {
+                    spans
+                        .as_slice()
+                        .iter()
+                        .filter(|s| s.0 < t_max)
+                        .map(|&(a, c)| (a, c.min(t_max)))
+                        .filter(|s| s.1 > s.0)
+                        .collect()
+                };
+                for (bounded, unbounded) in [(&f, cut(&f_inf)), (&b, cut(&b_inf))] {
+                    let got = bounded.as_slice();
+                    assert_eq!(got.len(), unbounded.len(), "R {r}, {eye} {dir} to {t_max}");
+                    for (g, u) in got.iter().zip(&unbounded) {
+                        assert!(near(g.0, u.0, 0.5) && near(g.1, u.1, 0.5), "{g:?} {u:?}");
+                    }
+                }
+                skipped += u32::from(
+                    l.to_layer(eye).y < 1500.0 && l.to_layer(eye + dir * t_max).y < 1500.0,
+                );
+            }
+            assert!(skipped > 300, "{skipped} rays below the layer at both ends");
+        }
     }
 
     #[test]

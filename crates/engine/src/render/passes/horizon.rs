@@ -293,7 +293,9 @@ pub(in crate::render) fn composite(
         .enumerate()
         .for_each(|(j, (row, cloud))| {
             for (i, (px, c)) in row.iter_mut().zip(cloud).enumerate() {
-                if *c != CloudPixel::CLEAR {
+                // A span without cloud leaves the pixel as it was (and its air is the air
+                // already applied behind it).
+                if c.transmittance < 1.0 {
                     *px = c.seen_through(aerial, i as f32 + 0.5, j as f32 + 0.5)
                         + *px * c.transmittance;
                 }
