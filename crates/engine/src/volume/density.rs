@@ -299,15 +299,7 @@ impl CloudMedium {
         centre_xz: glam::Vec2,
         half_m: f32,
     ) -> CloudMedium {
-        let (lo, hi) = (clouds.box_min(), clouds.box_max());
-        let bounds = Aabb::new(
-            Vec3::new(centre_xz.x - half_m, lo.y, centre_xz.y - half_m),
-            Vec3::new(centre_xz.x + half_m, hi.y, centre_xz.y + half_m),
-        );
-        let mut layer = clouds.clone();
-        layer.horizon = true;
-        layer.shape = CloudShape::Worley;
-        Self::procedural(&layer, time_s, Some(textures), bounds, false)
+        Self::layer_square(clouds, time_s, textures, centre_xz, half_m, true)
     }
 
     /// [`Self::layer_to_horizon`] with one majorant cell over the whole square (σt never
@@ -320,6 +312,18 @@ impl CloudMedium {
         centre_xz: glam::Vec2,
         half_m: f32,
     ) -> CloudMedium {
+        Self::layer_square(clouds, time_s, textures, centre_xz, half_m, false)
+    }
+
+    /// The layer over the square of `centre_xz` and `half_m`, with fine or one-cell majorants.
+    fn layer_square(
+        clouds: &Clouds,
+        time_s: f64,
+        textures: Arc<CloudTextures>,
+        centre_xz: glam::Vec2,
+        half_m: f32,
+        fine_majorants: bool,
+    ) -> CloudMedium {
         let (lo, hi) = (clouds.box_min(), clouds.box_max());
         let bounds = Aabb::new(
             Vec3::new(centre_xz.x - half_m, lo.y, centre_xz.y - half_m),
@@ -328,7 +332,14 @@ impl CloudMedium {
         let mut layer = clouds.clone();
         layer.horizon = true;
         layer.shape = CloudShape::Worley;
-        Self::procedural_with(&layer, time_s, Some(textures), bounds, false, false)
+        Self::procedural_with(
+            &layer,
+            time_s,
+            Some(textures),
+            bounds,
+            false,
+            fine_majorants,
+        )
     }
 
     fn procedural(
