@@ -418,7 +418,8 @@ fn far_previews_reproject_and_full_frames_stay_fresh() {
     let g1 = RenderManager::new().render_with(&fresh, Quality::Preview);
     assert_eq!(g1.stats.pixels_reprojected, 0);
     assert!(f0.stats.horizon_ms > 0.0 && f1.stats.horizon_ms > 0.0);
-    // More pixels are reprojected than the box alone holds: the far layer's are too.
+    // More pixels are reprojected than the box alone holds: the far layer's are too (at half
+    // the preview's size: 96 × 80).
     let mut box_only = s1.clone();
     box_only.clouds.horizon = false;
     let mut rb = RenderManager::new();
@@ -430,7 +431,7 @@ fn far_previews_reproject_and_full_frames_stay_fresh() {
         .stats
         .pixels_reprojected;
     assert!(
-        f1.stats.pixels_reprojected > box_reused + (192 * 160) / 4,
+        f1.stats.pixels_reprojected > box_reused + (96 * 80) / 4,
         "{} reprojected with the far layer, {box_reused} without",
         f1.stats.pixels_reprojected
     );
@@ -539,5 +540,49 @@ fn the_error_estimate_includes_the_far_clouds() {
                 "yaw {yaw}, {what}: estimate {est}, measured {measured}"
             );
         }
+    }
+}
+
+/// While the wind moves the clouds by less than a quarter of a block's cells, previews keep
+/// the block's shadows (no shadow rays are traced for the terrain), a larger drift re-shades
+/// the blocks whose cells it exceeds, and a still frame after such previews is the fresh still
+/// frame, bit for bit.
+#[test]
+fn previews_keep_terrain_shadows_while_the_drift_is_small() {
+    use cloudscape::Quality;
+    for layer in ["false", "true"] {
+        let at = |t: f64| {
+            scene(&[
+                &format!("render.time={t}"),
+                "clouds.wind_speed=15",
+                &format!("clouds.horizon={layer}"),
+            ])
+        };
+        let mut warm = RenderManager::new();
+        // Previews at the still frame's size: the same blocks.
+        let mut preview = |t: f64| {
+            warm.render_with(&at(t), Quality::Preview)
+                .stats
+                .light_samples
+        };
+        let first = preview(10.0);
+        // 0.3 m of drift: below a quarter of the finest cells (3 m).
+        let small = preview(10.02);
+        // 150 m: more than a quarter of the cells of the levels up to 384 m, less than that
+        // of the coarser ones.
+        let large = preview(20.0);
+        assert!(first > 0, "{layer}");
+        assert_eq!(small, 0, "{layer}");
+        assert!(large > 0, "{layer}");
+        if layer == "true" {
+            // The layer shadows every block, and the coarse ones keep theirs.
+            assert!(large < first, "{large} of {first}");
+        }
+        let still = warm.render(&at(20.0));
+        assert_eq!(
+            still.radiance,
+            RenderManager::new().render(&at(20.0)).radiance,
+            "{layer}"
+        );
     }
 }

@@ -8,7 +8,7 @@ use glam::Vec3;
 use super::cache::CloudLayerKey;
 use super::clouds::temporal::{CloudHistory, INTERLEAVE};
 use super::passes::estimate::{Finished, estimate_error};
-use super::passes::horizon::{composite, march_far_clouds};
+use super::passes::horizon::{coarse_view, composite, march_far_clouds};
 use super::{Frame, FrameProgress, FrameStats, Quality, RenderManager, filled};
 use crate::camera::View;
 use crate::scene::{Integrator, Scene};
@@ -132,9 +132,17 @@ impl RenderManager {
                                 && scene.render.integrator == Integrator::Fast
                                 && scene.render.temporal_reuse;
                             let history_key = temporal.then(|| CloudHistory::key_of(scene));
+                            // Previews march the far layer at half their size, and keep
+                            // that for the next one.
+                            let history_view = match quality {
+                                Quality::Preview => coarse_view(scene, &view),
+                                Quality::Full => view,
+                            };
                             let (marched, phase) = {
                                 let history = match (&self.far_history, &history_key) {
-                                    (Some(h), Some(k)) if h.reusable(k, &view, scene) => Some(h),
+                                    (Some(h), Some(k)) if h.reusable(k, &history_view, scene) => {
+                                        Some(h)
+                                    }
                                     _ => None,
                                 };
                                 let phase = history.map_or(0, |h| h.phase + 1) % INTERLEAVE.len();
@@ -143,19 +151,21 @@ impl RenderManager {
                                 );
                                 (f, phase)
                             };
-                            marched.map(Arc::new).inspect(|f| {
+                            marched.map(|(far, half)| {
+                                let far = Arc::new(far);
                                 far_marched = true;
-                                self.far_clouds = Some((key, f.clone()));
+                                self.far_clouds = Some((key, far.clone()));
                                 if let Some(k) = history_key {
                                     self.far_history = Some(CloudHistory {
                                         key: k,
-                                        view,
+                                        view: history_view,
                                         time: scene.render.time,
                                         wind: scene.clouds.wind_velocity().as_vec3(),
                                         phase,
-                                        layer: f.clone(),
+                                        layer: half.map_or_else(|| far.clone(), Arc::new),
                                     });
                                 }
+                                far
                             })
                         }
                     };

@@ -201,8 +201,17 @@ pub fn preview_scene(scene: &Scene, scale: f32) -> Scene {
     scene
 }
 
-/// The horizon terrain's vertex colours per block, with the generation that last drew each.
-type BlockColors = std::collections::HashMap<crate::terrain::lod::BlockKey, (u64, Arc<Vec<Vec3>>)>;
+/// One block of the horizon terrain shaded: its vertex colours, the generation that last
+/// drew it, and the moment (the medium's time) and sun-depth grid its shadows came from.
+pub(in crate::render) struct ShadedBlock {
+    pub(in crate::render) used: u64,
+    pub(in crate::render) time: f64,
+    pub(in crate::render) grid: Option<Arc<crate::volume::sun::depth_grid::SunDepthGrid>>,
+    pub(in crate::render) colors: Arc<Vec<Vec3>>,
+}
+
+/// The horizon terrain's shaded blocks.
+type BlockColors = std::collections::HashMap<crate::terrain::lod::BlockShape, ShadedBlock>;
 
 /// Caches keyed by the parameters they depend on, and the passes.
 #[derive(Default)]
@@ -231,8 +240,8 @@ pub struct RenderManager {
     /// The cloud layer beyond the box (`clouds.horizon`).
     horizon: passes::light::HorizonCache,
     shading: Option<(ShadingKey, Arc<Vec<Vec3>>)>,
-    /// The horizon terrain's vertex colours per block, for one moment (`terrain.lod`), with the
-    /// generation that last drew each.
+    /// The horizon terrain's vertex colours per block (`terrain.lod`), for one scene but for
+    /// the moment; each block knows the moment it was shaded for.
     block_shading: Option<(ShadingKey, BlockColors)>,
     /// The same for the blocks the clouds cannot shadow, for one sun, sky and ground.
     block_unshadowed: Option<(ShadingKey, BlockColors)>,

@@ -13,7 +13,7 @@ use std::ops::Range;
 
 use rayon::prelude::*;
 
-use crate::terrain::lod::{self, BlockKey, LevelErrors, LodView};
+use crate::terrain::lod::{self, BlockShape, HeightTile, LatticeIndex, LevelErrors, LodView};
 use crate::terrain::{Ground, HeightmapError, Mesh, load_heightmap};
 use crate::volume::density::CloudTextures;
 use crate::volume::vdb::{self, Placement};
@@ -47,7 +47,9 @@ pub(super) struct LodTerrain {
     ground: Ground,
     errors: LevelErrors,
     /// Built blocks and the generation that last drew them.
-    built: HashMap<BlockKey, (u64, Arc<Mesh>)>,
+    built: HashMap<BlockShape, (u64, Arc<Mesh>)>,
+    /// The heights of the blocks built lately (level, block), for their next shapes.
+    tiles: HashMap<(u8, LatticeIndex), (u64, Arc<HeightTile>)>,
     joined: Option<LodMesh>,
 }
 
@@ -55,7 +57,7 @@ pub(super) struct LodTerrain {
 #[derive(Clone)]
 pub(super) struct LodMesh {
     /// The blocks drawn and their vertices in the mesh.
-    pub blocks: Arc<Vec<(BlockKey, Range<usize>)>>,
+    pub blocks: Arc<Vec<(BlockShape, Range<usize>)>>,
     pub mesh: Arc<Mesh>,
     /// Counts the joined meshes: the raster's and the shading's caches are keyed by it.
     pub generation: u64,
@@ -298,6 +300,7 @@ impl RenderManager {
                 ground,
                 errors,
                 built: HashMap::new(),
+                tiles: HashMap::new(),
                 joined: None,
             });
         }
@@ -317,7 +320,10 @@ impl RenderManager {
         );
         let selection = lod::select(&lod_view, &state.errors, reach);
         let levels = &selection.levels;
-        let keys = lod::select_blocks(levels, &state.ground, &state.errors, &view);
+        let keys: Vec<BlockShape> = lod::select_blocks(levels, &state.ground, &state.errors, &view)
+            .iter()
+            .map(lod::BlockKey::shape)
+            .collect();
         if let Some(joined) = &state.joined
             && joined.blocks.len() == keys.len()
             && joined.blocks.iter().zip(&keys).all(|((a, _), b)| a == b)
@@ -328,19 +334,51 @@ impl RenderManager {
         let started = std::time::Instant::now();
         self.lod_generation += 1;
         let generation = self.lod_generation;
-        let missing: Vec<BlockKey> = keys
+        let missing: Vec<BlockShape> = keys
             .iter()
             .filter(|k| !state.built.contains_key(k))
             .copied()
             .collect();
+        // The ground is evaluated once per block, whatever shapes the moving levels cut it to.
+        let mut tiles_missing: Vec<(u8, LatticeIndex)> = missing
+            .iter()
+            .map(|k| (k.level, k.block))
+            .filter(|t| !state.tiles.contains_key(t))
+            .collect();
+        tiles_missing.sort_unstable();
+        tiles_missing.dedup();
         let ground = &state.ground;
-        let fresh: Vec<(BlockKey, Arc<Mesh>)> = missing
+        let fresh_tiles: Vec<((u8, LatticeIndex), Arc<HeightTile>)> = tiles_missing
             .par_iter()
-            .map(|k| (*k, Arc::new(lod::build_block(ground, k))))
+            .map(|&(level, block)| {
+                (
+                    (level, block),
+                    Arc::new(HeightTile::of(ground, level, block)),
+                )
+            })
+            .collect();
+        for (t, tile) in fresh_tiles {
+            state.tiles.insert(t, (generation, tile));
+        }
+        let tiles = &state.tiles;
+        let fresh: Vec<(BlockShape, Arc<Mesh>)> = missing
+            .par_iter()
+            .filter_map(|k| {
+                let (_, tile) = tiles.get(&(k.level, k.block))?;
+                Some((*k, Arc::new(lod::build_shape(k, tile))))
+            })
             .collect();
         for (k, m) in fresh {
             state.built.insert(k, (generation, m));
         }
+        for k in &keys {
+            if let Some(t) = state.tiles.get_mut(&(k.level, k.block)) {
+                t.0 = generation;
+            }
+        }
+        state
+            .tiles
+            .retain(|_, (used, _)| *used + LOD_KEEP_FRAMES >= generation);
         let meshes: Vec<Arc<Mesh>> = keys
             .iter()
             .filter_map(|k| {

@@ -425,41 +425,123 @@ pub fn select_blocks(
     out
 }
 
+/// What one block's mesh depends on: its level's cell, its cells (the block cut to its
+/// level's square), the part of the hole among them and which of its sides lie on the level's
+/// outer edge. A camera that moves shifts every level's square and hole, but most blocks keep
+/// their shape: caches of built and shaded blocks are keyed by it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct BlockShape {
+    /// The level: cells of [`cell_m`]`(level)`.
+    pub level: u8,
+    /// The block's block index on its level's world grid of blocks.
+    pub block: LatticeIndex,
+    /// The lattice vertices its cells span ([`BlockKey::span`]).
+    pub span: [LatticeIndex; 2],
+    /// The hole's cells among them (lower and upper lattice vertices), if any.
+    pub hole: Option<[LatticeIndex; 2]>,
+    /// Whether its low-`i`, high-`i`, low-`j` and high-`j` sides lie on the level's outer
+    /// edge, which meets a coarser level (none for the outermost level).
+    pub outer_edges: [bool; 4],
+}
+
+impl BlockKey {
+    /// The block's [`BlockShape`].
+    pub fn shape(&self) -> BlockShape {
+        let [blo, bhi] = self.span();
+        let [lo, hi] = self.level.square();
+        let hole = self.level.hole.and_then(|[hl, hh]| {
+            let (a, b) = (
+                [hl[0].max(blo[0]), hl[1].max(blo[1])],
+                [hh[0].min(bhi[0]), hh[1].min(bhi[1])],
+            );
+            (a[0] < b[0] && a[1] < b[1]).then_some([a, b])
+        });
+        let edges = !self.level.outermost;
+        BlockShape {
+            level: self.level.level,
+            block: self.block,
+            span: [blo, bhi],
+            hole,
+            outer_edges: [
+                edges && blo[0] == lo[0],
+                edges && bhi[0] == hi[0],
+                edges && blo[1] == lo[1],
+                edges && bhi[1] == hi[1],
+            ],
+        }
+    }
+}
+
+/// Lattice vertices of a height tile beyond its block on each side (for the normals'
+/// differences over the coarser spacing at an outer edge).
+const TILE_PAD: i64 = 2;
+
+/// The ground's heights over one whole block of one level and [`TILE_PAD`] vertices around
+/// it: what every shape of that block reads, so that a block cut anew by a moved square
+/// costs no new evaluation of the ground.
+#[derive(Clone, Debug)]
+pub struct HeightTile {
+    /// The lattice vertex of the first height.
+    origin: LatticeIndex,
+    side: usize,
+    heights: Vec<f64>,
+}
+
+impl HeightTile {
+    /// The tile of block `block` of level `level` (see [`BlockShape`]).
+    pub fn of(ground: &Ground, level: u8, block: LatticeIndex) -> HeightTile {
+        let s = cell_m(level as usize);
+        let origin = [
+            block[0] * BLOCK_CELLS - TILE_PAD,
+            block[1] * BLOCK_CELLS - TILE_PAD,
+        ];
+        let side = (BLOCK_CELLS + 1 + 2 * TILE_PAD) as usize;
+        let heights = (0..side * side)
+            .map(|k| {
+                let (i, j) = (origin[0] + (k % side) as i64, origin[1] + (k / side) as i64);
+                ground.surface_y(i as f64 * s, j as f64 * s)
+            })
+            .collect();
+        HeightTile {
+            origin,
+            side,
+            heights,
+        }
+    }
+
+    #[inline]
+    fn at(&self, i: i64, j: i64) -> f64 {
+        self.heights[(j - self.origin[1]) as usize * self.side + (i - self.origin[0]) as usize]
+    }
+}
+
 /// Builds one block's triangles (world positions, the ground's normals, counter-clockwise
 /// seen from above).
 pub fn build_block(ground: &Ground, block: &BlockKey) -> Mesh {
-    let key = &block.level;
-    let s = cell_m(key.level as usize);
-    let [lo, hi] = key.square();
-    let [blo, bhi] = block.span();
-    // Heights on the block and two vertices beyond, for the normals' differences.
-    const PAD: i64 = 2;
-    let (i0, j0) = (blo[0] - PAD, blo[1] - PAD);
-    let (side_i, side_j) = (
-        (bhi[0] - blo[0] + 1 + 2 * PAD) as usize,
-        (bhi[1] - blo[1] + 1 + 2 * PAD) as usize,
-    );
-    let heights: Vec<f64> = (0..side_i * side_j)
-        .map(|k| {
-            let (i, j) = (i0 + (k % side_i) as i64, j0 + (k / side_i) as i64);
-            ground.surface_y(i as f64 * s, j as f64 * s)
-        })
-        .collect();
-    let height = |i: i64, j: i64| heights[(j - j0) as usize * side_i + (i - i0) as usize];
+    let shape = block.shape();
+    build_shape(&shape, &HeightTile::of(ground, shape.level, shape.block))
+}
+
+/// [`build_block`] of a block's shape, with the heights of its block's tile.
+pub fn build_shape(shape: &BlockShape, tile: &HeightTile) -> Mesh {
+    let s = cell_m(shape.level as usize);
+    let [blo, bhi] = shape.span;
+    let height = |i: i64, j: i64| tile.at(i, j);
     let in_hole = |i: i64, j: i64| {
-        key.hole
+        shape
+            .hole
             .is_some_and(|[hl, hh]| i >= hl[0] && i < hh[0] && j >= hl[1] && j < hh[1])
     };
-    let on_outer_edge = |i: i64, j: i64| i == lo[0] || i == hi[0] || j == lo[1] || j == hi[1];
+    let [edge_i0, edge_i1, edge_j0, edge_j1] = shape.outer_edges;
+    let on_edge_column = |i: i64| (edge_i0 && i == blo[0]) || (edge_i1 && i == bhi[0]);
+    let on_edge_row = |j: i64| (edge_j0 && j == blo[1]) || (edge_j1 && j == bhi[1]);
+    let on_outer_edge = |i: i64, j: i64| on_edge_column(i) || on_edge_row(j);
     // Odd vertices of the outer edge fall onto their lower neighbour along it: the coarser
     // level has only the even ones.
     let collapse = |i: i64, j: i64| -> LatticeIndex {
-        if key.outermost {
-            return [i, j];
-        }
-        if (j == lo[1] || j == hi[1]) && i.rem_euclid(2) == 1 {
+        if on_edge_row(j) && i.rem_euclid(2) == 1 {
             [i - 1, j]
-        } else if (i == lo[0] || i == hi[0]) && j.rem_euclid(2) == 1 {
+        } else if on_edge_column(i) && j.rem_euclid(2) == 1 {
             [i, j - 1]
         } else {
             [i, j]
@@ -508,11 +590,7 @@ pub fn build_block(ground: &Ground, block: &BlockKey) -> Mesh {
         .iter()
         .map(|&[i, j]| {
             // The outer edge's vertices are the coarser level's: differences over its spacing.
-            let m = if !key.outermost && on_outer_edge(i, j) {
-                2
-            } else {
-                1
-            };
+            let m = if on_outer_edge(i, j) { 2 } else { 1 };
             let dx = (height(i + m, j) - height(i - m, j)) / (2.0 * m as f64 * s);
             let dz = (height(i, j + m) - height(i, j - m)) / (2.0 * m as f64 * s);
             let normal = DVec3::new(-dx, 1.0, -dz).normalize().as_vec3();

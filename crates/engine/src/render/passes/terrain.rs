@@ -15,11 +15,11 @@ use super::super::cache::{
 };
 use super::super::frame::FrameContext;
 use super::super::setup::{LOD_KEEP_FRAMES, LodMesh, Setup};
-use super::super::{FrameStats, Pass, Quality, RenderManager};
+use super::super::{FrameStats, Pass, Quality, RenderManager, ShadedBlock};
 use super::light::Light;
 use crate::raster::{EdgeSamples, NO_TRIANGLE, VisibilityTarget, rasterize_surface, resolve};
 use crate::sky::Sky;
-use crate::terrain::lod::BlockKey;
+use crate::terrain::lod::{self, BlockShape};
 use crate::terrain::{Materials, Mesh};
 use crate::volume::march::{MarchContext, SunShadow};
 use std::collections::HashMap;
@@ -82,6 +82,7 @@ impl RenderManager {
                             Some(lod) => self.shade_blocks(
                                 lod,
                                 &key,
+                                quality,
                                 &materials,
                                 sky,
                                 light.sun_on,
@@ -185,6 +186,7 @@ impl RenderManager {
                 if let Some(air) = aerial {
                     air.apply_to_surfaces(w as usize, &vis.inv_depth, color);
                 }
+
                 stats.triangles_drawn = vis.triangles_drawn;
                 terrain_vis = Some((vis, vertex_colors));
                 stats.passes_run.push(Pass::Terrain);
@@ -198,18 +200,25 @@ impl RenderManager {
     }
 }
 
+/// While the camera or the wind moves, a block keeps the shadows it was shaded with as long as
+/// the wind has moved the clouds by at most this share of the block's cells: its Gouraud
+/// colours cannot show a finer shift. Still frames shade every moment anew.
+const PREVIEW_SHADOW_DRIFT_CELLS: f64 = 0.25;
+
 impl RenderManager {
     /// The horizon terrain's vertex colours, block by block. A block the clouds cannot shadow
     /// (no sun ray from it meets their box) keeps its colours while the sun, sky and ground
     /// stay — the wind and the clouds' shape do not reach it; a block under their shadow
-    /// keeps its colours for one moment. So a moving camera shades only the blocks that came
-    /// into view, and a new moment only the blocks under the clouds. Returns the joined
-    /// mesh's colours and the light samples taken.
+    /// keeps its colours for one moment, and in previews while the wind has moved the clouds
+    /// by less than [`PREVIEW_SHADOW_DRIFT_CELLS`] of its cells. So a moving camera shades
+    /// only the blocks that came into view, and a new moment only the blocks under the
+    /// clouds. Returns the joined mesh's colours and the light samples taken.
     #[allow(clippy::too_many_arguments)]
     fn shade_blocks(
         &mut self,
         lod: &LodMesh,
         key: &ShadingKey,
+        quality: Quality,
         materials: &Materials,
         sky: &Sky,
         sun_on: bool,
@@ -221,13 +230,22 @@ impl RenderManager {
             lod: None,
             ..key.clone()
         };
+        // The shadowed blocks' cache holds every moment of one scene; each block knows its own.
+        let timeless = ShadingKey {
+            medium: moment.medium.as_ref().map(|m| MediumKey {
+                time: 0.0,
+                ..m.clone()
+            }),
+            sun_grid: None,
+            ..moment.clone()
+        };
         let unshadowed = ShadingKey {
             medium: None,
             sun_grid: None,
             ..moment.clone()
         };
         for (cache, k) in [
-            (&mut self.block_shading, &moment),
+            (&mut self.block_shading, &timeless),
             (&mut self.block_unshadowed, &unshadowed),
         ] {
             if cache.as_ref().is_none_or(|(c, _)| c != k) {
@@ -238,6 +256,25 @@ impl RenderManager {
             (self.block_shading.as_mut(), self.block_unshadowed.as_mut())
         else {
             unreachable!("the block caches were just set")
+        };
+        let (time, wind_m_s) = moment
+            .medium
+            .as_ref()
+            .map_or((0.0, 0.0), |m| (m.time, m.clouds.wind_velocity().length()));
+        // Whether a block shaded under the clouds serves this frame.
+        let current = |b: &BlockShape, e: &ShadedBlock| match quality {
+            Quality::Full => {
+                e.time == time
+                    && match (&e.grid, &moment.sun_grid) {
+                        (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                        (None, None) => true,
+                        _ => false,
+                    }
+            }
+            Quality::Preview => {
+                wind_m_s * (time - e.time).abs()
+                    <= PREVIEW_SHADOW_DRIFT_CELLS * lod::cell_m(usize::from(b.level))
+            }
         };
         // The clouds' box, widened by a tenth so that no interpolation of the sun-depth grid
         // at its rim is missed, and where the sun's rays from a block may meet it.
@@ -272,20 +309,22 @@ impl RenderManager {
             smin.cmple(hi).all() && smax.cmpge(lo).all()
         };
         let mesh = &lod.mesh;
-        let missing: Vec<(BlockKey, std::ops::Range<usize>, bool)> = lod
+        let mut shaded_under = Vec::with_capacity(lod.blocks.len());
+        let missing: Vec<(BlockShape, std::ops::Range<usize>, bool)> = lod
             .blocks
             .iter()
             .filter_map(|(b, range)| {
                 let shaded = under_clouds(range);
+                shaded_under.push(shaded);
                 let cached = if shaded {
-                    shadowed.contains_key(b)
+                    shadowed.get(b).is_some_and(|e| current(b, e))
                 } else {
                     sunlit.contains_key(b)
                 };
                 (!cached).then(|| (*b, range.clone(), shaded))
             })
             .collect();
-        let fresh: Vec<(BlockKey, Vec<Vec3>, u64, bool)> = missing
+        let fresh: Vec<(BlockShape, Vec<Vec3>, u64, bool)> = missing
             .par_iter()
             .map(|(b, range, shaded)| {
                 let mut samples = 0u64;
@@ -306,28 +345,41 @@ impl RenderManager {
         let mut light_samples = 0;
         for (b, c, samples, shaded) in fresh {
             light_samples += samples;
-            // Nothing shaded after a cancel (shadows left out) enters the cache.
+            let entry = ShadedBlock {
+                used: lod.generation,
+                time,
+                grid: moment.sun_grid.clone(),
+                colors: Arc::new(c),
+            };
+            // Nothing shaded after a cancel (shadows left out) is kept.
             if shaded && cancelled {
-                shadowed.insert(b, (0, Arc::new(c)));
+                shadowed.insert(
+                    b,
+                    ShadedBlock {
+                        time: f64::NAN,
+                        ..entry
+                    },
+                );
                 continue;
             }
             let cache = if shaded { &mut *shadowed } else { &mut *sunlit };
-            cache.insert(b, (lod.generation, Arc::new(c)));
+            cache.insert(b, entry);
         }
         let mut colors = Vec::with_capacity(mesh.positions.len());
-        for (b, _) in lod.blocks.iter() {
-            let entry = match shadowed.get_mut(b) {
-                Some(e) => Some(e),
-                None => sunlit.get_mut(b),
+        for ((b, _), shaded) in lod.blocks.iter().zip(shaded_under) {
+            let entry = if shaded {
+                shadowed.get_mut(b)
+            } else {
+                sunlit.get_mut(b)
             };
             if let Some(e) = entry {
-                e.0 = e.0.max(lod.generation);
-                colors.extend_from_slice(&e.1);
+                e.used = e.used.max(lod.generation);
+                colors.extend_from_slice(&e.colors);
             }
         }
         // Blocks out of view stay a few frames, for a camera that returns.
         for cache in [shadowed, sunlit] {
-            cache.retain(|_, (used, _)| *used + LOD_KEEP_FRAMES >= lod.generation);
+            cache.retain(|_, e| e.used + LOD_KEEP_FRAMES >= lod.generation);
         }
         if cancelled {
             self.block_shading = None;
