@@ -146,8 +146,15 @@ impl RenderManager {
                                     _ => None,
                                 };
                                 let phase = history.map_or(0, |h| h.phase + 1) % INTERLEAVE.len();
+                                let spare = match quality {
+                                    Quality::Preview => self
+                                        .far_clouds
+                                        .take()
+                                        .and_then(|(_, f)| Arc::try_unwrap(f).ok()),
+                                    Quality::Full => None,
+                                };
                                 let f = march_far_clouds(
-                                    &frame, layer, ctx, inv_depth, history, cancel,
+                                    &frame, layer, ctx, inv_depth, history, spare, cancel,
                                 );
                                 (f, phase)
                             };

@@ -70,9 +70,10 @@ pub use setup::{CloudSource, CloudsToDraw, GridError, clouds_to_draw, load_grid}
 /// sky elsewhere.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameLayers {
-    /// Radiance the clouds scatter toward the eye (linear RGB).
+    /// Radiance the clouds scatter toward the eye (linear RGB): the box's and, with
+    /// `clouds.horizon`, the far layer's in front of the background, composited in order.
     pub clouds: Vec<Vec3>,
-    /// Transmittance of the clouds along the view ray (1 = clear).
+    /// Transmittance of the clouds along the view ray (1 = clear), of both alike.
     pub clouds_t: Vec<f32>,
     /// The terrain's radiance where it is drawn (zero elsewhere).
     pub terrain: Vec<Vec3>,
@@ -316,6 +317,31 @@ impl RenderManager {
             ),
             _ => (vec![Vec3::ZERO; n], vec![1.0; n]),
         };
+        let (mut clouds, mut clouds_t) = (clouds, clouds_t);
+        // The far layer, behind the box and in front of it, folded in as the frame composites
+        // it (a part without cloud leaves the pixel as it was).
+        if let Some((k, far)) = &self.far_clouds
+            && *k == cloud_key
+            && far.behind.len() == n
+        {
+            for (idx, (l, t)) in clouds.iter_mut().zip(clouds_t.iter_mut()).enumerate() {
+                let (x, y) = (
+                    (idx % width as usize) as f32 + 0.5,
+                    (idx / width as usize) as f32 + 0.5,
+                );
+                let behind = &far.behind[idx];
+                if behind.transmittance < 1.0 {
+                    *l += *t * behind.seen_through(aerial, x, y);
+                    *t *= behind.transmittance;
+                }
+                if let Some(front) = far.front.get(idx)
+                    && front.transmittance < 1.0
+                {
+                    *l = front.seen_through(aerial, x, y) + front.transmittance * *l;
+                    *t *= front.transmittance;
+                }
+            }
+        }
         let mut terrain = vec![Vec3::ZERO; n];
         let mut depth = vec![f32::INFINITY; n];
         if let (Some((vk, vis)), Some((sk, colors)), Some((generation, mesh))) =

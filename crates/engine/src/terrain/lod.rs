@@ -476,7 +476,7 @@ impl BlockKey {
 /// differences over the coarser spacing at an outer edge).
 const TILE_PAD: i64 = 2;
 
-/// The ground's heights over one whole block of one level and [`TILE_PAD`] vertices around
+/// The ground's heights over one whole block of one level and `TILE_PAD` vertices around
 /// it: what every shape of that block reads, so that a block cut anew by a moved square
 /// costs no new evaluation of the ground.
 #[derive(Clone, Debug)]

@@ -66,6 +66,15 @@ impl Materials {
         }
     }
 
+    /// The materials of the `terrain.extent` patch (the `path` integrator's ground and
+    /// `export-terrain`'s mesh), which is flat whatever `terrain.lod` says.
+    pub fn of_patch(t: &Terrain) -> Materials {
+        Materials {
+            planet_radius_m: 0.0,
+            ..Materials::of(t)
+        }
+    }
+
     /// [`Materials::albedo`] at a point of the drawn surface (world, m): its height is
     /// measured from the planet's surface, not from the plane the curvature bends away from.
     pub fn albedo_at(&self, p: Vec3, normal: Vec3) -> Vec3 {
@@ -193,7 +202,7 @@ mod tests {
     fn the_presets_hold_the_materials_their_relief_calls_for() {
         let share = |t: &Terrain| {
             let mesh = super::super::Mesh::terrain(t, None);
-            let m = Materials::of(t);
+            let m = Materials::of_patch(t);
             let mut counts = [0usize; 4];
             for a in m.vertex_albedos(&mesh.positions, &mesh.normals) {
                 let d = [m.grass, m.rock, m.snow, m.water].map(|c| (a - c).length());

@@ -95,13 +95,15 @@ impl Tracer for FarTracer<'_> {
 /// ([`coarse_view`]), given the last preview's `history` one pixel of each 2 × 2 block with
 /// the others reprojected from it as the box's previews do, and bring it to their size
 /// ([`upsampled`]). Returns the frame's far clouds and, for a preview, the half-size ones it
-/// was made from (the next preview's history); `None` when cancelled.
+/// was made from (the next preview's history); `None` when cancelled. A preview writes into
+/// `spare`'s buffers (the last preview's far clouds, when nothing else holds them).
 pub(in crate::render) fn march_far_clouds(
     frame: &FrameContext<'_>,
     layer: &HorizonLayer,
     ctx: &MarchContext<'_>,
     inv_depth: &[f32],
     history: Option<&FarHistory>,
+    spare: Option<FarClouds>,
     cancel: &AtomicBool,
 ) -> Option<(FarClouds, Option<FarClouds>)> {
     let view = frame.view;
@@ -118,7 +120,7 @@ pub(in crate::render) fn march_far_clouds(
         view,
         inv_depth,
     };
-    let far = upsampled(frame, &fine, &half, &coarse, &coarse_inv, cancel);
+    let far = upsampled(frame, &fine, &half, &coarse, &coarse_inv, spare, cancel);
     (!cancel.load(Ordering::Relaxed)).then_some((far, Some(half)))
 }
 
@@ -234,6 +236,7 @@ fn upsampled(
     half: &FarClouds,
     coarse: &View,
     coarse_inv: &[f32],
+    spare: Option<FarClouds>,
     cancel: &AtomicBool,
 ) -> FarClouds {
     let view = fine.view;
@@ -257,9 +260,15 @@ fn upsampled(
         )
     };
     let coarse_parts = [seen(&half.front), seen(&half.behind)];
-    let mut parts = coarse_parts.each_ref().map(|p| match p {
-        Some(_) => vec![CloudPixel::CLEAR; w * h],
+    // Every pixel of a part is written below: the last preview's buffers serve as they are
+    // (a moving camera would otherwise fault in fresh pages every frame).
+    let mut spare = spare.map(|f| [f.front, f.behind]);
+    let mut parts: [Vec<CloudPixel>; 2] = std::array::from_fn(|k| match &coarse_parts[k] {
         None => Vec::new(),
+        Some(_) => match spare.as_mut().map(|p| std::mem::take(&mut p[k])) {
+            Some(v) if v.len() == w * h => v,
+            _ => vec![CloudPixel::CLEAR; w * h],
+        },
     });
     let [front, behind] = &mut parts;
     fn row_slices(v: &mut [CloudPixel], w: usize, h: usize) -> Vec<Option<&mut [CloudPixel]>> {
@@ -318,6 +327,7 @@ fn upsampled(
                         w,
                         behind,
                     };
+                    row[i] = CloudPixel::CLEAR;
                     if let Some(seg) = tracer.segment(i, j) {
                         let r = tracer.march(i, j, seg);
                         let p = CloudPixel {

@@ -44,6 +44,12 @@ pub(in crate::render) struct Light {
     pub sun_on: bool,
 }
 
+/// Previews keep the layer's sun-depth grids while the eye's ground point stays this close to
+/// their centre (m): the finest grid then still reaches 10 km around the eye, and its τ is
+/// right wherever it reaches (only its detail is placed for the old eye). An orbit would
+/// otherwise rebuild them (about 0.1 s) each time the eye crosses a step of their centre.
+const FAR_SUN_PREVIEW_RECENTRE_M: f32 = 0.5 * crate::volume::horizon::FAR_SUN_NESTED_HALF_M[0];
+
 /// The caches of the layer to the horizon: its medium for one moment and reach, its
 /// sun-depth grid for one sun (served to later moments shifted with the wind: the layer has
 /// no walls, so the shift is exact).
@@ -315,7 +321,14 @@ impl RenderManager {
                 if sun_on
                     && k.to_sun == sun_key
                     && k.reach == reach.to_bits()
-                    && k.centre == centre_key
+                    && (k.centre == centre_key
+                        || quality == Quality::Preview
+                            && (glam::Vec2::new(
+                                f32::from_bits(k.centre[0]),
+                                f32::from_bits(k.centre[1]),
+                            ) - glam::Vec2::new(eye.x, eye.z))
+                            .length()
+                                <= FAR_SUN_PREVIEW_RECENTRE_M)
                     && (k.quality == quality || k.quality == Quality::Full) =>
             {
                 k.medium

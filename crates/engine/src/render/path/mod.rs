@@ -111,7 +111,7 @@ impl RenderManager {
             },
             cloud_albedo: scene.clouds.albedo as f32,
             g: scene.clouds.phase_g as f32,
-            terrain_materials: crate::terrain::Materials::of(&scene.terrain),
+            terrain_materials: crate::terrain::Materials::of_patch(&scene.terrain),
             max_bounces: scene.render.max_bounces.max(1),
         };
         let target = match quality {

@@ -219,7 +219,7 @@ mod tests {
                 sun_irradiance: Vec3::ZERO,
                 cloud_albedo: 1.0,
                 g,
-                terrain_materials: Materials::of(&scene.terrain),
+                terrain_materials: Materials::of_patch(&scene.terrain),
                 max_bounces: 1_000_000,
             };
             let c = 0.5 * (medium.bounds.min + medium.bounds.max);
