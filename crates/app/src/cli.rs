@@ -272,7 +272,8 @@ struct BenchArgs {
     #[arg(long)]
     no_skips: bool,
     /// Leave out the `patch` and `horizon` sections (the same still, anti-aliasing and orbit
-    /// measurements on the 12 km patch and on the `horizon` preset) and the budgets from them.
+    /// measurements on the 12 km patch and on the `horizon` preset, which is the scene itself
+    /// when that reaches the horizon) and the budgets from them.
     #[arg(long)]
     no_sections: bool,
     /// Frames of the animation section (`render --frames` at 24 fps against frames rendered
@@ -353,8 +354,8 @@ struct StudyArgs {
 }
 
 /// The preset names `study --scenes` accepts, in the order of `cloudscape::scene::PRESETS`.
-const PRESET_NAMES: [&str; 6] = [
-    "default", "overcast", "sunset", "towering", "alpine", "horizon",
+const PRESET_NAMES: [&str; 7] = [
+    "default", "overcast", "sunset", "towering", "alpine", "horizon", "patch",
 ];
 
 /// The scenes of `study --scenes`: presets by name, files, and every .toml file of a
@@ -875,6 +876,9 @@ fn export_terrain(a: ExportTerrainArgs) -> anyhow::Result<ExitCode> {
     if !scene.terrain.enabled {
         bail!("nothing to export: terrain.enabled = false");
     }
+    // A finite mesh: the `terrain.extent` patch, also of a scene drawn to the horizon (whose
+    // levels of detail follow the camera), flat as the patch is drawn.
+    scene.terrain.lod = false;
     let (mesh, colors) = if a.shaded {
         // One small frame shades every vertex; the picture itself is not needed.
         scene.render.width = 16;

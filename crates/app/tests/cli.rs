@@ -133,12 +133,14 @@ fn stats_json_has_the_contract_keys_and_set_takes_effect() {
     let v = render_stats(&["--set", "sky.aerial_perspective=false"]);
     assert!(!names(&v, "passes_run").contains(&"aerial_perspective".to_owned()));
     assert!(!names(&v, "caches").contains(&"aerial_perspective".to_owned()));
-    // The terrain to the horizon reports its levels and their error bound; the patch none.
+    // The terrain to the horizon (the default scene's) reports its levels and their error
+    // bound; the patch none.
+    let v = render_stats(&["--set", "terrain.lod=false"]);
     assert!(
         v["terrain_error_px"].is_null() && v["terrain_levels"].is_null(),
         "{v}"
     );
-    let v = render_stats(&["--set", "terrain.lod=true"]);
+    let v = render_stats(&[]);
     assert!(
         v["terrain_error_px"]
             .as_f64()
@@ -400,23 +402,24 @@ fn bench_writes_the_contract_keys() {
         let x = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(x.is_finite() && x >= 0.0, "{key} = {}", v[key]);
     }
-    // The sections: the default scene is the patch, so `patch` repeats the top level; the
-    // `horizon` preset is measured with the same keys (no animation in a section), its far
-    // clouds included; the budgets come from both.
-    assert_eq!(v["patch"]["repeats_top_level"], true);
-    assert_eq!(v["patch"]["default_ms"], v["default_ms"]);
-    let h = &v["horizon"];
+    // The sections: the default scene reaches the horizon, so `horizon` repeats the top
+    // level; the `patch` preset is measured with the same keys (no animation in a section);
+    // the budgets come from both.
+    assert_eq!(v["horizon"]["repeats_top_level"], true);
+    assert_eq!(v["horizon"]["default_ms"], v["default_ms"]);
+    let p = &v["patch"];
     for key in keys.iter().filter(|k| **k != "animation_frame_ms_median") {
-        let x = h[key].as_f64().unwrap_or(f64::NAN);
-        assert!(x.is_finite() && x >= 0.0, "horizon.{key} = {}", h[key]);
+        let x = p[key].as_f64().unwrap_or(f64::NAN);
+        assert!(x.is_finite() && x >= 0.0, "patch.{key} = {}", p[key]);
     }
-    assert!(h.get("repeats_top_level").is_none() && h["patch"].is_null());
+    assert!(p.get("repeats_top_level").is_none() && p["patch"].is_null());
+    // The default scene's still frames and orbit include the far clouds; the patch has none.
     assert!(
-        h["still"][1]["horizon_ms"]["median"].as_f64() > Some(0.0),
-        "{h}"
+        v["still"][1]["horizon_ms"]["median"].as_f64() > Some(0.0),
+        "{v}"
     );
-    assert!(h["interactive"]["pass_ms"]["far_clouds"].as_f64() > Some(0.0));
-    assert!(v["still"][1]["horizon_ms"]["median"].as_f64() < Some(0.01));
+    assert!(v["interactive"]["pass_ms"]["far_clouds"].as_f64() > Some(0.0));
+    assert!(p["still"][1]["horizon_ms"]["median"].as_f64() < Some(0.01));
     let b = &v["budgets"];
     for key in [
         "horizon_over_patch_frame",
@@ -431,7 +434,7 @@ fn bench_writes_the_contract_keys() {
         );
     }
     assert!(
-        stdout.contains("The landscape's budgets") && stdout.contains("## Section `horizon`"),
+        stdout.contains("The landscape's budgets") && stdout.contains("## Section `patch`"),
         "{stdout}"
     );
     // Anti-aliasing brings the frame closer to the box-filtered one.

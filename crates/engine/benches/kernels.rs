@@ -28,7 +28,7 @@ struct Fixture {
 }
 
 fn fixture() -> Fixture {
-    let scene = Scene::bundled_default();
+    let scene = Scene::bundled_patch();
     let textures = Arc::new(CloudTextures::bake(scene.clouds.seed));
     let medium = CloudMedium::new(&scene.clouds, 0.0, Some(textures));
     let (zen, az) = (

@@ -8,7 +8,7 @@ use cloudscape::terrain::Ground;
 use cloudscape::{Frame, RenderManager};
 
 fn scene(overrides: &[&str]) -> Scene {
-    let mut s = Scene::bundled_default();
+    let mut s = Scene::bundled_patch();
     s.terrain.lod = true;
     s.render.width = 264;
     s.render.height = 225;

@@ -10,7 +10,7 @@ use cloudscape::{Frame, Quality, RenderManager};
 use glam::Vec3;
 
 fn scene(w: u32, h: u32, overrides: &[&str]) -> Scene {
-    let mut s = Scene::bundled_default();
+    let mut s = Scene::bundled_patch();
     s.render.width = w;
     s.render.height = h;
     for o in overrides {

@@ -7,7 +7,7 @@ use cloudscape::volume::phase::henyey_greenstein;
 use cloudscape::{Frame, RenderManager};
 
 fn scene(overrides: &[&str]) -> Scene {
-    let mut s = Scene::bundled_default();
+    let mut s = Scene::bundled_patch();
     s.render.width = 96;
     s.render.height = 72;
     for o in overrides {

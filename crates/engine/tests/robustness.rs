@@ -64,7 +64,7 @@ fn int() -> impl Strategy<Value = u64> {
 }
 
 fn small_scene() -> Scene {
-    let mut s = Scene::bundled_default();
+    let mut s = Scene::bundled_patch();
     s.render.width = 24;
     s.render.height = 18;
     s.terrain.resolution = 16;

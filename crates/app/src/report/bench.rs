@@ -260,23 +260,25 @@ pub fn markdown(r: &BenchReport) -> String {
             );
         }
     }
-    for (name, section, what) in [
+    for (name, section, what, own) in [
         (
             "patch",
             &r.patch,
             "the 12 km patch (`terrain.lod` and `clouds.horizon` off)",
+            "the 12 km patch",
         ),
         (
             "horizon",
             &r.horizon,
             "the `horizon` preset (terrain and clouds to the horizon)",
+            "a scene with terrain and clouds to the horizon",
         ),
     ] {
         let Some(x) = section else { continue };
         if x.repeats_top_level {
             let _ = writeln!(
                 s,
-                "\nSection `{name}`: the bench's own scene is {what}, so the section repeats the numbers above."
+                "\nSection `{name}`: the bench's own scene is {own}, so the section repeats the numbers above."
             );
             continue;
         }

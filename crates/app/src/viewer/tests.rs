@@ -12,9 +12,9 @@ use egui_kittest::kittest::Queryable;
 use super::file_dialog::{FileDialog, Purpose};
 use super::{ORBIT_DEG_PER_POINT, ViewSettings, ViewerApp, ZOOM_PER_SCROLL_POINT};
 
-/// A small, quick scene: the default with cheap settings.
+/// A small, quick scene: the 12 km patch with cheap settings.
 fn small_scene(extra: &[&str]) -> Scene {
-    let mut s = Scene::bundled_default();
+    let mut s = Scene::bundled_patch();
     for o in ["terrain.resolution=32", "render.view_steps=16"]
         .iter()
         .chain(extra)

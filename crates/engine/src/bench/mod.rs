@@ -731,12 +731,10 @@ pub fn is_horizon(scene: &Scene) -> bool {
     scene.terrain.lod && scene.clouds.horizon
 }
 
-/// The patch scene at the size of `like`: the bundled default scene with the terrain and
-/// the clouds kept to their boxes.
+/// The patch scene at the size of `like`: the `patch` preset, the bundled default scene with
+/// the terrain and the clouds kept to their boxes.
 pub fn patch_scene(like: &Scene) -> Scene {
-    let mut s = Scene::bundled_default();
-    s.terrain.lod = false;
-    s.clouds.horizon = false;
+    let mut s = Scene::bundled_patch();
     s.render.width = like.render.width;
     s.render.height = like.render.height;
     s

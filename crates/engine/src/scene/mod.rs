@@ -60,10 +60,15 @@ pub const PRESETS: &[(&str, &str)] = &[
         "To the horizon: levels of detail, curved planet",
         HORIZON_SCENE_TOML,
     ),
+    ("The 12 km patch (the original design)", PATCH_SCENE_TOML),
 ];
 
 /// The `horizon` preset (`assets/scenes/horizon.toml`): terrain and clouds to the horizon.
 pub const HORIZON_SCENE_TOML: &str = include_str!("../../../../assets/scenes/horizon.toml");
+
+/// The `patch` preset (`assets/scenes/patch.toml`): the default scene's clouds and ground kept
+/// to their 12 km boxes, as the original design drew them.
+pub const PATCH_SCENE_TOML: &str = include_str!("../../../../assets/scenes/patch.toml");
 
 /// Default `render.spp`.
 pub const DEFAULT_SPP: u32 = 64;
@@ -503,6 +508,12 @@ impl Scene {
         parse_scene(DEFAULT_SCENE_TOML, "default.toml").unwrap_or_default()
     }
 
+    /// The `patch` preset (`assets/scenes/patch.toml`): the default scene within its boxes.
+    pub fn bundled_patch() -> Scene {
+        // Checked by a unit test, as the default is.
+        parse_scene(PATCH_SCENE_TOML, "patch.toml").unwrap_or_default()
+    }
+
     /// Total pixel count of the requested image.
     pub fn pixel_count(&self) -> u64 {
         self.render.width as u64 * self.render.height as u64
@@ -526,6 +537,13 @@ mod tests {
         parse_scene(DEFAULT_SCENE_TOML, "default.toml").expect("bundled default.toml is valid");
         let h = parse_scene(HORIZON_SCENE_TOML, "horizon.toml").expect("horizon.toml is valid");
         assert!(h.terrain.lod && h.clouds.horizon);
+        let p = parse_scene(PATCH_SCENE_TOML, "patch.toml").expect("patch.toml is valid");
+        assert!(!p.terrain.lod && !p.clouds.horizon);
+        // The patch is the default scene within its boxes.
+        let mut d = Scene::bundled_default();
+        d.terrain.lod = false;
+        d.clouds.horizon = false;
+        assert_eq!(d, p);
     }
 
     #[test]

@@ -103,7 +103,7 @@ fn physical(f: &Frame) -> bool {
 }
 
 fn small(overrides: &[&str], w: u32, h: u32) -> Scene {
-    let mut s = Scene::bundled_default();
+    let mut s = Scene::bundled_patch();
     s.render.width = w;
     s.render.height = h;
     s.terrain.resolution = 64;
