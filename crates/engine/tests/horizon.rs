@@ -586,3 +586,45 @@ fn previews_keep_terrain_shadows_while_the_drift_is_small() {
         );
     }
 }
+
+/// The sky's horizon is the terrain's planet's wherever the eye is: 300 km from the origin the
+/// planet's normal is tilted 2.7° from the world's vertical. An eye 6 km above the ground there,
+/// looking 2° below its own horizontal toward the origin and away from it, sees the terrain's
+/// edge and the sky just above it where and as an eye 6 km above the origin does.
+#[test]
+fn the_sky_horizon_follows_the_planet_away_from_the_origin() {
+    let r = 6_371_000.0f64;
+    let view = |x: f64, yaw: f64, pitch: f64| {
+        let y = 6000.0 - (r - (r * r - x * x).sqrt());
+        let s = scene(&[
+            "clouds.enabled=false",
+            &format!("camera.pivot=[{x},{y},0]"),
+            "camera.distance=1",
+            &format!("camera.pitch_deg={pitch}"),
+            &format!("camera.yaw_deg={yaw}"),
+        ]);
+        let mut m = RenderManager::new();
+        let f = m.render(&s);
+        let layers = m.frame_layers(&s).expect("layers");
+        let (w, h) = (s.render.width as usize, s.render.height as usize);
+        let i = w / 2;
+        let top = (0..h)
+            .find(|&j| layers.depth[j * w + i].is_finite())
+            .expect("terrain in the middle column");
+        (top, luminance(f.radiance[(top - 3) * w + i]))
+    };
+    let tilt = (300_000.0 / r).asin().to_degrees();
+    // Toward the origin (−x) the local horizontal rises by the tilt; away from it, it falls.
+    for (yaw, pitch) in [(90.0, 2.0 - tilt), (270.0, 2.0 + tilt)] {
+        let (top_o, sky_o) = view(0.0, yaw, 2.0);
+        let (top, sky) = view(300_000.0, yaw, pitch);
+        assert!(
+            top.abs_diff(top_o) <= 2,
+            "yaw {yaw}: edge at {top}, {top_o} over the origin"
+        );
+        assert!(
+            (sky / sky_o - 1.0).abs() < 0.05,
+            "yaw {yaw}: sky above the edge {sky} against {sky_o}"
+        );
+    }
+}

@@ -244,7 +244,7 @@ pub fn markdown(r: &BenchReport) -> String {
     if let Some(m) = r.default_render_peak_rss_mib {
         let _ = writeln!(
             s,
-            "peak resident memory after the still frames (default and seed): {m:.0} MiB"
+            "peak resident memory of a fresh renderer's frame, cold then warm: {m:.0} MiB"
         );
     }
     if let Some(b) = &r.budgets {

@@ -601,8 +601,17 @@ pub fn animation(scene: &Scene, frames: u32) -> Option<AnimationResult> {
 /// The whole bench.
 pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     let t_bench = Instant::now();
-    reset_peak_rss();
     let scene = &cfg.scene;
+    // What a user's renderer holds: a fresh one drawing the scene's frame, cold then warm,
+    // before the bench's own reference frames (which need more) are made.
+    progress("peak memory of the default frame");
+    reset_peak_rss();
+    {
+        let mut fresh = RenderManager::new();
+        fresh.render(scene);
+        fresh.render(scene);
+    }
+    let default_render_peak_rss_mib = peak_rss_mib();
     progress("reference frame");
     let t = Instant::now();
     let mut r = RenderManager::new();
@@ -628,7 +637,6 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
     let seed_s = seed_scene(scene);
     // The default's frames are an order of magnitude shorter than seed's: three per round.
     let runs = still_runs_interleaved(&mut r, &[scene, &seed_s], &[3, 1], cfg.runs);
-    let default_render_peak_rss_mib = peak_rss_mib();
     let clear = clear_frame(&mut r, scene);
     let default = still_result(&default_name, scene, &runs[0], &reference.radiance, &clear);
     let seed = still_result(

@@ -269,8 +269,8 @@ pub struct BenchReport {
     pub animation: Option<AnimationResult>,
     /// What the skips and caches save, per scene.
     pub skips: Vec<SkipRow>,
-    /// Peak resident memory after the still frames of the default integrator (alternated with
-    /// `seed` 240/8, which needs less) (MiB; Linux).
+    /// Peak resident memory of a fresh renderer drawing the scene's frame twice (cold, then
+    /// warm), measured before the bench makes its reference frames (MiB; Linux).
     pub default_render_peak_rss_mib: Option<f64>,
     /// `antialias.aa_error`: the still frame with `render.antialias` against the 4 × 4
     /// box-filtered frame at 4 × the size without it.

@@ -485,19 +485,34 @@ impl RenderManager {
         if !lod_drawn(scene) || scene.sky.model == SkyModel::Black {
             return sky;
         }
-        let eye = crate::camera::View::new(&scene.camera, 1, 1).eye;
-        let altitude_m = crate::sky::atmosphere::OBSERVER_ALTITUDE_M + f64::from(eye.y);
+        let eye = crate::camera::View::new(&scene.camera, 1, 1).eye.as_dvec3();
+        // The eye's height above the terrain's planet and the planet's normal there (the
+        // plane is tangent to the sphere at the origin): the sky's horizon is the terrain's.
+        let r = scene.terrain.planet_radius_m;
+        let (height_m, up) = if r > 0.0 {
+            let v = eye - glam::DVec3::new(0.0, -r, 0.0);
+            (v.length() - r, v.normalize().as_vec3())
+        } else {
+            (eye.y, glam::Vec3::Y)
+        };
+        let altitude_m = crate::sky::atmosphere::OBSERVER_ALTITUDE_M + height_m;
         let quantum = (altitude_m / EYE_SKY_ALTITUDE_STEP_M).round() as i64;
         let key = SkyKey::of(scene);
         if let Some((k, q, s)) = &self.eye_sky
             && *k == key
             && *q == quantum
         {
-            return s.clone();
+            return match s.eye() {
+                Some(e) if e.up == up => s.clone(),
+                _ => Arc::new(s.with_eye_up(up)),
+            };
         }
         let started = std::time::Instant::now();
         let tables = self.atmosphere_tables(scene.sky.haze, stats);
-        let s = Arc::new(sky.seen_from(&tables, quantum as f64 * EYE_SKY_ALTITUDE_STEP_M));
+        let s = Arc::new(
+            sky.seen_from(&tables, quantum as f64 * EYE_SKY_ALTITUDE_STEP_M)
+                .with_eye_up(up),
+        );
         log::debug!(
             "sky from {:.0} m built in {:.1} ms",
             quantum as f64 * EYE_SKY_ALTITUDE_STEP_M,

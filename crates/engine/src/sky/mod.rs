@@ -322,9 +322,15 @@ pub struct EyeSky {
     pub altitude_m: f64,
     /// How far the horizon lies below the horizontal (rad): `acos(R / (R + h))`.
     pub dip_rad: f32,
+    /// The vertical at the eye (world, unit): the normal of the terrain's planet below it,
+    /// from which elevations are measured, so the sky's horizon is the terrain's ([`Y`] for
+    /// an eye above the origin or a flat planet).
+    ///
+    /// [`Y`]: Vec3::Y
+    pub up: Vec3,
     /// Radiance per unit sun irradiance, [elevation][relative azimuth], rows by
-    /// [`eye_lut_elevation`].
-    lut: Vec<Vec3>,
+    /// [`eye_lut_elevation`] (shared by the eyes of one altitude).
+    lut: std::sync::Arc<Vec<Vec3>>,
 }
 
 /// Maps a table row to a view elevation (rad): denser near the horizon.
@@ -474,8 +480,23 @@ impl Sky {
         sky.eye = Some(std::sync::Arc::new(EyeSky {
             altitude_m,
             dip_rad: dip as f32,
-            lut,
+            up: Vec3::Y,
+            lut: std::sync::Arc::new(lut),
         }));
+        sky
+    }
+
+    /// This sky with the eye's vertical `up` (unit): its background seen from an eye whose
+    /// planet's normal is tilted from the world's Y, as it is away from the origin on a
+    /// curved planet. The eye's table is shared.
+    pub fn with_eye_up(&self, up: Vec3) -> Sky {
+        let mut sky = self.clone();
+        if let Some(eye) = &self.eye {
+            sky.eye = Some(std::sync::Arc::new(EyeSky {
+                up,
+                ..(**eye).clone()
+            }));
+        }
         sky
     }
 
@@ -490,7 +511,7 @@ impl Sky {
         let Some(eye) = &self.eye else {
             return self.sky_radiance(dir);
         };
-        let el = crate::math::fast_asin(dir.y);
+        let el = crate::math::fast_asin(dir.dot(eye.up).clamp(-1.0, 1.0));
         let v = eye_lut_v(el, eye.dip_rad);
         self.lookup(&eye.lut, dir, v)
     }
