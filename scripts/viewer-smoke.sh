@@ -2,7 +2,9 @@
 # Real-window smoke check of the viewer: start it under Xvfb (Mesa llvmpipe gives glow an
 # OpenGL context), pause the wind, take a screenshot, orbit with a left-drag, take another, and
 # assert that the window shows the side panel and a rendered picture, and that the picture
-# changed after the drag. Needs: xvfb, xdotool, imagemagick (import, compare, convert).
+# changed after the drag. It waits for the first picture and for each picture to hold still
+# (the refinements done) rather than pausing for fixed times, which a busy machine outlasts.
+# Needs: xvfb, xdotool, imagemagick (import, compare, convert).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=${1:-${CARGO_TARGET_DIR:-target}/release/cloudscape}
@@ -41,19 +43,48 @@ stat() { convert "$1" -crop "$2" +repage -colorspace Gray -format "%[fx:standard
 canvas_region="500x560+700+140"
 panel_region="260x600+0+40"
 
-sleep 8                      # cache builds + the first frames
+# The canvas's RMSE between two screenshots (0 = the same picture).
+canvas_change() {
+  convert "$1" -crop "$canvas_region" +repage "$work/ca.png"
+  convert "$2" -crop "$canvas_region" +repage "$work/cb.png"
+  compare -metric RMSE "$work/ca.png" "$work/cb.png" null: 2>&1 | sed -E 's/.*\(([0-9.e-]+)\).*/\1/' || true
+}
+# Waits (up to 40 s) until the canvas holds still for a second: the refinements are done. A
+# slow or busy machine takes longer than a fixed pause would allow.
+settle() {
+  shot "$work/s0.png"
+  for _ in $(seq 1 40); do
+    sleep 1
+    shot "$work/s1.png"
+    awk -v c="$(canvas_change "$work/s0.png" "$work/s1.png")" 'BEGIN { exit !(c < 0.001) }' && break
+    mv "$work/s1.png" "$work/s0.png"
+  done
+  if [ -f "$work/s1.png" ]; then mv "$work/s1.png" "$1"; else mv "$work/s0.png" "$1"; fi
+}
+
+# The cache builds and the first frames: wait (up to 60 s) for a picture on the canvas.
+for _ in $(seq 1 60); do
+  sleep 1
+  shot "$work/first.png"
+  sd=$(stat "$work/first.png" "$canvas_region")
+  awk -v s="${sd% *}" 'BEGIN { exit !(s > 0.03) }' && break
+done
 xdotool mousemove 950 420
 xdotool windowfocus "$win" 2>/dev/null || true   # no window manager: give it the keyboard
 xdotool key space            # pause the wind so only the drag changes the picture
-sleep 4                      # the full-quality refinement
-shot "$work/before.png"
+settle "$work/before.png"    # the full-quality refinement
 
 xdotool mousemove 950 420; sleep 0.1
 xdotool mousedown 1; sleep 0.15
 for _ in $(seq 1 12); do xdotool mousemove_relative -- 20 5; sleep 0.05; done
 sleep 0.1; xdotool mouseup 1
-sleep 5
-shot "$work/after.png"
+# Wait (up to 40 s) for the moved picture, then for its refinement.
+for _ in $(seq 1 40); do
+  sleep 1
+  shot "$work/moved.png"
+  awk -v c="$(canvas_change "$work/before.png" "$work/moved.png")" 'BEGIN { exit !(c > 0.02) }' && break
+done
+settle "$work/after.png"
 
 panel=$(stat "$work/before.png" "$panel_region")
 canvas=$(stat "$work/before.png" "$canvas_region")
