@@ -598,20 +598,34 @@ pub fn animation(scene: &Scene, frames: u32) -> Option<AnimationResult> {
     })
 }
 
+/// The peak resident memory (MiB) of what a user's renderer holds: a fresh one drawing the
+/// scene's frame, cold then warm. Measured before anything bigger has run in the process,
+/// since the allocator keeps freed pages resident and the peak starts from there.
+fn fresh_render_peak_rss_mib(scene: &Scene) -> Option<f64> {
+    reset_peak_rss();
+    let mut fresh = RenderManager::new();
+    fresh.render(scene);
+    fresh.render(scene);
+    drop(fresh);
+    peak_rss_mib()
+}
+
 /// The whole bench.
 pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
+    // Before the bench's own reference frames, which need more.
+    progress("peak memory of the default frame");
+    let peak = fresh_render_peak_rss_mib(&cfg.scene);
+    run_with_peak(cfg, peak, progress)
+}
+
+/// [`run`] with the peak memory of the default frame measured beforehand.
+fn run_with_peak(
+    cfg: &BenchConfig,
+    default_render_peak_rss_mib: Option<f64>,
+    progress: &mut dyn FnMut(&str),
+) -> BenchReport {
     let t_bench = Instant::now();
     let scene = &cfg.scene;
-    // What a user's renderer holds: a fresh one drawing the scene's frame, cold then warm,
-    // before the bench's own reference frames (which need more) are made.
-    progress("peak memory of the default frame");
-    reset_peak_rss();
-    {
-        let mut fresh = RenderManager::new();
-        fresh.render(scene);
-        fresh.render(scene);
-    }
-    let default_render_peak_rss_mib = peak_rss_mib();
     progress("reference frame");
     let t = Instant::now();
     let mut r = RenderManager::new();
@@ -776,27 +790,42 @@ fn section_config(cfg: &BenchConfig, scene: Scene) -> BenchConfig {
 /// [`run`], then the `patch` and `horizon` sections (each measured anew unless the bench's
 /// own scene is that scene) and the landscape's budgets from them.
 pub fn run_with_sections(cfg: &BenchConfig, progress: &mut dyn FnMut(&str)) -> BenchReport {
-    let mut report = run(cfg, progress);
+    // Each scene's peak memory before any frame of the bench, the smallest scene first: a
+    // peak measured later starts from what the earlier left resident, so each is an upper
+    // bound, and the patch's is not charged with the horizon's.
+    progress("peak memory of each section's default frame");
+    let patch_peak = (!is_patch(&cfg.scene))
+        .then(|| fresh_render_peak_rss_mib(&patch_scene(&cfg.scene)))
+        .flatten();
+    let own_peak = fresh_render_peak_rss_mib(&cfg.scene);
+    let horizon_peak = (!is_horizon(&cfg.scene))
+        .then(|| fresh_render_peak_rss_mib(&horizon_scene(&cfg.scene)))
+        .flatten();
+    let mut report = run_with_peak(cfg, own_peak, progress);
     let copy = || {
         Box::new(BenchReport {
             repeats_top_level: true,
             ..report.clone()
         })
     };
-    let section = |name: &str, scene: Scene, progress: &mut dyn FnMut(&str)| {
-        Box::new(run(&section_config(cfg, scene), &mut |stage| {
-            progress(&format!("{name}: {stage}"));
-        }))
+    let section = |name: &str, scene: Scene, peak, progress: &mut dyn FnMut(&str)| {
+        Box::new(run_with_peak(
+            &section_config(cfg, scene),
+            peak,
+            &mut |stage| {
+                progress(&format!("{name}: {stage}"));
+            },
+        ))
     };
     let patch = if is_patch(&cfg.scene) {
         copy()
     } else {
-        section("patch", patch_scene(&cfg.scene), progress)
+        section("patch", patch_scene(&cfg.scene), patch_peak, progress)
     };
     let horizon = if is_horizon(&cfg.scene) {
         copy()
     } else {
-        section("horizon", horizon_scene(&cfg.scene), progress)
+        section("horizon", horizon_scene(&cfg.scene), horizon_peak, progress)
     };
     report.budgets = Some(LandscapeBudgets::of(&patch, &horizon));
     report.patch = Some(patch);

@@ -354,16 +354,14 @@ impl RenderManager {
             && vis.triangle.len() == n
             && colors.len() == mesh.positions.len()
         {
-            crate::raster::resolve(
-                &mesh.indices,
+            passes::terrain::resolve_through_air(
+                mesh,
                 colors,
-                &vis.triangle,
-                &vis.weights,
+                aerial.map(|(air, _)| air),
+                &view,
+                vis,
                 &mut terrain,
             );
-            if let Some((air, _)) = aerial {
-                air.apply_to_surfaces(width as usize, &vis.inv_depth, &mut terrain);
-            }
             for (d, inv) in depth.iter_mut().zip(&vis.inv_depth) {
                 if *inv > 0.0 {
                     *d = 1.0 / inv;

@@ -179,6 +179,23 @@ impl AerialPerspective {
         }
     }
 
+    /// The air in front of the world point `p_world` seen from `view`, where the table holds
+    /// it exactly: in front of the eye and inside the table's screen nodes. `None` elsewhere
+    /// (behind the eye, beyond the frame's sides), where [`AerialPerspective::at`] would
+    /// clamp the direction.
+    #[inline]
+    pub fn at_point(&self, view: &View, p_world: Vec3) -> Option<AirSegment> {
+        let p_view = view.to_view(p_world);
+        if p_view.z.is_nan() || p_view.z <= 0.0 {
+            return None;
+        }
+        let (px, py) = view.screen_from_clip(view.clip_from_view(p_view));
+        let x_max = (self.cols - 1) as f32 * self.tile_px;
+        let y_max = (self.rows - 1) as f32 * self.tile_px;
+        ((0.0..=x_max).contains(&px) && (0.0..=y_max).contains(&py))
+            .then(|| self.at(px, py, p_view.z))
+    }
+
     /// Every surface pixel of a frame `width` pixels wide seen through the air: `color[k] =
     /// T · color[k] + S` where `inv_depth[k] > 0` (1 / view depth, at pixel centres).
     pub fn apply_to_surfaces(&self, width: usize, inv_depth: &[f32], color: &mut [Vec3]) {

@@ -182,11 +182,7 @@ impl<T: Tracer> Frame<'_, T> {
         let r = self.tracer.march(i, j, seg);
         (
             Px {
-                pixel: CloudPixel {
-                    radiance: r.radiance,
-                    transmittance: r.transmittance,
-                    depth: r.depth,
-                },
+                pixel: CloudPixel::from(&r),
                 aux: Aux {
                     span,
                     sampled: r.density_samples > 0,

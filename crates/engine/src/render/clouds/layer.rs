@@ -5,6 +5,7 @@ use rayon::prelude::*;
 
 use crate::camera::View;
 use crate::sky::aerial::AerialPerspective;
+use crate::volume::march::RayResult;
 
 /// The clouds of one frame, separable from what lies behind them: a pixel's final radiance is
 /// `radiance + transmittance · background`.
@@ -32,6 +33,18 @@ pub struct CloudPixel {
     /// Distance from the eye to the cloud along the ray (see
     /// [`crate::volume::march::RayResult::depth`]); zero where no ray entered the cloud box.
     pub depth: f32,
+}
+
+impl From<&RayResult> for CloudPixel {
+    /// The pixel of one marched view ray.
+    #[inline]
+    fn from(r: &RayResult) -> CloudPixel {
+        CloudPixel {
+            radiance: r.radiance,
+            transmittance: r.transmittance,
+            depth: r.depth,
+        }
+    }
 }
 
 impl CloudPixel {

@@ -126,11 +126,7 @@ pub(in crate::render) fn march_cloud_layer(
                     continue;
                 }
                 let r = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
-                row[i] = CloudPixel {
-                    radiance: r.radiance,
-                    transmittance: r.transmittance,
-                    depth: r.depth,
-                };
+                row[i] = CloudPixel::from(&r);
                 c[0] += 1;
                 c[1] += r.density_samples as u64;
                 c[2] += r.light_samples as u64;

@@ -295,11 +295,7 @@ pub(in crate::render) fn estimate_error(
                         let seen = |spans: &crate::volume::horizon::Intervals| {
                             (!spans.as_slice().is_empty()).then(|| {
                                 let m = layer.march(c, view.eye, dir, spans, jitter);
-                                CloudPixel {
-                                    radiance: m.radiance,
-                                    transmittance: m.transmittance,
-                                    depth: m.depth,
-                                }
+                                CloudPixel::from(&m)
                             })
                         };
                         (seen(&front), seen(&behind))
@@ -323,11 +319,7 @@ pub(in crate::render) fn estimate_error(
                     Some((ctx, seg)) => {
                         let (ray, t0, t1) = seg.ray(view);
                         let m = ctx.march(&ray, t0, t1, pixel_jitter(i as u32, j as u32, 0));
-                        let cloud = CloudPixel {
-                            radiance: m.radiance,
-                            transmittance: m.transmittance,
-                            depth: m.depth,
-                        };
+                        let cloud = CloudPixel::from(&m);
                         cloud.seen_through(air, i as f32 + 0.5, j as f32 + 0.5)
                             + background * m.transmittance
                     }

@@ -330,11 +330,7 @@ fn upsampled(
                     row[i] = CloudPixel::CLEAR;
                     if let Some(seg) = tracer.segment(i, j) {
                         let r = tracer.march(i, j, seg);
-                        let p = CloudPixel {
-                            radiance: r.radiance,
-                            transmittance: r.transmittance,
-                            depth: r.depth,
-                        };
+                        let p = CloudPixel::from(&r);
                         let air = frame.aerial.map(|a| (a, view));
                         row[i] = CloudPixel {
                             radiance: p.seen_through(air, i as f32 + 0.5, j as f32 + 0.5),
@@ -487,11 +483,7 @@ fn reprojected(
                     let r = tracer
                         .layer
                         .march(tracer.ctx, view.eye, dir, &spans, jitter_of(i));
-                    row[i] = CloudPixel {
-                        radiance: r.radiance,
-                        transmittance: r.transmittance,
-                        depth: r.depth,
-                    };
+                    row[i] = CloudPixel::from(&r);
                     c[0] += 1;
                     c[1] += u64::from(r.density_samples);
                 }
@@ -532,11 +524,7 @@ fn every_pixel(
                         let r = tracer.march(i, j, seg);
                         rays += 1;
                         samples += u64::from(r.density_samples);
-                        CloudPixel {
-                            radiance: r.radiance,
-                            transmittance: r.transmittance,
-                            depth: r.depth,
-                        }
+                        CloudPixel::from(&r)
                     }
                     None => CloudPixel::CLEAR,
                 })

@@ -17,8 +17,10 @@ use super::super::frame::FrameContext;
 use super::super::setup::{LOD_KEEP_FRAMES, LodMesh, Setup};
 use super::super::{FrameStats, Pass, Quality, RenderManager, ShadedBlock};
 use super::light::Light;
+use crate::camera::View;
 use crate::raster::{EdgeSamples, NO_TRIANGLE, VisibilityTarget, rasterize_surface, resolve};
 use crate::sky::Sky;
+use crate::sky::aerial::AerialPerspective;
 use crate::terrain::lod::{self, BlockShape};
 use crate::terrain::{Materials, Mesh};
 use crate::volume::march::{MarchContext, SunShadow};
@@ -176,16 +178,7 @@ impl RenderManager {
                         v
                     }
                 };
-                resolve(
-                    &mesh.indices,
-                    &vertex_colors,
-                    &vis.triangle,
-                    &vis.weights,
-                    color,
-                );
-                if let Some(air) = aerial {
-                    air.apply_to_surfaces(w as usize, &vis.inv_depth, color);
-                }
+                resolve_through_air(mesh, &vertex_colors, aerial, view, &vis, color);
 
                 stats.triangles_drawn = vis.triangles_drawn;
                 terrain_vis = Some((vis, vertex_colors));
@@ -198,6 +191,77 @@ impl RenderManager {
         }
         terrain_vis
     }
+}
+
+/// The terrain's vertex colours `colors` seen from `view` through the air: `T · L + S` with
+/// each vertex's own air, or `None` where the table does not hold a vertex exactly (behind
+/// the eye, beyond the frame's sides: [`AerialPerspective::at_point`]).
+fn seen_vertex_colors(
+    air: &AerialPerspective,
+    view: &View,
+    positions: &[Vec3],
+    colors: &[Vec3],
+) -> Vec<Option<Vec3>> {
+    positions
+        .par_iter()
+        .zip(colors.par_iter())
+        .with_min_len(1024)
+        .map(|(&p, &l)| air.at_point(view, p).map(|a| a.surface(l)))
+        .collect()
+}
+
+/// Resolves the terrain's visibility buffer `vis` into `color`: the Gouraud colours seen
+/// through the air in front of each pixel (`sky.aerial_perspective`), or without air when
+/// `air` is `None`.
+///
+/// A triangle whose three vertices the air's table holds interpolates their seen colours:
+/// across one triangle the air changes nearly linearly, because the level of detail keeps
+/// a triangle's depth span a small share of its depth (the error is measured in
+/// `the_air_over_a_triangle_is_its_vertices_air`), and there are about a third as many
+/// vertices as terrain pixels. The others (beyond the frame's sides, or reaching behind
+/// the eye) look the air up at each pixel.
+pub(in crate::render) fn resolve_through_air(
+    mesh: &Mesh,
+    colors: &[Vec3],
+    air: Option<&AerialPerspective>,
+    view: &View,
+    vis: &Visibility,
+    color: &mut [Vec3],
+) {
+    let Some(air) = air else {
+        resolve(&mesh.indices, colors, &vis.triangle, &vis.weights, color);
+        return;
+    };
+    let seen = seen_vertex_colors(air, view, &mesh.positions, colors);
+    let w = view.width as usize;
+    color
+        .par_chunks_mut(w.max(1))
+        .zip(vis.triangle.par_chunks(w.max(1)))
+        .zip(vis.weights.par_chunks(w.max(1)))
+        .zip(vis.inv_depth.par_chunks(w.max(1)))
+        .enumerate()
+        .for_each(|(j, (((row, triangle), weights), inv_depth))| {
+            for (i, (((c, &t), wt), &inv)) in row
+                .iter_mut()
+                .zip(triangle)
+                .zip(weights)
+                .zip(inv_depth)
+                .enumerate()
+            {
+                let Some(tri) = mesh.indices.get(t as usize) else {
+                    continue;
+                };
+                let [a, b, d] = tri.map(|v| seen[v as usize]);
+                *c = match (a, b, d) {
+                    (Some(a), Some(b), Some(d)) => a * wt.x + b * wt.y + d * wt.z,
+                    _ => {
+                        let [a, b, d] = tri.map(|v| colors[v as usize]);
+                        let l = a * wt.x + b * wt.y + d * wt.z;
+                        air.at(i as f32 + 0.5, j as f32 + 0.5, 1.0 / inv).surface(l)
+                    }
+                };
+            }
+        });
 }
 
 /// While the camera or the wind moves, a block keeps the shadows it was shaded with as long as
@@ -309,20 +373,22 @@ impl RenderManager {
             smin.cmple(hi).all() && smax.cmpge(lo).all()
         };
         let mesh = &lod.mesh;
-        let mut shaded_under = Vec::with_capacity(lod.blocks.len());
+        // Whether the clouds can shadow each block: first, so the shading below and the
+        // join after it agree on which cache a block is in.
+        let shaded_under: Vec<bool> = lod.blocks.iter().map(|(_, r)| under_clouds(r)).collect();
         let missing: Vec<(BlockShape, std::ops::Range<usize>, bool)> = lod
             .blocks
             .iter()
-            .filter_map(|(b, range)| {
-                let shaded = under_clouds(range);
-                shaded_under.push(shaded);
-                let cached = if shaded {
+            .zip(&shaded_under)
+            .filter(|((b, _), shaded)| {
+                let cached = if **shaded {
                     shadowed.get(b).is_some_and(|e| current(b, e))
                 } else {
                     sunlit.contains_key(b)
                 };
-                (!cached).then(|| (*b, range.clone(), shaded))
+                !cached
             })
+            .map(|((b, range), &shaded)| (*b, range.clone(), shaded))
             .collect();
         let fresh: Vec<(BlockShape, Vec<Vec3>, u64, bool)> = missing
             .par_iter()
@@ -366,7 +432,7 @@ impl RenderManager {
             cache.insert(b, entry);
         }
         let mut colors = Vec::with_capacity(mesh.positions.len());
-        for ((b, _), shaded) in lod.blocks.iter().zip(shaded_under) {
+        for ((b, _), &shaded) in lod.blocks.iter().zip(&shaded_under) {
             let entry = if shaded {
                 shadowed.get_mut(b)
             } else {
@@ -448,4 +514,68 @@ fn shade_vertices(
         .collect();
     let samples = shaded.iter().map(|s| s.1 as u64).sum();
     (shaded.into_iter().map(|s| s.0).collect(), samples)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Scene;
+
+    /// The air seen through each terrain pixel, from its triangle's vertices' air, is the air
+    /// the table gives at the pixel's own depth and direction: within 0.3 % of the terrain's
+    /// radiance over the terrain's pixels, from the default camera, from a low one looking
+    /// at the horizon, from a high one looking down, and over the 12 km patch.
+    #[test]
+    fn the_air_over_a_triangle_is_its_vertices_air() {
+        let mut low = Scene::default();
+        low.camera.pitch_deg = 1.0;
+        low.camera.pivot = [0.0, 200.0, 0.0];
+        low.camera.distance = 600.0;
+        let mut high = Scene::default();
+        high.camera.pitch_deg = 55.0;
+        high.camera.distance = 12000.0;
+        let mut facing_sun = low.clone();
+        facing_sun.camera.yaw_deg = facing_sun.sun.azimuth_deg + 180.0;
+        for (name, mut scene) in [
+            ("default", Scene::default()),
+            ("low", low),
+            ("high", high),
+            ("facing the sun", facing_sun),
+            ("patch", Scene::bundled_patch()),
+        ] {
+            scene.render.width = 264;
+            scene.render.height = 225;
+            scene.clouds.enabled = false;
+            let mut r = RenderManager::new();
+            r.render(&scene);
+            let view = View::new(&scene.camera, 264, 225);
+            let (Some((_, vis)), Some((_, colors)), Some((_, mesh)), Some((_, air))) =
+                (&r.visibility, &r.shading, &r.drawn_mesh, &r.aerial)
+            else {
+                panic!("{name}: the frame drew terrain through the air");
+            };
+            let mut per_vertex = vec![Vec3::ZERO; 264 * 225];
+            resolve_through_air(mesh, colors, Some(air), &view, vis, &mut per_vertex);
+            let mut per_pixel = vec![Vec3::ZERO; 264 * 225];
+            resolve(
+                &mesh.indices,
+                colors,
+                &vis.triangle,
+                &vis.weights,
+                &mut per_pixel,
+            );
+            air.apply_to_surfaces(264, &vis.inv_depth, &mut per_pixel);
+            let (mut num, mut den, mut drawn) = (0.0f64, 0.0f64, 0);
+            for ((a, b), &inv) in per_vertex.iter().zip(&per_pixel).zip(&vis.inv_depth) {
+                if inv > 0.0 {
+                    num += f64::from((*a - *b).length_squared());
+                    den += f64::from(b.length_squared());
+                    drawn += 1;
+                }
+            }
+            let rel = (num / den).sqrt();
+            assert!(drawn > 5000, "{name}: {drawn} terrain pixels");
+            assert!(rel < 3e-3, "{name}: {:.3} %", rel * 100.0);
+        }
+    }
 }
