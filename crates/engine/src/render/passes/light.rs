@@ -151,6 +151,12 @@ impl Light {
     }
 }
 
+/// While the sun moves, previews build the far layer's sun-depth grids with
+/// `FAR_SUN_COLUMNS / FAR_SUN_MOVING_DIVISOR` columns per side (other previews: half of
+/// `FAR_SUN_COLUMNS`, still frames: all): a quarter of the other previews' build for each
+/// step of a dragged sun.
+const FAR_SUN_MOVING_DIVISOR: usize = 4;
+
 impl RenderManager {
     /// The light pass of a frame.
     pub(in crate::render) fn light(
@@ -343,6 +349,11 @@ impl RenderManager {
             }
             _ => None,
         };
+        // A preview that rebuilds the grids for a new sun, the sun being dragged: each step
+        // builds them coarser, and the still frame after the drag builds them anew.
+        let sun_moving = quality == Quality::Preview
+            && cached.is_none()
+            && matches!(&cache.sun, Some((k, _)) if k.to_sun != sun_key);
         // Only the grids' build reads the layer's majorants: without it, one cell will do.
         let fine = sun_on && cached.is_none();
         let medium = match &cache.medium {
@@ -378,6 +389,7 @@ impl RenderManager {
                 None => {
                     let columns = match quality {
                         Quality::Full => FAR_SUN_COLUMNS,
+                        Quality::Preview if sun_moving => FAR_SUN_COLUMNS / FAR_SUN_MOVING_DIVISOR,
                         Quality::Preview => FAR_SUN_COLUMNS / 2,
                     };
                     let grids = HorizonLayer::build_sun_grids(
@@ -647,5 +659,42 @@ impl RenderManager {
             .push((Cache::SunDepthGrid, CacheEvent::Rebuilt));
         self.sun_grid = Some((key, g.clone()));
         g
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::{PREVIEW_SCALE, preview_scene};
+
+    /// The width of the first (finest) far sun-depth grid's columns the manager holds.
+    fn far_column_m(r: &RenderManager) -> f32 {
+        let (_, grids) = r.horizon.sun.as_ref().expect("far sun-depth grids");
+        grids[0].0.cell_size().x
+    }
+
+    /// Previews that follow a moving sun build the far layer's sun grids coarser; previews
+    /// of a still sun keep theirs, and the still frame builds them at full resolution.
+    #[test]
+    fn a_dragged_sun_builds_coarser_far_grids_in_previews() {
+        let mut scene = Scene::bundled_default();
+        scene.render.width = 264;
+        scene.render.height = 225;
+        let preview = |s: &Scene| preview_scene(s, PREVIEW_SCALE);
+        let mut r = RenderManager::new();
+        r.render_with(&preview(&scene), Quality::Preview);
+        let first = far_column_m(&r);
+        scene.sun.zenith_deg += 1.0;
+        r.render_with(&preview(&scene), Quality::Preview);
+        let dragged = far_column_m(&r);
+        let ratio = FAR_SUN_MOVING_DIVISOR as f32 / 2.0;
+        assert!((dragged / first - ratio).abs() < 0.05 * ratio, "{first} {dragged}");
+        // The same sun again: the grids serve as they are.
+        r.render_with(&preview(&scene), Quality::Preview);
+        assert_eq!(far_column_m(&r), dragged);
+        r.render(&scene);
+        let still = far_column_m(&r);
+        let full = FAR_SUN_MOVING_DIVISOR as f32;
+        assert!((dragged / still - full).abs() < 0.05 * full, "{still} {dragged}");
     }
 }
