@@ -125,62 +125,124 @@ fn filled_bins<const N: usize>(sum: [f64; N], weight: [f64; N]) -> Option<[f32; 
     }))
 }
 
+/// Rays of one parallel task of [`ScatteredProfile::measure`].
+const PROFILE_TASK_RAYS: u32 = 256;
+
+/// The weighted sums of a profile's bins over some of its rays.
+#[derive(Default)]
+struct ProfileSums {
+    sun_sum: [f64; TAU_BINS],
+    sun_w: [f64; TAU_BINS],
+    sky_sum: [f64; HEIGHT_BINS],
+    sky_w: [f64; HEIGHT_BINS],
+}
+
+impl ProfileSums {
+    /// Adds ray `k` of the profile's rays from `eye`.
+    fn add_ray(
+        &mut self,
+        medium: &CloudMedium,
+        sun_tau: &impl Fn(Vec3) -> f32,
+        scattered: &super::scattered::ScatteredLight,
+        g: f32,
+        eye: Vec3,
+        k: u32,
+    ) {
+        let b = medium.bounds;
+        // Rays from the eye through points of the box, marched in steps of the box's longest:
+        // each sample weighs what it adds to the picture, `T · (1 − e^{−σΔ})`, so the profile
+        // is that of the clouds' visible surfaces, as the far layer's pixels see them.
+        let inner = |u: f32| WALL_BLEND + (1.0 - 2.0 * WALL_BLEND) * u;
+        let f = |s: u32| crate::math::pixel_jitter(k, s, 0x5052_4f46);
+        let target = b.min + b.size() * Vec3::new(inner(f(1)), f(2), inner(f(3)));
+        let dir = (target - eye).normalize_or(Vec3::Y);
+        let ray = crate::math::Ray { origin: eye, dir };
+        let Some((t0, t1)) = b.intersect(&ray, f32::INFINITY) else {
+            return;
+        };
+        let toward_eye = -dir;
+        let dt = super::march::FAST_MAX_VIEW_STEP_M;
+        let mut transmittance = 1.0f32;
+        let mut t = t0 + f(4) * dt;
+        while t < t1 && transmittance > 1e-3 {
+            let p = ray.at(t);
+            t += dt;
+            let sigma = medium.sigma_t(p);
+            if sigma <= 0.0 {
+                continue;
+            }
+            let absorbed = -(-sigma * dt).exp_m1();
+            let w = f64::from(transmittance * absorbed);
+            transmittance *= 1.0 - absorbed;
+            // Inside the band of the walls only, where no photons were lost through them.
+            let (ex, ez) = ((p - b.min) / b.size(), (b.max - p) / b.size());
+            if ex.x.min(ez.x).min(ex.z.min(ez.z)) < WALL_BLEND {
+                continue;
+            }
+            let e = scattered.in_scattered(p, g, toward_eye);
+            let u = (1.0 + sun_tau(p).max(0.0)).log2();
+            let bin = ((u * 2.0) as usize).min(TAU_BINS - 1);
+            self.sun_sum[bin] += w * f64::from(e.sun);
+            self.sun_w[bin] += w;
+            let h = ((p.y - b.min.y) / b.size().y).clamp(0.0, 1.0);
+            let hb = ((h * HEIGHT_BINS as f32) as usize).min(HEIGHT_BINS - 1);
+            self.sky_sum[hb] += w * f64::from(e.sky);
+            self.sky_w[hb] += w;
+        }
+    }
+
+    /// Adds another task's sums.
+    fn merge(&mut self, o: &ProfileSums) {
+        for (a, b) in self.sun_sum.iter_mut().zip(&o.sun_sum) {
+            *a += b;
+        }
+        for (a, b) in self.sun_w.iter_mut().zip(&o.sun_w) {
+            *a += b;
+        }
+        for (a, b) in self.sky_sum.iter_mut().zip(&o.sky_sum) {
+            *a += b;
+        }
+        for (a, b) in self.sky_w.iter_mut().zip(&o.sky_w) {
+            *a += b;
+        }
+    }
+}
+
 impl ScatteredProfile {
     /// Measures the profile on the box's medium, its τ_sun (`sun_tau`) and its photon grid,
     /// seen from `eye`, inside the band of [`WALL_BLEND`] along the walls (where photons that
     /// left through them are missing); `None` when the box holds no cloud there.
     pub fn measure(
         medium: &CloudMedium,
-        sun_tau: impl Fn(Vec3) -> f32,
+        sun_tau: impl Fn(Vec3) -> f32 + Sync,
         scattered: &super::scattered::ScatteredLight,
         g: f32,
         eye: Vec3,
     ) -> Option<ScatteredProfile> {
-        let b = medium.bounds;
-        let (mut sun_sum, mut sun_w) = ([0.0f64; TAU_BINS], [0.0f64; TAU_BINS]);
-        let (mut sky_sum, mut sky_w) = ([0.0f64; HEIGHT_BINS], [0.0f64; HEIGHT_BINS]);
-        // Rays from the eye through points of the box, marched in steps of the box's longest:
-        // each sample weighs what it adds to the picture, `T · (1 − e^{−σΔ})`, so the profile
-        // is that of the clouds' visible surfaces, as the far layer's pixels see them.
-        let inner = |u: f32| WALL_BLEND + (1.0 - 2.0 * WALL_BLEND) * u;
-        for k in 0..PROFILE_RAYS {
-            let f = |s: u32| crate::math::pixel_jitter(k, s, 0x5052_4f46);
-            let target = b.min + b.size() * Vec3::new(inner(f(1)), f(2), inner(f(3)));
-            let dir = (target - eye).normalize_or(Vec3::Y);
-            let ray = crate::math::Ray { origin: eye, dir };
-            let Some((t0, t1)) = b.intersect(&ray, f32::INFINITY) else {
-                continue;
-            };
-            let toward_eye = -dir;
-            let dt = super::march::FAST_MAX_VIEW_STEP_M;
-            let mut transmittance = 1.0f32;
-            let mut t = t0 + f(4) * dt;
-            while t < t1 && transmittance > 1e-3 {
-                let p = ray.at(t);
-                t += dt;
-                let sigma = medium.sigma_t(p);
-                if sigma <= 0.0 {
-                    continue;
+        use rayon::prelude::*;
+        // Each task's sums are added in ray order: the same profile on any thread count.
+        let tasks: Vec<ProfileSums> = (0..PROFILE_RAYS.div_ceil(PROFILE_TASK_RAYS))
+            .into_par_iter()
+            .map(|task| {
+                let mut sums = ProfileSums::default();
+                let rays =
+                    task * PROFILE_TASK_RAYS..((task + 1) * PROFILE_TASK_RAYS).min(PROFILE_RAYS);
+                for k in rays {
+                    sums.add_ray(medium, &sun_tau, scattered, g, eye, k);
                 }
-                let absorbed = -(-sigma * dt).exp_m1();
-                let w = f64::from(transmittance * absorbed);
-                transmittance *= 1.0 - absorbed;
-                // Inside the band of the walls only, where no photons were lost through them.
-                let (ex, ez) = ((p - b.min) / b.size(), (b.max - p) / b.size());
-                if ex.x.min(ez.x).min(ex.z.min(ez.z)) < WALL_BLEND {
-                    continue;
-                }
-                let e = scattered.in_scattered(p, g, toward_eye);
-                let u = (1.0 + sun_tau(p).max(0.0)).log2();
-                let bin = ((u * 2.0) as usize).min(TAU_BINS - 1);
-                sun_sum[bin] += w * f64::from(e.sun);
-                sun_w[bin] += w;
-                let h = ((p.y - b.min.y) / b.size().y).clamp(0.0, 1.0);
-                let hb = ((h * HEIGHT_BINS as f32) as usize).min(HEIGHT_BINS - 1);
-                sky_sum[hb] += w * f64::from(e.sky);
-                sky_w[hb] += w;
-            }
+                sums
+            })
+            .collect();
+        let mut total = ProfileSums::default();
+        for t in &tasks {
+            total.merge(t);
         }
+        let ProfileSums {
+            sun_sum,
+            sun_w,
+            sky_sum,
+            sky_w,
+        } = total;
         Some(ScatteredProfile {
             sun: filled_bins(sun_sum, sun_w)?,
             sky: if scattered.has_sky() {

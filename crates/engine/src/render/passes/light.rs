@@ -688,13 +688,19 @@ mod tests {
         r.render_with(&preview(&scene), Quality::Preview);
         let dragged = far_column_m(&r);
         let ratio = FAR_SUN_MOVING_DIVISOR as f32 / 2.0;
-        assert!((dragged / first - ratio).abs() < 0.05 * ratio, "{first} {dragged}");
+        assert!(
+            (dragged / first - ratio).abs() < 0.05 * ratio,
+            "{first} {dragged}"
+        );
         // The same sun again: the grids serve as they are.
         r.render_with(&preview(&scene), Quality::Preview);
         assert_eq!(far_column_m(&r), dragged);
         r.render(&scene);
         let still = far_column_m(&r);
         let full = FAR_SUN_MOVING_DIVISOR as f32;
-        assert!((dragged / still - full).abs() < 0.05 * full, "{still} {dragged}");
+        assert!(
+            (dragged / still - full).abs() < 0.05 * full,
+            "{still} {dragged}"
+        );
     }
 }
