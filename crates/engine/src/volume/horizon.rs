@@ -956,6 +956,59 @@ mod tests {
         assert!(t_err / (n as f64) < 0.05, "mean |ΔT| {}", t_err / n as f64);
     }
 
+    /// The grids over 80 km and over the whole reach, whose columns are 333 m and 2 km apart
+    /// and whose marches step by half that: the ground 30–140 km out under a sun 15° up
+    /// sees the transmittance of a fine march through the layer within a few hundredths on
+    /// average, without bias.
+    #[test]
+    fn far_shadows_of_the_coarse_grids_match_a_march() {
+        let tex = Arc::new(CloudTextures::bake(1));
+        let mut clouds = Scene::default().clouds;
+        clouds.horizon = true;
+        let mut l = layer(6_371_000.0, 150_000.0, tex.clone());
+        let elevation = 15.0f32.to_radians();
+        let to_sun = Vec3::new(
+            0.3 * elevation.cos(),
+            elevation.sin(),
+            0.95 * elevation.cos(),
+        );
+        let to_sun = to_sun.normalize();
+        l.sun_grids = HorizonLayer::build_sun_grids(
+            &clouds,
+            0.0,
+            &tex,
+            &l.medium,
+            glam::Vec2::ZERO,
+            to_sun,
+            FAR_SUN_COLUMNS,
+        );
+        let fine = FineMarch {
+            max_step_m: 10.0,
+            max_step_tau: f32::INFINITY,
+            tau_cutoff: f32::INFINITY,
+        };
+        let (mut sum_ref, mut signed, mut t_err, mut n, mut shadowed) =
+            (0.0f64, 0.0f64, 0.0f64, 0, 0);
+        for k in 0..300u32 {
+            let f = |s: u32| crate::math::pixel_jitter(k, s, 11);
+            let (r, a) = (30_000.0 + 110_000.0 * f(1), std::f32::consts::TAU * f(2));
+            let p = Vec3::new(r * a.cos(), 0.0, r * a.sin());
+            let p = p - Vec3::Y
+                * crate::terrain::ground::curvature_drop_m(p.x as f64, p.z as f64, 6_371_000.0)
+                    as f32;
+            let got = l.sun_tau_from(p, to_sun);
+            let exact = march_fine(&l.medium, l.to_layer(p), to_sun, fine).tau;
+            sum_ref += f64::from(exact);
+            signed += f64::from(got - exact);
+            t_err += f64::from(((-got).exp() - (-exact).exp()).abs());
+            n += 1;
+            shadowed += usize::from(exact > 0.5);
+        }
+        assert!(shadowed > 20, "{shadowed} shadowed points");
+        assert!(signed.abs() < 0.05 * sum_ref, "bias {signed} of {sum_ref}");
+        assert!(t_err / (n as f64) < 0.08, "mean |ΔT| {}", t_err / n as f64);
+    }
+
     #[test]
     fn reach_covers_the_horizon_of_the_eye_and_the_layer() {
         let r = 6_371_000.0;

@@ -235,7 +235,8 @@ impl SunDepthGrid {
     /// Columns of the preview's grid: coarser, for the half-size preview frames.
     pub const PREVIEW_CELLS_XZ: usize = 96;
     /// Largest node count per horizontal axis of the sun-aligned grid (a low sun widens its
-    /// domain); beyond it the axis-aligned marched grid is used.
+    /// domain, and its columns spread out to stay within it); the axis-aligned marched grid
+    /// serves only a sun within 0.06° of the horizon.
     pub const SUN_ALIGNED_MAX_NODES: usize = 512;
 
     /// The sun-aligned grid: node columns run along sun rays (a grid sheared by the sun's
@@ -282,7 +283,11 @@ impl SunDepthGrid {
             b.max.y,
             b.max.z - reach.y.min(0.0),
         );
-        let target = (size.x.max(size.z) / cells_xz.max(1) as f32).max(1e-3);
+        // A low sun widens the sheared domain: its columns spread out to fit it.
+        let across = (hi.x - lo.x).max(hi.z - lo.z);
+        let target = (size.x.max(size.z) / cells_xz.max(1) as f32)
+            .max(across / (Self::SUN_ALIGNED_MAX_NODES - 2) as f32)
+            .max(1e-3);
         let n_x = ((hi.x - lo.x) / target).ceil() as usize;
         let n_z = ((hi.z - lo.z) / target).ceil() as usize;
         if n_x + 1 > Self::SUN_ALIGNED_MAX_NODES || n_z + 1 > Self::SUN_ALIGNED_MAX_NODES {
@@ -291,7 +296,12 @@ impl SunDepthGrid {
         let (n_x, n_z) = (n_x.max(1), n_z.max(1));
         let cell = Vec3::new((hi.x - lo.x) / n_x as f32, dy, (hi.z - lo.z) / n_z as f32);
         let nodes = [n_x + 1, cells_y + 1, n_z + 1];
-        let max_step = SUN_ALIGNED_MAX_STEP_M.max(1e-3);
+        // Steps along a sun ray need not be finer than half the columns' spacing across them,
+        // which bounds what the grid resolves (the box's columns, about 100 m apart, keep the
+        // 75 m steps; the far layer's coarser grids, 333 m to 2 km apart, take fewer).
+        let max_step = SUN_ALIGNED_MAX_STEP_M
+            .max(0.5 * cell.x.min(cell.z))
+            .max(1e-3);
         let seg_len = dy / to_sun.y;
         let grid = medium.majorants();
         let inv_max_step = 1.0 / max_step;
@@ -689,6 +699,54 @@ mod tests {
                 "sun {to_sun}: RMS transmittance error at the nodes {rms}"
             );
         }
+    }
+
+    /// A sun 1° above the horizon shears the grid's domain across 80 km: its columns spread
+    /// out to fit the node limit, and the grid stays sun-aligned (it was the axis-aligned
+    /// grid of marches from every node, nine times slower), its nodes within 0.01 RMS of
+    /// transmittance of the converged march (0.002 measured).
+    #[test]
+    fn a_grazing_sun_keeps_the_sun_aligned_grid() {
+        let clouds = Scene::default().clouds;
+        let tex = std::sync::Arc::new(crate::volume::density::CloudTextures::bake(clouds.seed));
+        let m = CloudMedium::new(&clouds, 0.0, Some(tex));
+        let elevation = 1.0f32.to_radians();
+        let to_sun = Vec3::new(elevation.cos(), elevation.sin(), 0.0);
+        let g = SunDepthGrid::build_sun_aligned(
+            &m,
+            to_sun,
+            SunDepthGrid::PREVIEW_CELLS_XZ,
+            SunDepthGrid::layers_for_sun(m.bounds.size().y, to_sun),
+        );
+        assert!(g.shear != glam::Vec2::ZERO, "the marched fallback");
+        assert!(g.nodes[0] <= SunDepthGrid::SUN_ALIGNED_MAX_NODES);
+        let fine = FineMarch {
+            max_step_m: 5.0,
+            max_step_tau: f32::INFINITY,
+            tau_cutoff: f32::INFINITY,
+        };
+        let (mut se, mut n, mut lit) = (0.0f64, 0usize, 0usize);
+        let [nx, ny, nz] = g.nodes;
+        for idx in (0..nx * ny * nz).step_by(3001) {
+            let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+            let h = j as f32 * g.cell.y;
+            let p = Vec3::new(
+                g.origin.x + i as f32 * g.cell.x + g.shear.x * h,
+                g.origin.y + h,
+                g.origin.z + k as f32 * g.cell.z + g.shear.y * h,
+            );
+            if !(p.x >= m.bounds.min.x && p.x <= m.bounds.max.x) {
+                continue;
+            }
+            let exact = march_fine(&m, p, to_sun, fine).tau;
+            let d = f64::from((-g.node_tau(i, j, k)).exp() - (-exact).exp());
+            se += d * d;
+            n += 1;
+            lit += usize::from(exact < 2.0);
+        }
+        let rms = (se / n as f64).sqrt();
+        assert!(n > 200 && lit > 20, "{n} nodes, {lit} lit");
+        assert!(rms < 0.01, "RMS transmittance error at the nodes {rms}");
     }
 
     #[test]
