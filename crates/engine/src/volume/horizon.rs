@@ -193,18 +193,13 @@ impl ProfileSums {
 
     /// Adds another task's sums.
     fn merge(&mut self, o: &ProfileSums) {
-        for (a, b) in self.sun_sum.iter_mut().zip(&o.sun_sum) {
-            *a += b;
+        fn add<const N: usize>(a: &mut [f64; N], b: &[f64; N]) {
+            a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
         }
-        for (a, b) in self.sun_w.iter_mut().zip(&o.sun_w) {
-            *a += b;
-        }
-        for (a, b) in self.sky_sum.iter_mut().zip(&o.sky_sum) {
-            *a += b;
-        }
-        for (a, b) in self.sky_w.iter_mut().zip(&o.sky_w) {
-            *a += b;
-        }
+        add(&mut self.sun_sum, &o.sun_sum);
+        add(&mut self.sun_w, &o.sun_w);
+        add(&mut self.sky_sum, &o.sky_sum);
+        add(&mut self.sky_w, &o.sky_w);
     }
 }
 
@@ -737,6 +732,14 @@ mod tests {
         }
     }
 
+    /// The point at sea level on the Earth-sized planet `r` metres from the origin, at
+    /// azimuth `a` (rad).
+    fn sea_level_point(r: f32, a: f32) -> Vec3 {
+        let p = Vec3::new(r * a.cos(), 0.0, r * a.sin());
+        let drop = crate::terrain::ground::curvature_drop_m(p.x as f64, p.z as f64, 6_371_000.0);
+        p - Vec3::Y * drop as f32
+    }
+
     fn near(a: f32, b: f32, tol: f32) -> bool {
         (a - b).abs() <= tol
     }
@@ -928,10 +931,7 @@ mod tests {
             let f = |s: u32| crate::math::pixel_jitter(k, s, 9);
             // Ground points 10–60 km out, where the sun rays miss the box.
             let (r, a) = (10_000.0 + 50_000.0 * f(1), std::f32::consts::TAU * f(2));
-            let p = Vec3::new(r * a.cos(), 0.0, r * a.sin());
-            let p = p - Vec3::Y
-                * crate::terrain::ground::curvature_drop_m(p.x as f64, p.z as f64, 6_371_000.0)
-                    as f32;
+            let p = sea_level_point(r, a);
             if l.near_box
                 .intersect_lanes(p.into(), to_sun.into(), f32::INFINITY)
                 .is_some()
@@ -992,10 +992,7 @@ mod tests {
         for k in 0..300u32 {
             let f = |s: u32| crate::math::pixel_jitter(k, s, 11);
             let (r, a) = (30_000.0 + 110_000.0 * f(1), std::f32::consts::TAU * f(2));
-            let p = Vec3::new(r * a.cos(), 0.0, r * a.sin());
-            let p = p - Vec3::Y
-                * crate::terrain::ground::curvature_drop_m(p.x as f64, p.z as f64, 6_371_000.0)
-                    as f32;
+            let p = sea_level_point(r, a);
             let got = l.sun_tau_from(p, to_sun);
             let exact = march_fine(&l.medium, l.to_layer(p), to_sun, fine).tau;
             sum_ref += f64::from(exact);
