@@ -220,3 +220,112 @@ fn noise_estimate_falls_as_one_over_root_spp() {
     );
     assert!(at(1, 0).stats.noise_rel.is_none());
 }
+
+/// The bundled default scene (terrain and clouds to the horizon) at `w × h`.
+fn horizon_scene(w: u32, h: u32, overrides: &[&str]) -> Scene {
+    let mut s = Scene::bundled_default();
+    assert!(
+        s.terrain.lod && s.clouds.horizon,
+        "the default reaches the horizon"
+    );
+    s.render.width = w;
+    s.render.height = h;
+    for o in overrides {
+        apply_override(&mut s, o).unwrap();
+    }
+    s
+}
+
+/// Relative RMSE of `image` against `reference` over the frame.
+fn rel_rmse(image: &Frame, reference: &Frame) -> f64 {
+    let (mut err, mut norm) = (0.0f64, 0.0f64);
+    for (a, b) in image.radiance.iter().zip(&reference.radiance) {
+        err += f64::from((*a - *b).length_squared());
+        norm += f64::from(b.length_squared());
+    }
+    (err / norm).sqrt()
+}
+
+/// On the default scene the path tracer sees the ground to the horizon, as the rasterizer's
+/// levels of detail draw it: clouds off, its frame is within 6 % (rel. RMSE, noise included)
+/// of the `fast` frame from the default camera 6.8 km up and from one 1.1 km up looking
+/// level — where the patch alone ended 6 km out, and the sky showed beyond.
+#[test]
+fn the_ground_reaches_the_horizon() {
+    for camera in [&[][..], &["camera.pitch_deg=5", "camera.distance=3000"][..]] {
+        let base = [camera, &["clouds.enabled=false"][..]].concat();
+        let raster = render(&horizon_scene(88, 75, &base));
+        let path = render(&horizon_scene(
+            88,
+            75,
+            &[&base[..], &["render.integrator=path", "render.spp=8"]].concat(),
+        ));
+        let e = rel_rmse(&path, &raster);
+        let (p, r) = (mean(&path), mean(&raster));
+        eprintln!("{camera:?}: rel RMSE {e:.4}, means {p} / {r}");
+        assert!(e < 0.06, "{camera:?}: path is {e:.4} from the raster");
+        assert!(
+            (p - r).length() < 0.03 * r.length(),
+            "{camera:?}: {p} vs {r}"
+        );
+    }
+}
+
+/// The cloud layer beyond the box, seen from 40 km out (outside the box), limited to one
+/// scattering event: the path tracer's mean matches the `reference` integrator's far march
+/// within its noise (4 standard errors) plus 1.5 %: the layer's tracking on the curved planet
+/// and the march agree on the same field.
+#[test]
+fn one_bounce_matches_the_reference_on_the_far_layer() {
+    let o = with(
+        PHYSICAL,
+        &[
+            "camera.pivot=[40000.0,1500.0,0.0]",
+            "camera.distance=6000",
+            "camera.pitch_deg=10",
+        ],
+    );
+    let o: Vec<&str> = o.iter().map(String::as_str).collect();
+    let reference = render(&horizon_scene(
+        48,
+        40,
+        &[&o[..], &["render.integrator=reference"]].concat(),
+    ));
+    let path = render(&horizon_scene(
+        48,
+        40,
+        &[
+            &o[..],
+            &[
+                "render.integrator=path",
+                "render.spp=128",
+                "render.max_bounces=1",
+            ],
+        ]
+        .concat(),
+    ));
+    let (r, p) = (mean(&reference), mean(&path));
+    let noise = path.stats.noise_rel.expect("128 spp");
+    let rel = ((p - r).length() / r.length()) as f64;
+    eprintln!("far layer: path {p} reference {r}: {rel:.4} (noise {noise:.4})");
+    assert!(r.length() > 0.005, "the layer is in view: {r}");
+    assert!(
+        rel < 4.0 * noise + 0.015,
+        "path {p} vs reference {r}: {rel:.4} (noise {noise:.4})"
+    );
+}
+
+/// The default scene to the horizon, clouds and terrain: the same pixels on one and two
+/// threads.
+#[test]
+fn the_horizon_scene_is_identical_on_one_and_two_threads() {
+    let s = horizon_scene(32, 24, &["render.integrator=path", "render.spp=2"]);
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| render(&s))
+    };
+    assert_eq!(on(1).radiance, on(2).radiance);
+}

@@ -268,6 +268,8 @@ pub struct RenderManager {
     heightmap_id: Option<usize>,
     /// The `path` integrator's running sums for the last scene it rendered.
     path: Option<path::PathAccumulation>,
+    /// The `path` integrator's ground and cloud layer to the horizon.
+    path_world: path::PathWorld,
     /// How long one `path` frame may add samples before it returns the picture so far (at
     /// least one sample per pixel is always added); `None` renders all of `render.spp` at
     /// once. The viewer sets it, so its picture refines progressively.
@@ -401,6 +403,7 @@ impl RenderManager {
         self.edge_clouds = None;
         self.history = None;
         self.path = None;
+        self.path_world = Default::default();
         self.horizon.forget_moment();
         self.far_clouds = None;
         self.far_history = None;

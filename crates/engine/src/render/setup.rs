@@ -33,8 +33,9 @@ const EYE_SKY_ALTITUDE_STEP_M: f64 = 25.0;
 /// finds it.
 pub(super) const LOD_KEEP_FRAMES: u64 = 16;
 
-/// Whether a frame draws the terrain to the horizon (`terrain.lod`); the `path` integrator
-/// traces the patch lattice (`terrain.extent`) instead.
+/// Whether a frame rasterizes the terrain to the horizon (`terrain.lod`); the `path`
+/// integrator traces its own nested lattices of the same ground instead
+/// ([`crate::terrain::nested`]).
 pub(super) fn lod_drawn(scene: &Scene) -> bool {
     scene.terrain.lod && scene.render.integrator != crate::scene::Integrator::Path
 }
@@ -480,9 +481,10 @@ impl RenderManager {
 
     /// The sky of `scene` with its background seen from the camera's altitude, for the
     /// terrain to the horizon: from high up the horizon dips below the horizontal, and the
-    /// terrain's edge meets the sky there. Other scenes keep the ground observer's sky.
+    /// terrain's edge meets the sky there (the `path` integrator's nested ground as much as
+    /// the rasterizer's levels). Other scenes keep the ground observer's sky.
     fn eye_sky(&mut self, scene: &Scene, sky: Arc<Sky>, stats: &mut FrameStats) -> Arc<Sky> {
-        if !lod_drawn(scene) || scene.sky.model == SkyModel::Black {
+        if !scene.terrain.lod || scene.sky.model == SkyModel::Black {
             return sky;
         }
         let eye = crate::camera::View::new(&scene.camera, 1, 1).eye.as_dvec3();

@@ -679,7 +679,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
         boolean!(
             "clouds.horizon",
             clouds.horizon,
-            "Procedural clouds: the layer goes on beyond the box to the horizon (at least 150 km around the origin, on the curved planet of `terrain.planet_radius_m`), marched with steps that grow with distance and varied by the weather map (`clouds.weather`); the box keeps its full-quality light. Off: the box alone, its density fading out at its walls. The bundled scenes but `patch` turn it on."
+            "Procedural clouds: the layer goes on beyond the box to the horizon (at least 150 km around the origin, on the curved planet of `terrain.planet_radius_m`), marched with steps that grow with distance (`path` tracks it exactly) and varied by the weather map (`clouds.weather`); the box keeps its full-quality light. Off: the box alone, its density fading out at its walls. The bundled scenes but `patch` turn it on."
         ),
         float!(
             "clouds.weather",
@@ -949,7 +949,7 @@ static PARAMS: LazyLock<Vec<ParamSpec>> = LazyLock::new(|| {
         boolean!(
             "terrain.lod",
             terrain.lod,
-            "Draw the terrain to the horizon in levels of detail around the camera, within 1 px of the full-resolution ground (`terrain.extent` and `terrain.resolution` then shape only the `path` integrator's patch). The bundled scenes but `patch` turn it on."
+            "Draw the terrain to the horizon in levels of detail around the camera, within 1 px of the full-resolution ground (`terrain.extent` and `terrain.resolution` then shape only `export-terrain`'s mesh; `path` traces the same ground to the horizon in nested lattices). The bundled scenes but `patch` turn it on."
         ),
         float!(
             "terrain.planet_radius_m",

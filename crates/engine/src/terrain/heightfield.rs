@@ -8,7 +8,7 @@
 
 use glam::Vec3;
 
-use super::Mesh;
+use super::{Ground, Mesh};
 use crate::math::{Aabb, Ray};
 
 /// Where a ray meets the terrain.
@@ -50,31 +50,124 @@ impl Heightfield {
         {
             return None;
         }
-        let n = verts - 1;
-        let p0 = mesh.positions[0];
-        let step = mesh.positions[1].x - p0.x;
+        let step = mesh.positions[1].x - mesh.positions[0].x;
         if step.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
+        Some(Heightfield::of_positions(
+            verts - 1,
+            mesh.positions.clone(),
+            mesh.normals.clone(),
+        ))
+    }
+
+    /// The heightfield of a lattice's `(n + 1)²` vertices, row-major from the lower corner.
+    fn of_positions(n: usize, positions: Vec<Vec3>, normals: Vec<Vec3>) -> Heightfield {
+        let verts = n + 1;
+        let p0 = positions[0];
+        let step = positions[1].x - p0.x;
         let cell_max = (0..n * n)
             .map(|c| {
                 let (i, j) = (c % n, c / n);
                 let k = j * verts + i;
                 [k, k + 1, k + verts, k + verts + 1]
-                    .map(|v| mesh.positions[v].y)
+                    .map(|v| positions[v].y)
                     .into_iter()
                     .fold(f32::MIN, f32::max)
             })
             .collect();
-        Some(Heightfield {
+        let bounds = positions.iter().fold(Aabb::new(p0, p0), |b, p| {
+            Aabb::new(b.min.min(*p), b.max.max(*p))
+        });
+        Heightfield {
             n,
             origin: [p0.x, p0.z],
             step,
-            positions: mesh.positions.clone(),
-            normals: mesh.normals.clone(),
+            positions,
+            normals,
             cell_max,
-            bounds: mesh.bounds(),
-        })
+            bounds,
+        }
+    }
+
+    /// The lattice of `cells` × `cells` cells `step_m` wide from the lower corner `origin`
+    /// (x, z), its vertices on `ground`'s surface ([`Ground::surface_y`]) and its normals from
+    /// central differences over one cell, a ring of samples beyond the edge included: the
+    /// normals of a level of the horizon's ground for ray queries
+    /// ([`super::nested::NestedHeightfield`]).
+    pub fn sample(ground: &Ground, origin: [f64; 2], step_m: f64, cells: usize) -> Heightfield {
+        use rayon::prelude::*;
+        let n = cells.max(1);
+        let verts = n + 1;
+        // Heights with a ring beyond the edge, for the edge vertices' normals.
+        let side = verts + 2;
+        let ys: Vec<f64> = (0..side * side)
+            .into_par_iter()
+            .map(|k| {
+                let (i, j) = ((k % side) as f64 - 1.0, (k / side) as f64 - 1.0);
+                ground.surface_y(origin[0] + i * step_m, origin[1] + j * step_m)
+            })
+            .collect();
+        let y = |i: usize, j: usize| ys[(j + 1) * side + i + 1];
+        let (mut positions, mut normals) = (
+            Vec::with_capacity(verts * verts),
+            Vec::with_capacity(verts * verts),
+        );
+        for j in 0..verts {
+            for i in 0..verts {
+                positions.push(Vec3::new(
+                    (origin[0] + i as f64 * step_m) as f32,
+                    y(i, j) as f32,
+                    (origin[1] + j as f64 * step_m) as f32,
+                ));
+                // y(i ± 1) reads the ring at the edges: indices shift by one.
+                let at = |di: isize, dj: isize| {
+                    ys[((j as isize + 1 + dj) as usize) * side + (i as isize + 1 + di) as usize]
+                };
+                let dx = (at(1, 0) - at(-1, 0)) / (2.0 * step_m);
+                let dz = (at(0, 1) - at(0, -1)) / (2.0 * step_m);
+                normals.push(Vec3::new(-dx as f32, 1.0, -dz as f32).normalize());
+            }
+        }
+        Heightfield::of_positions(n, positions, normals)
+    }
+
+    /// The surface's height (world y) and shading normal above `(x, z)` on the lattice's
+    /// triangles, `None` outside its footprint.
+    pub fn surface_at(&self, x: f32, z: f32) -> Option<(f32, Vec3)> {
+        let (u, v) = (
+            (x - self.origin[0]) / self.step,
+            (z - self.origin[1]) / self.step,
+        );
+        let n = self.n as f32;
+        if !(0.0..=n).contains(&u) || !(0.0..=n).contains(&v) {
+            return None;
+        }
+        let (i, j) = (
+            (u.floor() as usize).min(self.n - 1),
+            (v.floor() as usize).min(self.n - 1),
+        );
+        let (fu, fv) = (u - i as f32, v - j as f32);
+        let verts = self.n + 1;
+        let a = j * verts + i;
+        let (b, c, d) = (a + 1, a + verts, a + verts + 1);
+        // The cell's triangles `[a, c, b]` (u + v ≤ 1) and `[b, c, d]`, as the mesh splits it.
+        let (k, w) = if fu + fv <= 1.0 {
+            ([a, b, c], [1.0 - fu - fv, fu, fv])
+        } else {
+            ([d, c, b], [fu + fv - 1.0, 1.0 - fu, 1.0 - fv])
+        };
+        let y = (0..3).map(|m| self.positions[k[m]].y * w[m]).sum();
+        let normal = (0..3)
+            .map(|m| self.normals[k[m]] * w[m])
+            .sum::<Vec3>()
+            .normalize_or(Vec3::Y);
+        Some((y, normal))
+    }
+
+    /// The lattice's footprint (world, m) and height range.
+    pub fn bounds(&self) -> Aabb {
+        self.bounds
     }
 
     /// The nearest hit of `ray` with parameter in `(t_min, t_max)`, if any.

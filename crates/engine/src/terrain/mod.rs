@@ -10,6 +10,7 @@ pub mod heightmap;
 pub mod lod;
 pub mod material;
 pub mod mesh_file;
+pub mod nested;
 
 use glam::Vec3;
 use rayon::prelude::*;

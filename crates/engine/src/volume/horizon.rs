@@ -424,6 +424,27 @@ impl HorizonLayer {
             .collect()
     }
 
+    /// The layer as the `path` integrator traces it: the field of `medium` (with its fine
+    /// majorants) beside the box `near_box`, within `reach_m` of the origin on the planet of
+    /// `planet_radius_m`; no sun grids nor march settings (the tracer reads neither).
+    pub fn for_tracking(
+        medium: Arc<CloudMedium>,
+        near_box: Aabb,
+        planet_radius_m: f64,
+        reach_m: f32,
+    ) -> HorizonLayer {
+        HorizonLayer {
+            medium,
+            sun_grids: Vec::new(),
+            near_box,
+            step_fraction: FAR_STEP_FRACTION,
+            refinement: 1.0,
+            planet_radius_m,
+            reach_m,
+            scattered: None,
+        }
+    }
+
     /// How far toward the far layer's scattered light a point of the box is, and the profile:
     /// 1 at the walls, 0 from [`WALL_BLEND`] of the box's width inward; `None` without a
     /// profile or inside that.

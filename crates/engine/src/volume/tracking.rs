@@ -14,6 +14,7 @@
 //! largest corner texel of each trilinear cell.
 
 use super::density::CloudMedium;
+use super::horizon::{HorizonLayer, Intervals};
 use crate::math::Ray;
 use crate::sampling::SampleStream;
 
@@ -253,6 +254,190 @@ pub fn box_exit(medium: &CloudMedium, ray: &Ray) -> f32 {
         .map_or(0.0, |(_, t1)| t1)
 }
 
+/// The cloud layer beyond the box (`clouds.horizon`) for the same two queries: its field in
+/// layer coordinates ([`HorizonLayer`]), where the planet's curvature lifts every point by
+/// the sphere's drop. A straight world ray is curved there, but its x and z are the same in
+/// both: the largest majorant of each column of the layer's grid bounds σt along any path
+/// through that column, so the walk is a 2D DDA over columns, and the samples read the field
+/// at the ray's layer point. The part of a ray inside the box is left out (the box is traced
+/// by its own medium).
+pub struct LayerTracking {
+    layer: HorizonLayer,
+    /// The largest majorant of each column, row-major over (x, z).
+    columns: Vec<f32>,
+    dims: [i32; 2],
+    origin: [f32; 2],
+    cell: [f32; 2],
+}
+
+impl LayerTracking {
+    /// The tracking of `layer`, whose medium has its fine majorant grid
+    /// ([`CloudMedium::layer_to_horizon`]).
+    pub fn new(layer: HorizonLayer) -> LayerTracking {
+        let grid = layer.medium.majorants();
+        let [nx, ny, nz] = grid.dims;
+        let values = grid.values();
+        let columns = (0..nx * nz)
+            .map(|c| {
+                let (i, k) = (c % nx, c / nx);
+                (0..ny)
+                    .map(|j| values[(k * ny + j) * nx + i])
+                    .fold(0.0f32, f32::max)
+            })
+            .collect();
+        LayerTracking {
+            columns,
+            dims: [nx as i32, nz as i32],
+            origin: [grid.origin.x, grid.origin.z],
+            cell: [grid.cell.x, grid.cell.z],
+            layer,
+        }
+    }
+
+    /// The layer.
+    pub fn layer(&self) -> &HorizonLayer {
+        &self.layer
+    }
+
+    /// The ray's spans in the layer over `(0, t_max)`: those in front of the box, then those
+    /// behind it.
+    pub fn spans(&self, ray: &Ray, t_max: f32) -> (Intervals, Intervals) {
+        self.layer.spans(ray.origin, ray.dir, t_max)
+    }
+
+    /// Delta tracking over one span: where the flight collides in it.
+    pub fn free_flight(
+        &self,
+        ray: &Ray,
+        span: (f32, f32),
+        rng: &mut SampleStream,
+        evaluations: &mut u64,
+    ) -> FreeFlight {
+        let mut walk = ColumnWalk::new(self, ray, span);
+        while let Some((t, real)) = walk.next_tentative(rng, evaluations) {
+            if rng.uniform() < real {
+                return FreeFlight::Collision(t);
+            }
+        }
+        FreeFlight::Escaped
+    }
+
+    /// Ratio tracking over one span: an unbiased estimate of its transmittance.
+    pub fn transmittance(
+        &self,
+        ray: &Ray,
+        span: (f32, f32),
+        rng: &mut SampleStream,
+        evaluations: &mut u64,
+    ) -> f32 {
+        let mut walk = ColumnWalk::new(self, ray, span);
+        let mut transmittance = 1.0f32;
+        while let Some((_, real)) = walk.next_tentative(rng, evaluations) {
+            transmittance *= 1.0 - real;
+            if transmittance < RATIO_TRACKING_ROULETTE_BELOW {
+                if transmittance <= 0.0 || rng.uniform() < 0.5 {
+                    return 0.0;
+                }
+                transmittance *= 2.0;
+            }
+        }
+        transmittance.min(1.0)
+    }
+}
+
+/// [`Walk`] over the layer's columns.
+struct ColumnWalk<'a> {
+    tracking: &'a LayerTracking,
+    ray: Ray,
+    t: f32,
+    t_end: f32,
+    cell: [i32; 2],
+    step: [i32; 2],
+    t_next: [f32; 2],
+    t_delta: [f32; 2],
+    tau_left: f32,
+}
+
+impl ColumnWalk<'_> {
+    fn new<'a>(tracking: &'a LayerTracking, ray: &Ray, (t, t_end): (f32, f32)) -> ColumnWalk<'a> {
+        let probe = ray.at(t + 1e-4 * tracking.cell[0].min((t_end - t).max(0.0)));
+        let (o, d) = ([ray.origin.x, ray.origin.z], [ray.dir.x, ray.dir.z]);
+        let mut cell = [0i32; 2];
+        let mut step = [0i32; 2];
+        let mut t_next = [f32::INFINITY; 2];
+        let mut t_delta = [f32::INFINITY; 2];
+        for axis in 0..2 {
+            let q = ([probe.x, probe.z][axis] - tracking.origin[axis]) / tracking.cell[axis];
+            cell[axis] = (q.floor() as i32).clamp(0, tracking.dims[axis] - 1);
+            let lo = tracking.origin[axis] + tracking.cell[axis] * cell[axis] as f32;
+            if d[axis] > 0.0 {
+                step[axis] = 1;
+                t_delta[axis] = tracking.cell[axis] / d[axis];
+                t_next[axis] = (lo + tracking.cell[axis] - o[axis]) / d[axis];
+            } else if d[axis] < 0.0 {
+                step[axis] = -1;
+                t_delta[axis] = -tracking.cell[axis] / d[axis];
+                t_next[axis] = (lo - o[axis]) / d[axis];
+            }
+        }
+        ColumnWalk {
+            tracking,
+            ray: *ray,
+            t,
+            t_end,
+            cell,
+            step,
+            t_next,
+            t_delta,
+            tau_left: 0.0,
+        }
+    }
+
+    /// The next tentative collision: `Some((t, σt/σ_maj))`, or `None` once the walk left the
+    /// span.
+    #[inline]
+    fn next_tentative(
+        &mut self,
+        rng: &mut SampleStream,
+        evaluations: &mut u64,
+    ) -> Option<(f32, f32)> {
+        let tr = self.tracking;
+        while self.t < self.t_end {
+            let axis = usize::from(self.t_next[1] < self.t_next[0]);
+            let exit = self.t_next[axis].min(self.t_end);
+            let sigma_maj = tr.columns[(self.cell[1] * tr.dims[0] + self.cell[0]) as usize];
+            let crosses = |walk: &mut Self| {
+                walk.t = exit;
+                walk.cell[axis] += walk.step[axis];
+                walk.t_next[axis] += walk.t_delta[axis];
+                if walk.cell[axis] < 0 || walk.cell[axis] >= tr.dims[axis] {
+                    walk.t = walk.t_end;
+                }
+            };
+            if sigma_maj <= 0.0 {
+                crosses(self);
+                continue;
+            }
+            if self.tau_left <= 0.0 {
+                self.tau_left = -(1.0 - rng.uniform()).ln();
+            }
+            let tau_cell = (exit - self.t) * sigma_maj;
+            if self.tau_left >= tau_cell {
+                self.tau_left -= tau_cell;
+                crosses(self);
+                continue;
+            }
+            self.t += self.tau_left / sigma_maj;
+            self.tau_left = 0.0;
+            *evaluations += 1;
+            let q = tr.layer.to_layer(self.ray.at(self.t));
+            let sigma_t = tr.layer.medium.sigma_t(q);
+            return Some((self.t, (sigma_t / sigma_maj).clamp(0.0, 1.0)));
+        }
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -389,6 +574,101 @@ mod tests {
             assert!(
                 (mean - exact).abs() < 4.0 * se + 2e-3,
                 "{dir}: {mean} ± {se} vs {exact}"
+            );
+        }
+    }
+
+    /// Through the layer beyond the box, on the curved planet: the ratio-tracking mean and
+    /// delta tracking's escape rate both match the transmittance of a 10 m quadrature of the
+    /// layer's field along the same straight world ray (its layer point lifted by the drop),
+    /// for a ray climbing through the layer 40 km out and one skimming it for tens of km.
+    #[test]
+    fn the_layer_tracks_like_a_fine_march_on_the_curved_planet() {
+        use crate::volume::horizon::{HorizonLayer, reach_for};
+        let s = Scene::bundled_default();
+        let tex = std::sync::Arc::new(crate::volume::density::CloudTextures::bake(s.clouds.seed));
+        let near = CloudMedium::new(&s.clouds, 0.0, Some(tex.clone()));
+        let r_planet = s.terrain.planet_radius_m;
+        let top = (s.clouds.altitude + s.clouds.thickness) as f32;
+        let reach = reach_for(Vec3::ZERO, top, r_planet);
+        let medium = CloudMedium::layer_to_horizon(&s.clouds, 0.0, tex, glam::Vec2::ZERO, reach);
+        let tracking = LayerTracking::new(HorizonLayer::for_tracking(
+            std::sync::Arc::new(medium),
+            near.bounds,
+            r_planet,
+            reach,
+        ));
+        let base = tracking.layer().medium.bounds.min.y;
+        let thickness = tracking.layer().medium.bounds.size().y;
+        let rays = [
+            // From under the layer 40 km out, climbing at 20°.
+            (
+                Vec3::new(40_000.0, base - 300.0, 5_000.0),
+                Vec3::new(0.9, 0.36, 0.2),
+            ),
+            // From high in the layer 30 km out, nearly level: the planet falls away beneath.
+            (
+                Vec3::new(-30_000.0, base + 0.3 * thickness, 20_000.0),
+                Vec3::new(-1.0, 0.02, 0.3),
+            ),
+        ];
+        for (origin, dir) in rays {
+            let ray = Ray {
+                origin,
+                dir: dir.normalize(),
+            };
+            let (front, behind) = tracking.spans(&ray, f32::INFINITY);
+            assert!(front.as_slice().is_empty(), "the box is not on these rays");
+            let mut tau = 0.0f64;
+            for &(a, b) in behind.as_slice() {
+                let steps = ((b - a) / 10.0).ceil() as usize;
+                let dt = (b - a) / steps as f32;
+                for k in 0..steps {
+                    let p = ray.at(a + (k as f32 + 0.5) * dt);
+                    tau += f64::from(
+                        tracking
+                            .layer()
+                            .medium
+                            .sigma_t(tracking.layer().to_layer(p))
+                            * dt,
+                    );
+                }
+            }
+            let exact = (-tau).exp();
+            assert!(
+                exact > 0.02 && exact < 0.95,
+                "{dir}: τ {tau} is not a useful test"
+            );
+            let n = 4000u32;
+            let (mut sum, mut sum2, mut escaped, mut evals) = (0.0f64, 0.0f64, 0u32, 0u64);
+            for k in 0..n {
+                let mut rng = SampleStream::new(k, 5, 0, 0);
+                let mut t = 1.0f32;
+                let mut flew = true;
+                for &span in behind.as_slice() {
+                    t *= tracking.transmittance(&ray, span, &mut rng, &mut evals);
+                    if flew
+                        && tracking.free_flight(&ray, span, &mut rng, &mut evals)
+                            != FreeFlight::Escaped
+                    {
+                        flew = false;
+                    }
+                }
+                sum += f64::from(t);
+                sum2 += f64::from(t * t);
+                escaped += u32::from(flew);
+            }
+            let mean = sum / f64::from(n);
+            let se = ((sum2 / f64::from(n) - mean * mean).max(0.0) / f64::from(n)).sqrt();
+            assert!(
+                (mean - exact).abs() < 4.0 * se + 2e-3,
+                "{dir}: ratio tracking {mean} ± {se} vs {exact}"
+            );
+            let p = f64::from(escaped) / f64::from(n);
+            let se_p = (exact * (1.0 - exact) / f64::from(n)).sqrt();
+            assert!(
+                (p - exact).abs() < 4.0 * se_p + 2e-3,
+                "{dir}: delta tracking escapes {p} vs {exact}"
             );
         }
     }

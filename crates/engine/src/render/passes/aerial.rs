@@ -11,8 +11,9 @@ use super::super::setup::Setup;
 use super::super::{FrameStats, Pass, Quality, RenderManager};
 use super::light::Light;
 use crate::camera::box_corners;
-use crate::scene::{Scene, SkyModel};
+use crate::scene::{Integrator, Scene, SkyModel};
 use crate::sky::aerial::AerialPerspective;
+use crate::volume::horizon::reach_for;
 
 /// Pixels between the table's nodes at full quality, for 900 image rows (1.3° at the
 /// default field of view); the spacing scales with the image height.
@@ -61,6 +62,17 @@ impl RenderManager {
                 .horizon
                 .as_ref()
                 .map(|h| (h.medium.bounds.min, h.medium.bounds.max)),
+            // The path tracer's ground and layer to the horizon, which it builds itself.
+            (scene.render.integrator == Integrator::Path
+                && (scene.terrain.lod || scene.clouds.horizon))
+                .then(|| {
+                    let top = (scene.clouds.altitude + scene.clouds.thickness) as f32;
+                    let reach = reach_for(view.eye, top, scene.terrain.planet_radius_m);
+                    (
+                        glam::Vec3::new(view.eye.x - reach, 0.0, view.eye.z - reach),
+                        glam::Vec3::new(view.eye.x + reach, top, view.eye.z + reach),
+                    )
+                }),
         ];
         let z_far = boxes
             .iter()

@@ -9,7 +9,7 @@ use glam::Vec3;
 use super::super::cache::{Cache, CacheEvent, MediumKey, ScatteredKey, Skip, SunGridKey};
 use super::super::setup::{CloudSource, CloudsToDraw, Setup};
 use super::super::{FrameStats, Pass, Quality, RenderManager};
-use crate::scene::{Clouds, Integrator, Scene};
+use crate::scene::{Integrator, Scene};
 use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::horizon::{
@@ -173,22 +173,7 @@ impl RenderManager {
                     CloudSource::Grid(g) => Some(g.clone()),
                     CloudSource::Procedural => None,
                 };
-                // `path` traces the box alone, with its walls' fade.
-                let box_only;
-                let scene_of_box =
-                    if scene.clouds.horizon && scene.render.integrator == Integrator::Path {
-                        box_only = Scene {
-                            clouds: Clouds {
-                                horizon: false,
-                                ..scene.clouds.clone()
-                            },
-                            ..scene.clone()
-                        };
-                        &box_only
-                    } else {
-                        scene
-                    };
-                Some(self.medium(scene_of_box, setup.textures.clone(), grid, stats))
+                Some(self.medium(scene, setup.textures.clone(), grid, stats))
             }
             _ => None,
         };

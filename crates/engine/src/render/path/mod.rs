@@ -9,20 +9,123 @@
 
 pub mod trace;
 
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
+use super::cache::MediumKey;
 use super::frame::FrameContext;
 use super::passes::light::Light;
 use super::setup::Setup;
 use super::{FrameStats, Pass, Quality, RenderManager};
 use crate::sampling::SampleStream;
 use crate::scene::Scene;
+use crate::scene::{CloudShape, Terrain};
 use crate::terrain::heightfield::Heightfield;
-use trace::{Environment, PathSample, PathScene};
+use crate::terrain::nested::NestedHeightfield;
+use crate::terrain::{Ground, load_heightmap};
+use crate::volume::density::CloudMedium;
+use crate::volume::horizon::{HorizonLayer, reach_for};
+use crate::volume::tracking::LayerTracking;
+use trace::{Environment, PathGround, PathMedium, PathSample, PathScene};
+
+/// The nested ground is centred on the eye's ground point rounded to this (m), so a camera
+/// that moves a little (an orbit's preview) keeps it: well inside the finest level's half.
+const GROUND_CENTRE_STEP_M: f64 = 500.0;
+/// The eye height the ground's reach is sized for is rounded up to this (m).
+const GROUND_HEIGHT_STEP_M: f64 = 1_000.0;
+
+/// What the nested ground was built for: the terrain, its centre (x, z) and reach (bits).
+type GroundKey = (Terrain, [u64; 2], u64);
+
+/// What the `path` integrator traces beyond the patch and the box, kept while its keys hold:
+/// the ground to the horizon (`terrain.lod`) and the cloud layer beyond the box
+/// (`clouds.horizon`).
+#[derive(Default)]
+pub(in crate::render) struct PathWorld {
+    /// The nested ground and what it was built for.
+    ground: Option<(GroundKey, Arc<NestedHeightfield>)>,
+    /// The medium's key and the reach (bits) the layer was built for.
+    layer: Option<((MediumKey, u32), Arc<LayerTracking>)>,
+}
+
+impl PathWorld {
+    /// The ground to the horizon around `eye` (`None`: its heightmap cannot be read).
+    fn ground(&mut self, t: &Terrain, eye: Vec3) -> Option<Arc<NestedHeightfield>> {
+        let snap = |v: f32| (f64::from(v) / GROUND_CENTRE_STEP_M).round() * GROUND_CENTRE_STEP_M;
+        let centre = [snap(eye.x), snap(eye.z)];
+        let map = load_heightmap(t).ok()?;
+        let ground = Ground::new(t, map).bent(t.planet_radius_m);
+        let height =
+            (f64::from(eye.y).max(0.0) / GROUND_HEIGHT_STEP_M).ceil() * GROUND_HEIGHT_STEP_M;
+        let max_y = ground.max_height_m();
+        let reach = crate::terrain::lod::reach_m(height + max_y, max_y, t.planet_radius_m);
+        let key = (t.clone(), centre.map(f64::to_bits), reach.to_bits());
+        if let Some((k, g)) = &self.ground
+            && *k == key
+        {
+            return Some(g.clone());
+        }
+        let started = Instant::now();
+        let g = Arc::new(NestedHeightfield::around(
+            &ground,
+            glam::DVec2::from_array(centre),
+            reach,
+        ));
+        log::debug!(
+            "path ground to the horizon built in {:.1} ms",
+            started.elapsed().as_secs_f64() * 1e3
+        );
+        self.ground = Some((key, g.clone()));
+        Some(g)
+    }
+
+    /// The cloud layer beyond the box `near` for `eye`.
+    fn layer(
+        &mut self,
+        scene: &Scene,
+        textures: &Arc<crate::volume::density::CloudTextures>,
+        near: &CloudMedium,
+        eye: Vec3,
+    ) -> Arc<LayerTracking> {
+        let clouds = &scene.clouds;
+        let top = (clouds.altitude + clouds.thickness) as f32;
+        let reach = reach_for(eye, top, scene.terrain.planet_radius_m);
+        let key = (
+            MediumKey::new(clouds, scene.render.time, scene.render.skip_empty),
+            reach.to_bits(),
+        );
+        if let Some((k, l)) = &self.layer
+            && *k == key
+        {
+            return l.clone();
+        }
+        let started = Instant::now();
+        let medium = CloudMedium::layer_to_horizon(
+            clouds,
+            scene.render.time,
+            textures.clone(),
+            glam::Vec2::ZERO,
+            reach,
+        )
+        .with_skipping(scene.render.skip_empty);
+        let layer = Arc::new(LayerTracking::new(HorizonLayer::for_tracking(
+            Arc::new(medium),
+            near.bounds,
+            scene.terrain.planet_radius_m,
+            reach,
+        )));
+        log::debug!(
+            "path cloud layer built in {:.1} ms",
+            started.elapsed().as_secs_f64() * 1e3
+        );
+        self.layer = Some((key, layer.clone()));
+        layer
+    }
+}
 
 /// The running sums of one scene's samples.
 pub(in crate::render) struct PathAccumulation {
@@ -98,10 +201,38 @@ impl RenderManager {
             aerial,
         } = *frame;
         let (w, h) = (view.width as usize, view.height as usize);
-        let heightfield = setup.mesh.as_deref().and_then(Heightfield::from_lattice);
+        // The ground and the clouds to the horizon where the scene has them; the patch and
+        // the box otherwise.
+        let (mut patch, mut nested) = (None, None);
+        if setup.mesh.is_some() && scene.terrain.lod {
+            nested = self.path_world.ground(&scene.terrain, view.eye);
+        } else {
+            patch = setup.mesh.as_deref().and_then(Heightfield::from_lattice);
+        }
+        let terrain = match (&nested, &patch) {
+            (Some(n), _) => Some(PathGround::Horizon(n)),
+            (None, Some(p)) => Some(PathGround::Patch(p)),
+            _ => None,
+        };
+        let far = match (&light.medium, &setup.textures) {
+            (Some(near), Some(tex))
+                if scene.clouds.horizon && scene.clouds.shape == CloudShape::Worley =>
+            {
+                Some(self.path_world.layer(scene, tex, near, view.eye))
+            }
+            _ => None,
+        };
+        let materials = if nested.is_some() {
+            crate::terrain::Materials::of(&scene.terrain)
+        } else {
+            crate::terrain::Materials::of_patch(&scene.terrain)
+        };
         let path_scene = PathScene {
-            medium: light.medium.as_deref(),
-            terrain: heightfield.as_ref(),
+            medium: PathMedium {
+                near: light.medium.as_deref(),
+                far: far.as_deref(),
+            },
+            terrain,
             environment: Environment::Sky(&setup.sky),
             to_sun: setup.sky.light_dir,
             sun_irradiance: if light.sun_on {
@@ -111,7 +242,7 @@ impl RenderManager {
             },
             cloud_albedo: scene.clouds.albedo as f32,
             g: scene.clouds.phase_g as f32,
-            terrain_materials: crate::terrain::Materials::of_patch(&scene.terrain),
+            terrain_materials: materials,
             max_bounces: scene.render.max_bounces.max(1),
         };
         let target = match quality {

@@ -21,11 +21,12 @@ use crate::math::Ray;
 use crate::sampling::{SampleStream, cosine_hemisphere};
 use crate::sky::Sky;
 use crate::terrain::Materials;
-use crate::terrain::heightfield::Heightfield;
+use crate::terrain::heightfield::{Heightfield, SurfaceHit};
+use crate::terrain::nested::NestedHeightfield;
 use crate::volume::density::CloudMedium;
 use crate::volume::phase::{henyey_greenstein, sample_henyey_greenstein};
 use crate::volume::tracking::{
-    FreeFlight, box_exit, ratio_tracking_transmittance, sample_free_flight,
+    FreeFlight, LayerTracking, box_exit, ratio_tracking_transmittance, sample_free_flight,
 };
 
 /// Vertices before Russian roulette may end a path.
@@ -55,12 +56,103 @@ impl Environment<'_> {
     }
 }
 
+/// The clouds a path flies through: the box, and the layer beyond it to the horizon
+/// (`clouds.horizon`), which leaves the box's part of every ray to the box.
+#[derive(Clone, Copy, Default)]
+pub struct PathMedium<'a> {
+    /// The box's medium.
+    pub near: Option<&'a CloudMedium>,
+    /// The layer beyond the box.
+    pub far: Option<&'a LayerTracking>,
+}
+
+impl PathMedium<'_> {
+    /// The box alone.
+    pub fn near(medium: Option<&CloudMedium>) -> PathMedium<'_> {
+        PathMedium {
+            near: medium,
+            far: None,
+        }
+    }
+
+    /// Delta tracking over `(0, t_max)`: the layer's spans in front of the box, the box, the
+    /// spans behind it, in order — a flight that leaves one part without a collision goes on
+    /// into the next with a fresh draw, which the exponential's lack of memory allows.
+    fn free_flight(
+        &self,
+        ray: &Ray,
+        t_max: f32,
+        rng: &mut SampleStream,
+        evals: &mut u64,
+    ) -> FreeFlight {
+        let spans = self.far.map(|f| (f, f.spans(ray, t_max)));
+        if let Some((far, (front, _))) = &spans {
+            for &span in front.as_slice() {
+                if let hit @ FreeFlight::Collision(_) = far.free_flight(ray, span, rng, evals) {
+                    return hit;
+                }
+            }
+        }
+        if let Some(m) = self.near
+            && let hit @ FreeFlight::Collision(_) =
+                sample_free_flight(m, ray, 0.0, t_max, rng, evals)
+        {
+            return hit;
+        }
+        if let Some((far, (_, behind))) = &spans {
+            for &span in behind.as_slice() {
+                if let hit @ FreeFlight::Collision(_) = far.free_flight(ray, span, rng, evals) {
+                    return hit;
+                }
+            }
+        }
+        FreeFlight::Escaped
+    }
+
+    /// Ratio tracking along the whole ray: the product of its parts' estimates.
+    fn transmittance(&self, ray: &Ray, rng: &mut SampleStream, evals: &mut u64) -> f32 {
+        let mut tr = match self.near {
+            Some(m) => ratio_tracking_transmittance(m, ray, 0.0, box_exit(m, ray), rng, evals),
+            None => 1.0,
+        };
+        if let Some(far) = self.far {
+            let (front, behind) = far.spans(ray, f32::INFINITY);
+            for &span in front.as_slice().iter().chain(behind.as_slice()) {
+                if tr <= 0.0 {
+                    break;
+                }
+                tr *= far.transmittance(ray, span, rng, evals);
+            }
+        }
+        tr
+    }
+}
+
+/// The ground a path meets: the `terrain.extent` patch's lattice, or the nested lattices to
+/// the horizon (`terrain.lod`).
+#[derive(Clone, Copy)]
+pub enum PathGround<'a> {
+    /// The patch.
+    Patch(&'a Heightfield),
+    /// To the horizon.
+    Horizon(&'a NestedHeightfield),
+}
+
+impl PathGround<'_> {
+    fn intersect(&self, ray: &Ray) -> Option<SurfaceHit> {
+        match self {
+            PathGround::Patch(h) => h.intersect(ray, 0.0, f32::INFINITY),
+            PathGround::Horizon(h) => h.intersect(ray, 0.0, f32::INFINITY),
+        }
+    }
+}
+
 /// What the path tracer sees of a scene at one moment.
 pub struct PathScene<'a> {
-    /// The clouds, when there are any.
-    pub medium: Option<&'a CloudMedium>,
+    /// The clouds.
+    pub medium: PathMedium<'a>,
     /// The terrain, when it is on.
-    pub terrain: Option<&'a Heightfield>,
+    pub terrain: Option<PathGround<'a>>,
     /// The environment light: the sky.
     pub environment: Environment<'a>,
     /// Unit vector toward the sun (the direct light's direction).
@@ -105,14 +197,11 @@ impl PathScene<'_> {
             dir: self.to_sun,
         };
         if let Some(t) = self.terrain
-            && t.intersect(&ray, 0.0, f32::INFINITY).is_some()
+            && t.intersect(&ray).is_some()
         {
             return 0.0;
         }
-        match self.medium {
-            Some(m) => ratio_tracking_transmittance(m, &ray, 0.0, box_exit(m, &ray), rng, evals),
-            None => 1.0,
-        }
+        self.medium.transmittance(&ray, rng, evals)
     }
 
     /// The radiance along `ray` (from the eye), one sample.
@@ -121,16 +210,11 @@ impl PathScene<'_> {
         let mut ray = ray;
         let mut weight = Vec3::ONE;
         loop {
-            let hit = self
-                .terrain
-                .and_then(|t| t.intersect(&ray, 0.0, f32::INFINITY));
+            let hit = self.terrain.and_then(|t| t.intersect(&ray));
             let t_surface = hit.map_or(f32::INFINITY, |h| h.t);
-            let flight = match self.medium {
-                Some(m) => {
-                    sample_free_flight(m, &ray, 0.0, t_surface, rng, &mut out.density_samples)
-                }
-                None => FreeFlight::Escaped,
-            };
+            let flight = self
+                .medium
+                .free_flight(&ray, t_surface, rng, &mut out.density_samples);
             if out.vertices == 0 {
                 out.first_vertex_t = match (flight, hit) {
                     (FreeFlight::Collision(t), _) => t,
@@ -153,7 +237,7 @@ impl PathScene<'_> {
                 (FreeFlight::Escaped, Some(h)) => {
                     let origin = h.point + h.geometric_normal * SURFACE_OFFSET_M;
                     let n = h.shading_normal;
-                    let albedo = self.terrain_materials.albedo(h.point.y, n);
+                    let albedo = self.terrain_materials.albedo_at(h.point, n);
                     let brdf = albedo * std::f32::consts::FRAC_1_PI;
                     if self.sun_on() {
                         let cos = n.dot(self.to_sun);
@@ -212,7 +296,7 @@ mod tests {
             clouds.density = density;
             let medium = CloudMedium::new(&clouds, 0.0, Some(tex.clone()));
             let ps = PathScene {
-                medium: Some(&medium),
+                medium: PathMedium::near(Some(&medium)),
                 terrain: None,
                 environment: Environment::Uniform(Vec3::ONE),
                 to_sun: Vec3::Y,
