@@ -33,6 +33,31 @@ const DETAIL_SIZE: usize = 32;
 /// Most cells of the procedural field's majorant grid (4 MiB of f32); a finer lattice is
 /// coarsened by powers of two.
 pub const MAJORANT_MAX_CELLS: usize = 1 << 20;
+/// Most cells of a layer's column majorants ([`CloudMedium::layer_to_horizon_columns`]; 32 MiB
+/// of f32): columns four texels (312 m at the default `noise_scale`) wide over the default
+/// layer's reach.
+pub const COLUMN_MAJORANT_MAX_CELLS: usize = 1 << 23;
+
+/// Which majorant grid a procedural medium gets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Majorants {
+    /// One cell of the density over the whole box.
+    One,
+    /// The texel lattice's cells ([`MAJORANT_MAX_CELLS`]).
+    Fine,
+    /// Columns over the whole height ([`COLUMN_MAJORANT_MAX_CELLS`]).
+    Columns,
+}
+
+/// The shape of the majorant grid's cells on the texel lattice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum LatticeCells {
+    /// The same number of texels along every axis.
+    Cubes,
+    /// One cell over the whole height.
+    Columns,
+}
+
 /// Fraction of the box width over which density fades out toward the side walls.
 const EDGE_FADE: f32 = 0.08;
 
@@ -299,7 +324,7 @@ impl CloudMedium {
         centre_xz: glam::Vec2,
         half_m: f32,
     ) -> CloudMedium {
-        Self::layer_square(clouds, time_s, textures, centre_xz, half_m, true)
+        Self::layer_square(clouds, time_s, textures, centre_xz, half_m, Majorants::Fine)
     }
 
     /// [`Self::layer_to_horizon`] with one majorant cell over the whole square (σt never
@@ -312,7 +337,27 @@ impl CloudMedium {
         centre_xz: glam::Vec2,
         half_m: f32,
     ) -> CloudMedium {
-        Self::layer_square(clouds, time_s, textures, centre_xz, half_m, false)
+        Self::layer_square(clouds, time_s, textures, centre_xz, half_m, Majorants::One)
+    }
+
+    /// [`Self::layer_to_horizon`] with majorants for tracking through columns: one cell over
+    /// the layer's whole height, as narrow as [`COLUMN_MAJORANT_MAX_CELLS`] allows (the path
+    /// tracer's [`crate::volume::tracking::LayerTracking`] reads the largest of each column).
+    pub fn layer_to_horizon_columns(
+        clouds: &Clouds,
+        time_s: f64,
+        textures: Arc<CloudTextures>,
+        centre_xz: glam::Vec2,
+        half_m: f32,
+    ) -> CloudMedium {
+        Self::layer_square(
+            clouds,
+            time_s,
+            textures,
+            centre_xz,
+            half_m,
+            Majorants::Columns,
+        )
     }
 
     /// The layer over the square of `centre_xz` and `half_m`, with fine or one-cell majorants.
@@ -322,7 +367,7 @@ impl CloudMedium {
         textures: Arc<CloudTextures>,
         centre_xz: glam::Vec2,
         half_m: f32,
-        fine_majorants: bool,
+        majorants: Majorants,
     ) -> CloudMedium {
         let (lo, hi) = (clouds.box_min(), clouds.box_max());
         let bounds = Aabb::new(
@@ -332,14 +377,7 @@ impl CloudMedium {
         let mut layer = clouds.clone();
         layer.horizon = true;
         layer.shape = CloudShape::Worley;
-        Self::procedural_with(
-            &layer,
-            time_s,
-            Some(textures),
-            bounds,
-            false,
-            fine_majorants,
-        )
+        Self::procedural_with(&layer, time_s, Some(textures), bounds, false, majorants)
     }
 
     fn procedural(
@@ -349,18 +387,17 @@ impl CloudMedium {
         bounds: Aabb,
         walls: bool,
     ) -> CloudMedium {
-        Self::procedural_with(clouds, time_s, textures, bounds, walls, true)
+        Self::procedural_with(clouds, time_s, textures, bounds, walls, Majorants::Fine)
     }
 
-    /// The procedural medium, with its fine majorant grid or (`fine_majorants = false`) one
-    /// cell of the density over the whole box.
+    /// The procedural medium, with the majorant grid `majorants` asks for.
     fn procedural_with(
         clouds: &Clouds,
         time_s: f64,
         textures: Option<Arc<CloudTextures>>,
         bounds: Aabb,
         walls: bool,
-        fine_majorants: bool,
+        majorants: Majorants,
     ) -> CloudMedium {
         let density = clouds.density as f32;
         let field = match (clouds.shape, textures) {
@@ -393,8 +430,10 @@ impl CloudMedium {
             field,
             majorant: MajorantGrid::new([1, 1, 1], bounds.size(), bounds.min, vec![density]),
         };
-        if fine_majorants {
-            medium.majorant = medium.build_majorants();
+        match majorants {
+            Majorants::One => {}
+            Majorants::Fine => medium.majorant = medium.build_majorants(),
+            Majorants::Columns => medium.majorant = medium.build_column_majorants(),
         }
         medium
     }
@@ -546,6 +585,33 @@ impl CloudMedium {
         Vec4::select(live, v * self.density, Vec4::ZERO).to_array()
     }
 
+    /// Majorants in columns over the whole height ([`Majorants::Columns`]); the fine grid for
+    /// a field that is not procedural.
+    fn build_column_majorants(&self) -> MajorantGrid {
+        match &self.field {
+            Field::Worley {
+                tex,
+                walls,
+                weather,
+                inv_base_period,
+                base_offset,
+                coverage,
+                inv_coverage,
+                ..
+            } => self.texel_lattice_majorants(
+                tex,
+                *walls,
+                weather.as_ref(),
+                *inv_base_period,
+                *base_offset,
+                *coverage,
+                *inv_coverage,
+                LatticeCells::Columns,
+            ),
+            _ => self.build_majorants(),
+        }
+    }
+
     fn build_majorants(&self) -> MajorantGrid {
         let whole_box = |dims: [usize; 3], values: Vec<f32>| {
             let cell =
@@ -575,6 +641,7 @@ impl CloudMedium {
                 *base_offset,
                 *coverage,
                 *inv_coverage,
+                LatticeCells::Cubes,
             ),
         }
     }
@@ -586,7 +653,9 @@ impl CloudMedium {
     /// trilinear support that straddles cells), times the largest height profile and wall fade
     /// over the part of the cell inside the box. `stride` is 1 — cells one texel wide (78 m at
     /// the default `noise_scale`, about one view step) — unless that would take more than
-    /// [`MAJORANT_MAX_CELLS`]; then the smallest power of two that fits.
+    /// [`MAJORANT_MAX_CELLS`]; then the smallest power of two that fits. Columns
+    /// ([`LatticeCells::Columns`]) span the whole height and as few texels across as fit
+    /// [`COLUMN_MAJORANT_MAX_CELLS`].
     #[allow(clippy::too_many_arguments)]
     fn texel_lattice_majorants(
         &self,
@@ -597,6 +666,7 @@ impl CloudMedium {
         base_offset: Vec3,
         coverage: f32,
         inv_coverage: f32,
+        shape: LatticeCells,
     ) -> MajorantGrid {
         let n = tex.base.n;
         let (lo, hi, size) = (self.bounds.min, self.bounds.max, self.bounds.size());
@@ -606,20 +676,35 @@ impl CloudMedium {
         let first: [i64; 3] = std::array::from_fn(|a| lattice(a, lo[a]).floor() as i64);
         let lattice_cells: [i64; 3] =
             std::array::from_fn(|a| lattice(a, hi[a]).floor() as i64 - first[a] + 1);
-        let mut stride = 1i64;
-        let cells_at = |stride: i64| lattice_cells.map(|c| ((c + stride - 1) / stride).max(1));
-        while cells_at(stride).iter().product::<i64>() > MAJORANT_MAX_CELLS as i64 {
-            stride *= 2;
+        // Texels per cell along each axis: powers of two alike (cubes), or one cell over the
+        // whole height (columns).
+        let strides = |s: i64| match shape {
+            LatticeCells::Cubes => [s; 3],
+            LatticeCells::Columns => [s, lattice_cells[1].max(1), s],
+        };
+        let max_cells = match shape {
+            LatticeCells::Cubes => MAJORANT_MAX_CELLS,
+            LatticeCells::Columns => COLUMN_MAJORANT_MAX_CELLS,
+        } as i64;
+        let cells_at = |stride: [i64; 3]| {
+            std::array::from_fn::<i64, 3, _>(|a| {
+                ((lattice_cells[a] + stride[a] - 1) / stride[a]).max(1)
+            })
+        };
+        let mut s = 1i64;
+        while cells_at(strides(s)).iter().product::<i64>() > max_cells {
+            s *= 2;
         }
+        let stride = strides(s);
         let dims = cells_at(stride).map(|c| c as usize);
         let origin = Vec3::from_array(std::array::from_fn(|a| {
             ((first[a] as f32 + 0.5) / n as f32 - base_offset[a]) / inv_base_period
         }));
-        let cell_m = texel_m * stride as f32;
+        let cell_m = Vec3::from_array(stride.map(|k| texel_m * k as f32));
         // The part of cell `c` along axis `a` inside the box.
         let span = |a: usize, c: usize| {
-            let x0 = (origin[a] + cell_m * c as f32).clamp(lo[a], hi[a]);
-            let x1 = (origin[a] + cell_m * (c + 1) as f32).clamp(lo[a], hi[a]);
+            let x0 = (origin[a] + cell_m[a] * c as f32).clamp(lo[a], hi[a]);
+            let x1 = (origin[a] + cell_m[a] * (c + 1) as f32).clamp(lo[a], hi[a]);
             (x0, x1)
         };
         let shape_y: Vec<f32> = (0..dims[1])
@@ -646,10 +731,10 @@ impl CloudMedium {
         let fade_x: Vec<f32> = (0..dims[0]).map(|i| fade(0, i)).collect();
         let fade_z: Vec<f32> = (0..dims[2]).map(|k| fade(2, k)).collect();
         // Stride 1: the cell maxima are texels of `base_cell_max`; coarser: box maxima.
-        let b_max = (stride > 1).then(|| {
+        let b_max = (stride != [1; 3]).then(|| {
             texel_box_max(&tex.base, dims, |a, c| {
-                let t0 = first[a] + stride * c as i64;
-                (t0, t0 + stride)
+                let t0 = first[a] + stride[a] * c as i64;
+                (t0, t0 + stride[a])
             })
         });
         let wrapped: [Vec<usize>; 3] = std::array::from_fn(|a| {
@@ -680,7 +765,7 @@ impl CloudMedium {
             coverage,
             inv_coverage,
         };
-        MajorantGrid::from_rows(dims, Vec3::splat(cell_m), origin, rows)
+        MajorantGrid::from_rows(dims, cell_m, origin, rows)
     }
 }
 
@@ -883,7 +968,18 @@ mod tests {
                     glam::Vec2::ZERO,
                     150_000.0,
                 ),
+                // The path tracer's columns over the whole height.
+                CloudMedium::layer_to_horizon_columns(
+                    &clouds,
+                    time,
+                    tex.clone(),
+                    glam::Vec2::ZERO,
+                    150_000.0,
+                ),
             ];
+            let columns = media[3].majorants();
+            assert_eq!(columns.dims[1], 1);
+            assert!(columns.cell.x < 400.0, "columns {} wide", columns.cell.x);
             for (k, m) in media.iter().enumerate() {
                 check_majorants(m, 200 + 10 * i as u32 + k as u32);
             }

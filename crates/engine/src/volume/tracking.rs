@@ -271,8 +271,8 @@ pub struct LayerTracking {
 }
 
 impl LayerTracking {
-    /// The tracking of `layer`, whose medium has its fine majorant grid
-    /// ([`CloudMedium::layer_to_horizon`]).
+    /// The tracking of `layer`, whose medium has its column majorants
+    /// ([`CloudMedium::layer_to_horizon_columns`]; any majorant grid will do).
     pub fn new(layer: HorizonLayer) -> LayerTracking {
         let grid = layer.medium.majorants();
         let [nx, ny, nz] = grid.dims;
@@ -591,7 +591,8 @@ mod tests {
         let r_planet = s.terrain.planet_radius_m;
         let top = (s.clouds.altitude + s.clouds.thickness) as f32;
         let reach = reach_for(Vec3::ZERO, top, r_planet);
-        let medium = CloudMedium::layer_to_horizon(&s.clouds, 0.0, tex, glam::Vec2::ZERO, reach);
+        let medium =
+            CloudMedium::layer_to_horizon_columns(&s.clouds, 0.0, tex, glam::Vec2::ZERO, reach);
         let tracking = LayerTracking::new(HorizonLayer::for_tracking(
             std::sync::Arc::new(medium),
             near.bounds,

@@ -104,7 +104,7 @@ impl PathWorld {
             return l.clone();
         }
         let started = Instant::now();
-        let medium = CloudMedium::layer_to_horizon(
+        let medium = CloudMedium::layer_to_horizon_columns(
             clouds,
             scene.render.time,
             textures.clone(),
