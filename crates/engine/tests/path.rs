@@ -329,3 +329,48 @@ fn the_horizon_scene_is_identical_on_one_and_two_threads() {
     };
     assert_eq!(on(1).radiance, on(2).radiance);
 }
+
+/// The layer 100 km and more away, seen from the default camera with one bounce: the
+/// `reference` integrator's far march, which marches toward the sun at every sample, is within
+/// 8 % of the path tracer's exact single scattering there (its view steps, a fraction of the
+/// distance, leave it a few per cent dark), and within 2 % over the frame. The sun-depth
+/// grids it read before made that band a third too bright.
+#[test]
+fn the_reference_is_right_about_the_far_layer() {
+    let reference = render(&horizon_scene(
+        66,
+        56,
+        &[PHYSICAL, &["render.integrator=reference"]].concat(),
+    ));
+    let path = render(&horizon_scene(
+        66,
+        56,
+        &[
+            PHYSICAL,
+            &[
+                "render.integrator=path",
+                "render.spp=96",
+                "render.max_bounces=1",
+            ],
+        ]
+        .concat(),
+    ));
+    // The top eighth of the frame: the layer beyond about 100 km.
+    let band = |f: &Frame| {
+        let rows = f.height as usize / 8;
+        let w = f.width as usize;
+        f.radiance[..rows * w].iter().copied().sum::<Vec3>() / (rows * w) as f32
+    };
+    let (r, p) = (band(&reference), band(&path));
+    let far = ((r - p).length() / p.length()) as f64;
+    let (rm, pm) = (mean(&reference), mean(&path));
+    let whole = ((rm - pm).length() / pm.length()) as f64;
+    let noise = path.stats.noise_rel.expect("96 spp");
+    eprintln!("far band: reference {r} path {p}: {far:.4}; frame {whole:.4} (noise {noise:.4})");
+    assert!(p.length() > 0.005, "the far layer is in view: {p}");
+    assert!(far < 0.08, "far band: reference {r} vs path {p}: {far:.4}");
+    assert!(
+        whole < 4.0 * noise + 0.02,
+        "frame: {rm} vs {pm}: {whole:.4}"
+    );
+}

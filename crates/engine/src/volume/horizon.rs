@@ -315,7 +315,18 @@ pub struct HorizonLayer {
     /// The box's light scattered more than once, by depth and height (`clouds.multiscatter`
     /// with clouds in the box); `None`: the octave sum and the height term.
     pub scattered: Option<ScatteredProfile>,
+    /// `reference`: τ toward the sun (this direction) by a fine march through the layer at
+    /// every sample instead of the grids, whose columns (hundreds of metres to kilometres
+    /// wide beyond the eye's surroundings) blur the small clouds far away.
+    pub sun_march: Option<(Vec3, super::sun::FineMarch)>,
 }
+
+/// The `reference` integrator's march toward the sun through the layer.
+pub const REFERENCE_SUN_MARCH: super::sun::FineMarch = super::sun::FineMarch {
+    max_step_m: 25.0,
+    max_step_tau: 0.25,
+    tau_cutoff: 40.0,
+};
 
 /// Up to four parameter intervals along a ray.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -442,6 +453,7 @@ impl HorizonLayer {
             planet_radius_m,
             reach_m,
             scattered: None,
+            sun_march: None,
         }
     }
 
@@ -458,9 +470,13 @@ impl HorizonLayer {
         (w > 0.0).then_some((w, profile))
     }
 
-    /// τ toward the sun at a layer point, from the finest grid that covers it.
+    /// τ toward the sun at a layer point: by a fine march through the layer
+    /// ([`HorizonLayer::sun_march`]), or from the finest grid that covers it.
     #[inline]
     fn sun_tau(&self, q: Vec3) -> f32 {
+        if let Some((to_sun, fine)) = self.sun_march {
+            return super::sun::march_fine(&self.medium, q, to_sun, fine).tau;
+        }
         for (g, centre, half) in &self.sun_grids {
             let p = q - g.drift();
             // A cell's margin inside the rim: the sheared columns and the interpolation.
@@ -750,6 +766,7 @@ mod tests {
             planet_radius_m,
             reach_m,
             scattered: None,
+            sun_march: None,
         }
     }
 

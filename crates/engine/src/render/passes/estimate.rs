@@ -36,7 +36,7 @@ use crate::sky::Sky;
 use crate::sky::aerial::AerialPerspective;
 use crate::terrain::Materials;
 use crate::terrain::Mesh;
-use crate::volume::horizon::{HorizonLayer, REFERENCE_FAR_REFINEMENT};
+use crate::volume::horizon::{HorizonLayer, REFERENCE_FAR_REFINEMENT, REFERENCE_SUN_MARCH};
 
 /// Probes of a full-quality frame: cloud pixels, terrain pixels, sky pixels. The errors are
 /// heavy-tailed: at cloud edges and detail, and on the terrain along the edges of the
@@ -213,6 +213,8 @@ pub(in crate::render) fn estimate_error(
     // probes' refinement would make them coarser than `fast`'s).
     let far_reference = done.light.horizon.as_deref().map(|l| HorizonLayer {
         refinement: REFERENCE_FAR_REFINEMENT,
+        sun_march: (done.sky.light_dir.y >= 0.0)
+            .then_some((done.sky.light_dir, REFERENCE_SUN_MARCH)),
         ..l.clone()
     });
     let seed = (scene.render.time.to_bits()

@@ -14,7 +14,7 @@ use crate::sky::Sky;
 use crate::volume::density::{CloudMedium, CloudTextures};
 use crate::volume::horizon::{
     FAR_STEP_FRACTION, FAR_SUN_CENTRE_STEP_M, FAR_SUN_COLUMNS, FAR_SUN_NESTED_HALF_M, HorizonLayer,
-    REFERENCE_FAR_REFINEMENT, ScatteredProfile, reach_for,
+    REFERENCE_FAR_REFINEMENT, REFERENCE_SUN_MARCH, ScatteredProfile, reach_for,
 };
 use crate::volume::march::{FAST_MAX_VIEW_STEP_M, MarchContext};
 use crate::volume::scattered::{ScatteredLight, ScatteredLightResolution};
@@ -422,6 +422,8 @@ impl RenderManager {
                 }
                 _ => 1.0,
             },
+            sun_march: (scene.render.integrator == Integrator::Reference && sun_on)
+                .then_some((to_sun, REFERENCE_SUN_MARCH)),
         }
     }
 
