@@ -1726,9 +1726,9 @@ fn openvdb_grids_render_or_are_refused_in_one_line() {
     }
 }
 
-/// The noise textures a render bakes are cached on disk: the second process reads them (the
-/// same picture), a corrupt cache file is baked again and rewritten, and an empty
-/// `CLOUDSCAPE_CACHE_DIR` caches nothing.
+/// The noise textures a render bakes and the atmosphere's tables it tabulates are cached on
+/// disk: the second process reads them (the same picture), a corrupt cache file is made again
+/// and rewritten, and an empty `CLOUDSCAPE_CACHE_DIR` caches nothing.
 #[test]
 fn baked_noise_is_cached_on_disk_and_never_trusted_blindly() {
     let dir = tempfile::tempdir().unwrap();
@@ -1747,21 +1747,38 @@ fn baked_noise_is_cached_on_disk_and_never_trusted_blindly() {
     let png = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     let first = render(&png("a.png"), &cache);
     assert!(!first.contains("read from"), "{first}");
-    let files: Vec<_> = std::fs::read_dir(&cache).unwrap().collect();
-    assert_eq!(files.len(), 1);
-    let file = files[0].as_ref().unwrap().path();
+    let mut files: Vec<_> = std::fs::read_dir(&cache)
+        .unwrap()
+        .map(|f| f.unwrap().path())
+        .collect();
+    files.sort();
+    let names: Vec<_> = files
+        .iter()
+        .map(|f| f.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.len() == 2 && names[0].starts_with("atmosphere-v") && names[1].starts_with("noise-v"),
+        "{names:?}"
+    );
+    let (tables, file) = (files[0].clone(), files[1].clone());
     let second = render(&png("b.png"), &cache);
     assert!(second.contains("noise textures read from"), "{second}");
+    assert!(second.contains("atmosphere tables read from"), "{second}");
     let pixels = |p: &str| image::open(p).unwrap().to_rgb8().into_raw();
     assert!(pixels(&png("a.png")) == pixels(&png("b.png")));
     // Flip a byte: the file is refused, baked again and rewritten whole.
     let mut bytes = std::fs::read(&file).unwrap();
     bytes[5000] ^= 0x40;
     std::fs::write(&file, &bytes).unwrap();
+    let mut bytes = std::fs::read(&tables).unwrap();
+    bytes[3000] ^= 0x40;
+    std::fs::write(&tables, &bytes).unwrap();
     let third = render(&png("c.png"), &cache);
-    assert!(third.contains("checksum mismatch"), "{third}");
+    assert_eq!(third.matches("checksum mismatch").count(), 2, "{third}");
     assert!(pixels(&png("a.png")) == pixels(&png("c.png")));
-    assert!(render(&png("d.png"), &cache).contains("read from"));
+    let fourth = render(&png("d.png"), &cache);
+    assert!(fourth.contains("noise textures read from"), "{fourth}");
+    assert!(fourth.contains("atmosphere tables read from"), "{fourth}");
     // Empty: no cache at all; unset: `$XDG_CACHE_HOME/cloudscape`.
     let xdg = dir.path().join("xdg");
     for (value, cached) in [(Some(""), false), (None, true)] {

@@ -449,8 +449,8 @@ impl RenderManager {
             return t.clone();
         }
         let started = std::time::Instant::now();
-        let t = Arc::new(AtmosphereTables::new(haze));
-        log::debug!("atmosphere tables built in {:.1} ms", ms_since(started));
+        let t = Arc::new(crate::sky::table_cache::load_or_build(haze));
+        log::debug!("atmosphere tables ready in {:.1} ms", ms_since(started));
         self.atmosphere = Some((haze.to_bits(), t.clone()));
         stats
             .caches

@@ -180,30 +180,47 @@ fn horizon_length() -> f64 {
 impl TransmittanceTable {
     /// Tabulates `atmosphere`'s transmittance.
     pub fn new(atmosphere: &Atmosphere) -> TransmittanceTable {
-        let big_h = horizon_length();
-        let texels = (0..TRANSMITTANCE_MU * TRANSMITTANCE_R)
+        let texels = (0..Self::TEXELS)
             .into_par_iter()
-            .map(|k| {
-                let (i_mu, i_r) = (k % TRANSMITTANCE_MU, k / TRANSMITTANCE_MU);
-                let x_mu = i_mu as f64 / (TRANSMITTANCE_MU - 1) as f64;
-                let x_r = i_r as f64 / (TRANSMITTANCE_R - 1) as f64;
-                let rho = big_h * x_r;
-                let r = (rho * rho + EARTH_RADIUS_M * EARTH_RADIUS_M).sqrt();
-                let (d_min, d_max) = (ATMOSPHERE_TOP_M - r, rho + big_h);
-                let d = d_min + x_mu * (d_max - d_min);
-                let mu = if d <= 0.0 {
-                    1.0
-                } else {
-                    ((big_h * big_h - rho * rho - d * d) / (2.0 * r * d)).clamp(-1.0, 1.0)
-                };
-                let p = DVec3::new(0.0, r, 0.0);
-                let dir = DVec3::new((1.0 - mu * mu).max(0.0).sqrt(), mu, 0.0);
-                // Along the exact length `d`, not a re-intersection: at the horizon texel the
-                // ray grazes the ground, where a ground test would flip on rounding.
-                (-atmosphere.optical_depth(p, dir, d, TRANSMITTANCE_STEPS)).exp()
-            })
+            .map(|k| Self::texel(atmosphere, k))
             .collect();
         TransmittanceTable { texels }
+    }
+
+    /// Texels of the table.
+    pub const TEXELS: usize = TRANSMITTANCE_MU * TRANSMITTANCE_R;
+
+    /// Texel `k` of `atmosphere`'s table (row-major over r, then μ).
+    pub fn texel(atmosphere: &Atmosphere, k: usize) -> DVec3 {
+        let big_h = horizon_length();
+        let (i_mu, i_r) = (k % TRANSMITTANCE_MU, k / TRANSMITTANCE_MU);
+        let x_mu = i_mu as f64 / (TRANSMITTANCE_MU - 1) as f64;
+        let x_r = i_r as f64 / (TRANSMITTANCE_R - 1) as f64;
+        let rho = big_h * x_r;
+        let r = (rho * rho + EARTH_RADIUS_M * EARTH_RADIUS_M).sqrt();
+        let (d_min, d_max) = (ATMOSPHERE_TOP_M - r, rho + big_h);
+        let d = d_min + x_mu * (d_max - d_min);
+        let mu = if d <= 0.0 {
+            1.0
+        } else {
+            ((big_h * big_h - rho * rho - d * d) / (2.0 * r * d)).clamp(-1.0, 1.0)
+        };
+        let p = DVec3::new(0.0, r, 0.0);
+        let dir = DVec3::new((1.0 - mu * mu).max(0.0).sqrt(), mu, 0.0);
+        // Along the exact length `d`, not a re-intersection: at the horizon texel the
+        // ray grazes the ground, where a ground test would flip on rounding.
+        (-atmosphere.optical_depth(p, dir, d, TRANSMITTANCE_STEPS)).exp()
+    }
+
+    /// The table's texels.
+    pub fn texels(&self) -> &[DVec3] {
+        &self.texels
+    }
+
+    /// A table of texels read back ([`TransmittanceTable::texels`]); `None` when there are
+    /// not [`TransmittanceTable::TEXELS`] of them.
+    pub fn from_texels(texels: Vec<DVec3>) -> Option<TransmittanceTable> {
+        (texels.len() == Self::TEXELS).then_some(TransmittanceTable { texels })
     }
 
     /// Transmittance to space from radius `r` along a direction at cosine `mu` from the

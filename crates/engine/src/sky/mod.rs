@@ -30,6 +30,7 @@ pub mod aerial;
 pub mod atmosphere;
 pub mod multiple;
 pub mod reference;
+pub mod table_cache;
 pub mod validation;
 
 use glam::{DVec3, Vec3};

@@ -118,6 +118,26 @@ fn legendre_coefficients(p: impl Fn(f64) -> f64) -> [f64; 2] {
 }
 
 impl MultipleScatteringTable {
+    /// Texels of the table.
+    pub const TEXELS: usize = TABLE_MU_SUN * TABLE_ALTITUDE;
+
+    /// The table's texels (row-major over altitude, then the sun's cosine).
+    pub fn texels(&self) -> &[Moments] {
+        &self.texels
+    }
+
+    /// A table of texels read back ([`MultipleScatteringTable::texels`]); `None` when there
+    /// are not [`MultipleScatteringTable::TEXELS`] of them.
+    pub fn from_texels(texels: Vec<Moments>) -> Option<MultipleScatteringTable> {
+        (texels.len() == Self::TEXELS).then(|| MultipleScatteringTable {
+            texels,
+            phase_legendre: [
+                legendre_coefficients(super::atmosphere::rayleigh_phase),
+                legendre_coefficients(super::atmosphere::mie_phase),
+            ],
+        })
+    }
+
     /// Builds the table for `atmosphere` from its transmittance table.
     pub fn new(atmosphere: &Atmosphere, transmittance: &TransmittanceTable) -> Self {
         let cell = |k: usize| {
