@@ -56,3 +56,43 @@ impl<T, K: PartialEq> FileCache<T, K> {
         Ok(v)
     }
 }
+
+/// A value kept in a file between processes: `decode` of the file at `path` when it reads and
+/// passes, else `make()`, written there atomically with `encode` (`what` names it in the log).
+/// A file that is missing, unreadable or refused is made again; one that cannot be written
+/// leaves a warning and the value made.
+pub(crate) fn read_or_make<T>(
+    path: &Path,
+    what: &str,
+    decode: impl FnOnce(&[u8]) -> Result<T, String>,
+    make: impl FnOnce() -> T,
+    encode: impl FnOnce(&T) -> Vec<u8>,
+) -> T {
+    match std::fs::read(path) {
+        Ok(bytes) => match decode(&bytes) {
+            Ok(v) => {
+                log::debug!("{what} read from {}", path.display());
+                return v;
+            }
+            Err(why) => log::info!("{}: {why}; made again", path.display()),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => log::info!("{}: {e}; made again", path.display()),
+    }
+    let v = make();
+    let stored = path
+        .parent()
+        .map_or(Ok(()), std::fs::create_dir_all)
+        .map_err(|e| e.to_string())
+        .and_then(|()| {
+            crate::output::write_atomic(path, |w| {
+                std::io::Write::write_all(w, &encode(&v))?;
+                Ok(())
+            })
+            .map_err(|e| e.to_string())
+        });
+    if let Err(e) = stored {
+        log::warn!("{what} not cached in {}: {e}", path.display());
+    }
+    v
+}

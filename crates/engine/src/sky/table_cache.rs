@@ -13,7 +13,6 @@
 //! [`TABLES_VERSION`] was not raised); anything else is tabulated again and rewritten
 //! atomically.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use glam::DVec3;
@@ -44,32 +43,13 @@ pub fn load_or_build(haze: f64) -> AtmosphereTables {
     let Some(dir) = crate::volume::texture_cache::cache_dir() else {
         return AtmosphereTables::new(haze);
     };
-    let path = cache_path(&dir, haze);
-    match std::fs::read(&path) {
-        Ok(bytes) => match decode(&bytes, haze) {
-            Ok(t) => {
-                log::debug!("atmosphere tables read from {}", path.display());
-                return t;
-            }
-            Err(why) => log::info!("{}: {why}; tabulating again", path.display()),
-        },
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => log::info!("{}: {e}; tabulating again", path.display()),
-    }
-    let t = AtmosphereTables::new(haze);
-    let stored = std::fs::create_dir_all(&dir)
-        .map_err(|e| e.to_string())
-        .and_then(|()| {
-            crate::output::write_atomic(&path, |w| {
-                w.write_all(&encode(&t))?;
-                Ok(())
-            })
-            .map_err(|e| e.to_string())
-        });
-    if let Err(e) = stored {
-        log::warn!("atmosphere tables not cached in {}: {e}", dir.display());
-    }
-    t
+    crate::file_cache::read_or_make(
+        &cache_path(&dir, haze),
+        "atmosphere tables",
+        |bytes| decode(bytes, haze),
+        || AtmosphereTables::new(haze),
+        encode,
+    )
 }
 
 /// The file bytes of `t`.

@@ -432,8 +432,10 @@ impl CloudMedium {
         };
         match majorants {
             Majorants::One => {}
-            Majorants::Fine => medium.majorant = medium.build_majorants(),
-            Majorants::Columns => medium.majorant = medium.build_column_majorants(),
+            Majorants::Fine => medium.majorant = medium.build_majorants(LatticeCells::Cubes),
+            Majorants::Columns => {
+                medium.majorant = medium.build_majorants(LatticeCells::Columns);
+            }
         }
         medium
     }
@@ -448,7 +450,7 @@ impl CloudMedium {
             field: Field::Grid(grid),
             majorant: MajorantGrid::new([1, 1, 1], Vec3::ONE, Vec3::ZERO, vec![0.0]),
         };
-        medium.majorant = medium.build_majorants();
+        medium.majorant = medium.build_majorants(LatticeCells::Cubes);
         medium
     }
 
@@ -585,34 +587,9 @@ impl CloudMedium {
         Vec4::select(live, v * self.density, Vec4::ZERO).to_array()
     }
 
-    /// Majorants in columns over the whole height ([`Majorants::Columns`]); the fine grid for
-    /// a field that is not procedural.
-    fn build_column_majorants(&self) -> MajorantGrid {
-        match &self.field {
-            Field::Worley {
-                tex,
-                walls,
-                weather,
-                inv_base_period,
-                base_offset,
-                coverage,
-                inv_coverage,
-                ..
-            } => self.texel_lattice_majorants(
-                tex,
-                *walls,
-                weather.as_ref(),
-                *inv_base_period,
-                *base_offset,
-                *coverage,
-                *inv_coverage,
-                LatticeCells::Columns,
-            ),
-            _ => self.build_majorants(),
-        }
-    }
-
-    fn build_majorants(&self) -> MajorantGrid {
+    /// The majorant grid of the field: texel-lattice cells of `shape` for the procedural
+    /// field (cubes, or columns over the whole height), the grid's own cells for a grid.
+    fn build_majorants(&self, shape: LatticeCells) -> MajorantGrid {
         let whole_box = |dims: [usize; 3], values: Vec<f32>| {
             let cell =
                 self.bounds.size() / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
@@ -641,7 +618,7 @@ impl CloudMedium {
                 *base_offset,
                 *coverage,
                 *inv_coverage,
-                LatticeCells::Cubes,
+                shape,
             ),
         }
     }

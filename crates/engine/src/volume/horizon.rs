@@ -757,17 +757,12 @@ mod tests {
             glam::Vec2::ZERO,
             reach_m,
         ));
-        HorizonLayer {
+        HorizonLayer::for_tracking(
             medium,
-            sun_grids: Vec::new(),
-            near_box: Aabb::new(clouds.box_min(), clouds.box_max()),
-            step_fraction: FAR_STEP_FRACTION,
-            refinement: 1.0,
+            Aabb::new(clouds.box_min(), clouds.box_max()),
             planet_radius_m,
             reach_m,
-            scattered: None,
-            sun_march: None,
-        }
+        )
     }
 
     /// The point at sea level on the Earth-sized planet `r` metres from the origin, at

@@ -10,7 +10,6 @@
 //! ([`set_cache_dir`](crate::volume::texture_cache::set_cache_dir)); the `cloudscape` binary
 //! uses `CLOUDSCAPE_CACHE_DIR`, else `$XDG_CACHE_HOME/cloudscape`, else `~/.cache/cloudscape`.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::RwLock;
 
@@ -45,32 +44,13 @@ pub fn load_or_bake(seed: u32) -> CloudTextures {
     let Some(dir) = cache_dir() else {
         return CloudTextures::bake(seed);
     };
-    let path = cache_path(&dir, seed);
-    match std::fs::read(&path) {
-        Ok(bytes) => match decode(&bytes, seed) {
-            Ok((base, detail)) => {
-                log::debug!("noise textures read from {}", path.display());
-                return CloudTextures::from_textures(seed, base, detail);
-            }
-            Err(why) => log::info!("{}: {why}; baking again", path.display()),
-        },
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(e) => log::info!("{}: {e}; baking again", path.display()),
-    }
-    let t = CloudTextures::bake(seed);
-    let stored = std::fs::create_dir_all(&dir)
-        .map_err(|e| e.to_string())
-        .and_then(|()| {
-            crate::output::write_atomic(&path, |w| {
-                w.write_all(&encode(&t))?;
-                Ok(())
-            })
-            .map_err(|e| e.to_string())
-        });
-    if let Err(e) = stored {
-        log::warn!("noise textures not cached in {}: {e}", dir.display());
-    }
-    t
+    crate::file_cache::read_or_make(
+        &cache_path(&dir, seed),
+        "noise textures",
+        |bytes| decode(bytes, seed).map(|(b, d)| CloudTextures::from_textures(seed, b, d)),
+        || CloudTextures::bake(seed),
+        encode,
+    )
 }
 
 /// The file bytes of `t`.

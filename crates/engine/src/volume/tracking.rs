@@ -204,18 +204,12 @@ pub fn sample_free_flight_visiting(
     t1: f32,
     rng: &mut SampleStream,
     evaluations: &mut u64,
-    mut visit: impl FnMut(f32, f32),
+    visit: impl FnMut(f32, f32),
 ) -> FreeFlight {
-    let Some(mut walk) = Walk::new(medium, ray, t0, t1) else {
-        return FreeFlight::Escaped;
-    };
-    while let Some((t, real)) = walk.next_tentative(rng, evaluations) {
-        visit(t, real);
-        if rng.uniform() < real {
-            return FreeFlight::Collision(t);
-        }
+    match Walk::new(medium, ray, t0, t1) {
+        Some(mut walk) => delta_tracking(&mut walk, rng, evaluations, visit),
+        None => FreeFlight::Escaped,
     }
-    FreeFlight::Escaped
 }
 
 /// Ratio tracking along `ray` over `[t0, t1]`: an unbiased estimate of the transmittance
@@ -228,9 +222,68 @@ pub fn ratio_tracking_transmittance(
     rng: &mut SampleStream,
     evaluations: &mut u64,
 ) -> f32 {
-    let Some(mut walk) = Walk::new(medium, ray, t0, t1) else {
-        return 1.0;
-    };
+    match Walk::new(medium, ray, t0, t1) {
+        Some(mut walk) => ratio_tracking(&mut walk, rng, evaluations),
+        None => 1.0,
+    }
+}
+
+/// A walk that draws tentative collisions along a ray: `Some((t, σt/σ_maj))` each, `None`
+/// once it has left its segment.
+trait Tentatives {
+    fn next_tentative(
+        &mut self,
+        rng: &mut SampleStream,
+        evaluations: &mut u64,
+    ) -> Option<(f32, f32)>;
+}
+
+impl Tentatives for Walk<'_> {
+    #[inline]
+    fn next_tentative(
+        &mut self,
+        rng: &mut SampleStream,
+        evaluations: &mut u64,
+    ) -> Option<(f32, f32)> {
+        Walk::next_tentative(self, rng, evaluations)
+    }
+}
+
+impl Tentatives for ColumnWalk<'_> {
+    #[inline]
+    fn next_tentative(
+        &mut self,
+        rng: &mut SampleStream,
+        evaluations: &mut u64,
+    ) -> Option<(f32, f32)> {
+        ColumnWalk::next_tentative(self, rng, evaluations)
+    }
+}
+
+/// Delta tracking over a walk's tentative collisions: each is real with probability
+/// σt/σ_maj; `visit` sees every one drawn.
+fn delta_tracking(
+    walk: &mut impl Tentatives,
+    rng: &mut SampleStream,
+    evaluations: &mut u64,
+    mut visit: impl FnMut(f32, f32),
+) -> FreeFlight {
+    while let Some((t, real)) = walk.next_tentative(rng, evaluations) {
+        visit(t, real);
+        if rng.uniform() < real {
+            return FreeFlight::Collision(t);
+        }
+    }
+    FreeFlight::Escaped
+}
+
+/// Ratio tracking over a walk's tentative collisions: the product of `1 − σt/σ_maj`, with
+/// Russian roulette below [`RATIO_TRACKING_ROULETTE_BELOW`].
+fn ratio_tracking(
+    walk: &mut impl Tentatives,
+    rng: &mut SampleStream,
+    evaluations: &mut u64,
+) -> f32 {
     let mut transmittance = 1.0f32;
     while let Some((_, real)) = walk.next_tentative(rng, evaluations) {
         transmittance *= 1.0 - real;
@@ -313,13 +366,12 @@ impl LayerTracking {
         rng: &mut SampleStream,
         evaluations: &mut u64,
     ) -> FreeFlight {
-        let mut walk = ColumnWalk::new(self, ray, span);
-        while let Some((t, real)) = walk.next_tentative(rng, evaluations) {
-            if rng.uniform() < real {
-                return FreeFlight::Collision(t);
-            }
-        }
-        FreeFlight::Escaped
+        delta_tracking(
+            &mut ColumnWalk::new(self, ray, span),
+            rng,
+            evaluations,
+            |_, _| {},
+        )
     }
 
     /// Ratio tracking over one span: an unbiased estimate of its transmittance.
@@ -330,18 +382,7 @@ impl LayerTracking {
         rng: &mut SampleStream,
         evaluations: &mut u64,
     ) -> f32 {
-        let mut walk = ColumnWalk::new(self, ray, span);
-        let mut transmittance = 1.0f32;
-        while let Some((_, real)) = walk.next_tentative(rng, evaluations) {
-            transmittance *= 1.0 - real;
-            if transmittance < RATIO_TRACKING_ROULETTE_BELOW {
-                if transmittance <= 0.0 || rng.uniform() < 0.5 {
-                    return 0.0;
-                }
-                transmittance *= 2.0;
-            }
-        }
-        transmittance.min(1.0)
+        ratio_tracking(&mut ColumnWalk::new(self, ray, span), rng, evaluations)
     }
 }
 
